@@ -1,0 +1,312 @@
+//! Artefact plumbing shared by every stage: reading inputs (`-` is stdin), checking the
+//! `schema` tag before anything else, decoding JSON with the path of the offending field in the
+//! error, provenance (stage, version, sha256 of every input, parameters; never a clock or an
+//! absolute path), and atomic output (temporary file in the target's directory, then rename),
+//! which also refuses to overwrite any input.
+
+use std::collections::BTreeMap;
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use sha2::{Digest, Sha256};
+
+use crate::error::{Error, Result};
+
+/// The error for a document whose `schema` is not the one a reader understands.
+pub fn schema_mismatch(file: &str, got: &str, expected: &str) -> Error {
+    let (exp_kind, exp_major) = expected.split_once('/').unwrap_or((expected, ""));
+    let message = match got.split_once('/') {
+        Some((kind, major)) if kind == exp_kind => format!(
+            "{kind} major version {major} is not supported (this dhcal reads {exp_kind}/{exp_major}); \
+             convert the file or use a dhcal that reads it"
+        ),
+        _ => format!("unknown artefact kind {got:?}: expected {expected:?}"),
+    };
+    Error::input(file, "field schema", message)
+}
+
+/// Read a whole input file (`-` = stdin).
+pub fn read_input(path: &Path) -> Result<Vec<u8>> {
+    let mut buf = Vec::new();
+    if path.as_os_str() == "-" {
+        std::io::stdin()
+            .read_to_end(&mut buf)
+            .map_err(|e| Error::io("<stdin>", e))?;
+    } else {
+        buf = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    }
+    Ok(buf)
+}
+
+#[derive(Deserialize)]
+struct Peek {
+    schema: Option<Value>,
+}
+
+/// Position of a byte offset as `line L column C`.
+fn line_col(bytes: &[u8], line: usize, column: usize) -> String {
+    let _ = bytes;
+    format!("line {line} column {column}")
+}
+
+/// Decode a JSON artefact of kind `expected` (e.g. `dhcal.robot/1`). The `schema` field is
+/// checked first, so a file of another kind or major version gets that message rather than a
+/// confusing field error; field errors name the field path and line.
+pub fn decode_json<T: DeserializeOwned>(file: &str, bytes: &[u8], expected: &str) -> Result<T> {
+    let peek: Peek = serde_json::from_slice(bytes).map_err(|e| {
+        Error::input(
+            file,
+            line_col(bytes, e.line(), e.column()),
+            format!("not valid JSON: {e}"),
+        )
+    })?;
+    match peek.schema {
+        Some(Value::String(s)) if s == expected => {}
+        Some(Value::String(s)) => return Err(schema_mismatch(file, &s, expected)),
+        Some(_) => {
+            return Err(Error::input(
+                file,
+                "field schema",
+                format!("expected the string {expected:?}"),
+            ))
+        }
+        None => {
+            return Err(Error::input(
+                file,
+                "field schema",
+                format!("missing; expected \"schema\": {expected:?} as the document's first field"),
+            ))
+        }
+    }
+    let mut de = serde_json::Deserializer::from_slice(bytes);
+    serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        let msg = inner.to_string();
+        // serde_json appends " at line L column C"; keep the message, put the location first.
+        let msg = msg.split(" at line ").next().unwrap_or(&msg).to_string();
+        Error::input(
+            file,
+            format!("field {path} ({})", line_col(bytes, inner.line(), inner.column())),
+            msg,
+        )
+    })
+}
+
+/// Read and decode a JSON artefact file.
+pub fn read_json<T: DeserializeOwned>(path: &Path, expected: &str) -> Result<T> {
+    let bytes = read_input(path)?;
+    decode_json(&path.display().to_string(), &bytes, expected)
+}
+
+/// Pretty JSON with a trailing newline. Field order is the struct's; maps are `BTreeMap`s; floats
+/// are printed shortest-round-trip, so equal values give equal bytes on every machine.
+pub fn to_json_bytes<T: Serialize>(value: &T) -> Result<Vec<u8>> {
+    let mut out =
+        serde_json::to_vec_pretty(value).map_err(|e| Error::Failed(format!("cannot encode JSON: {e}")))?;
+    out.push(b'\n');
+    Ok(out)
+}
+
+/// sha256 of bytes, lowercase hex.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    let digest = Sha256::digest(bytes);
+    digest.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// sha256 of a file, streamed.
+pub fn sha256_file(path: &Path) -> Result<String> {
+    let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut h = Sha256::new();
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let n = f.read(&mut buf).map_err(|e| Error::io(path, e))?;
+        if n == 0 {
+            break;
+        }
+        h.update(&buf[..n]);
+    }
+    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+}
+
+/// One input of an artefact.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InputRef {
+    /// The path as given if relative, else the file name: never an absolute path.
+    pub file: String,
+    pub sha256: String,
+}
+
+/// Where an artefact came from. No wall-clock time, by design.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    /// Producing stage binary, e.g. `dhcal-fit`.
+    pub stage: String,
+    /// Its version.
+    pub version: String,
+    /// Inputs by role (`robot`, `observations`, ...).
+    pub inputs: BTreeMap<String, InputRef>,
+    /// Every parameter that shaped the output.
+    pub parameters: Value,
+}
+
+/// A portable name for `path`: as given when relative, else its file name.
+pub fn portable_name(path: &Path) -> String {
+    if path.is_absolute() {
+        path.file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    } else {
+        path.display().to_string()
+    }
+}
+
+impl Provenance {
+    /// Start a provenance record for `stage`.
+    pub fn new(stage: &str) -> Self {
+        Provenance {
+            stage: stage.to_string(),
+            version: crate::VERSION.to_string(),
+            inputs: BTreeMap::new(),
+            parameters: Value::Object(Default::default()),
+        }
+    }
+
+    /// Record an input by role, hashing its bytes.
+    pub fn input_bytes(&mut self, role: &str, path: &Path, bytes: &[u8]) {
+        self.inputs.insert(
+            role.to_string(),
+            InputRef {
+                file: portable_name(path),
+                sha256: sha256_hex(bytes),
+            },
+        );
+    }
+
+    /// Record an input by role, hashing the file.
+    pub fn input_file(&mut self, role: &str, path: &Path) -> Result<()> {
+        let sha256 = sha256_file(path)?;
+        self.inputs.insert(
+            role.to_string(),
+            InputRef {
+                file: portable_name(path),
+                sha256,
+            },
+        );
+        Ok(())
+    }
+}
+
+fn same_file(a: &Path, b: &Path) -> bool {
+    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => false,
+    }
+}
+
+/// Refuse an output path that names one of the inputs.
+pub fn check_output_not_input(output: &Path, inputs: &[&Path]) -> Result<()> {
+    if output.as_os_str() == "-" {
+        return Ok(());
+    }
+    for i in inputs {
+        if i.as_os_str() != "-" && (output == *i || same_file(output, i)) {
+            return Err(Error::usage(format!(
+                "output {} is also an input; dhcal never overwrites an input",
+                output.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Write `bytes` to `path` atomically (`-` = stdout): a temporary file next to it, flushed and
+/// synced, then renamed over the target, so a reader never sees a half-written artefact and a
+/// failure leaves nothing behind.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    if path.as_os_str() == "-" {
+        let mut out = std::io::stdout().lock();
+        out.write_all(bytes).map_err(|e| Error::io("<stdout>", e))?;
+        return out.flush().map_err(|e| Error::io("<stdout>", e));
+    }
+    let mut w = AtomicFile::create(path)?;
+    w.write_all(bytes).map_err(|e| Error::io(path, e))?;
+    w.commit()
+}
+
+/// A file being written atomically; dropped without [`AtomicFile::commit`] it is removed.
+pub struct AtomicFile {
+    target: PathBuf,
+    tmp: PathBuf,
+    file: Option<std::io::BufWriter<std::fs::File>>,
+}
+
+impl AtomicFile {
+    /// Open a temporary file beside `target`.
+    pub fn create(target: &Path) -> Result<Self> {
+        let dir = match target.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        let name = target
+            .file_name()
+            .ok_or_else(|| Error::usage(format!("output {} is not a file name", target.display())))?;
+        let tmp = dir.join(format!(".{}.{}.tmp", name.to_string_lossy(), std::process::id()));
+        let file = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+        Ok(AtomicFile {
+            target: target.to_path_buf(),
+            tmp,
+            file: Some(std::io::BufWriter::with_capacity(1 << 20, file)),
+        })
+    }
+
+    /// Flush, sync and rename into place.
+    pub fn commit(mut self) -> Result<()> {
+        let w = self.file.take().expect("commit once");
+        let f = w
+            .into_inner()
+            .map_err(|e| Error::io(&self.target, e.into_error()))?;
+        f.sync_all().map_err(|e| Error::io(&self.target, e))?;
+        drop(f);
+        std::fs::rename(&self.tmp, &self.target).map_err(|e| Error::io(&self.target, e))
+    }
+}
+
+impl Write for AtomicFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.file.as_mut().expect("open").write(buf)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.file.as_mut().expect("open").flush()
+    }
+}
+
+impl std::io::Seek for AtomicFile {
+    fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+        self.file.as_mut().expect("open").seek(pos)
+    }
+}
+
+impl Drop for AtomicFile {
+    fn drop(&mut self) {
+        if self.file.take().is_some() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
+/// Read a `dhcal.robot/1` file into the typed model.
+pub fn read_robot(path: &Path) -> Result<crate::Robot> {
+    let doc: crate::robot::RobotDoc = read_json(path, crate::robot::SCHEMA)?;
+    crate::Robot::from_doc(doc, &path.display().to_string())
+}
+
+/// Read and validate a `dhcal.observations/1` file; `dof` checks the joint count.
+pub fn read_observations(path: &Path, dof: Option<usize>) -> Result<crate::Observations> {
+    let obs: crate::Observations = read_json(path, crate::observations::SCHEMA)?;
+    obs.validate(&path.display().to_string(), dof)?;
+    Ok(obs)
+}

@@ -1,0 +1,235 @@
+//! Forward kinematics of the measured point and its analytic Jacobian with respect to every
+//! named parameter (link d, theta, a, alpha; base x, y, z, roll, pitch, yaw; tool x, y, z), for
+//! standard and modified DH. The Jacobian columns follow from the screw geometry of each
+//! elementary transform: a translation along a unit axis `u` moves the point by `u`; a rotation
+//! about an axis `u` through `c` moves it by `u x (p - c)`. No I/O, no allocation per point
+//! once a [`PointJacobian`] buffer exists.
+
+use nalgebra::{Matrix3, Matrix4, Vector3};
+
+use crate::params::ParamId;
+use crate::robot::{Convention, JointKind, Robot};
+
+#[derive(Debug, Clone, Copy)]
+struct LinkK {
+    joint: JointKind,
+    d: f64,
+    theta: f64,
+    a: f64,
+    cos_alpha: f64,
+    sin_alpha: f64,
+}
+
+/// A model prepared for fast evaluation. Build one per parameter vector (it is cheap).
+#[derive(Debug, Clone)]
+pub struct Kinematics {
+    convention: Convention,
+    links: Vec<LinkK>,
+    base_t: Vector3<f64>,
+    base_r: Matrix3<f64>,
+    base_rpy: Vector3<f64>,
+    tool: Vector3<f64>,
+    dof: usize,
+}
+
+/// Position of the measured point and its Jacobian, one column per parameter of the full
+/// parameter vector (see [`ParamId::index`]), in m per SI unit (m or rad).
+#[derive(Debug, Clone)]
+pub struct PointJacobian {
+    /// Measured point in the measurement (base) frame, m.
+    pub position: Vector3<f64>,
+    /// `columns[ParamId::index(..)]` = d position / d parameter.
+    pub columns: Vec<Vector3<f64>>,
+    // Per-link axes and centres, kept between calls to avoid allocation.
+    axes: Vec<[Vector3<f64>; 6]>,
+}
+
+impl PointJacobian {
+    /// A buffer for a model with `n_links` links.
+    pub fn new(n_links: usize) -> Self {
+        PointJacobian {
+            position: Vector3::zeros(),
+            columns: vec![Vector3::zeros(); ParamId::count(n_links)],
+            axes: vec![[Vector3::zeros(); 6]; n_links],
+        }
+    }
+}
+
+#[inline]
+fn mul_rz(r: &mut Matrix3<f64>, c: f64, s: f64) {
+    let c0 = r.column(0).into_owned();
+    let c1 = r.column(1).into_owned();
+    r.set_column(0, &(c0 * c + c1 * s));
+    r.set_column(1, &(c1 * c - c0 * s));
+}
+
+#[inline]
+fn mul_rx(r: &mut Matrix3<f64>, c: f64, s: f64) {
+    let c1 = r.column(1).into_owned();
+    let c2 = r.column(2).into_owned();
+    r.set_column(1, &(c1 * c + c2 * s));
+    r.set_column(2, &(c2 * c - c1 * s));
+}
+
+impl Kinematics {
+    /// Prepare `robot` for evaluation.
+    pub fn new(robot: &Robot) -> Self {
+        Kinematics {
+            convention: robot.convention,
+            links: robot
+                .links
+                .iter()
+                .map(|l| LinkK {
+                    joint: l.joint,
+                    d: l.d,
+                    theta: l.theta,
+                    a: l.a,
+                    cos_alpha: l.alpha.cos(),
+                    sin_alpha: l.alpha.sin(),
+                })
+                .collect(),
+            base_t: robot.base_xyz,
+            base_r: robot.base_rotation(),
+            base_rpy: robot.base_rpy,
+            tool: robot.tool,
+            dof: robot.dof(),
+        }
+    }
+
+    /// Number of joint values a configuration has.
+    pub fn dof(&self) -> usize {
+        self.dof
+    }
+
+    /// Number of links.
+    pub fn n_links(&self) -> usize {
+        self.links.len()
+    }
+
+    /// Walk the chain; `visit(i, frame_before, origin_before, frame_after, origin_after, mid)`
+    /// is not needed by callers, so the walk returns the final frame and stores per-link screw
+    /// axes in `axes` when given.
+    #[inline]
+    fn walk(&self, q: &[f64], mut axes: Option<&mut [[Vector3<f64>; 6]]>) -> (Matrix3<f64>, Vector3<f64>) {
+        assert_eq!(
+            q.len(),
+            self.dof,
+            "joint vector length must equal the number of movable links"
+        );
+        let mut r = self.base_r;
+        let mut o = self.base_t;
+        let mut k = 0;
+        for (i, l) in self.links.iter().enumerate() {
+            let (mut d, mut th) = (l.d, l.theta);
+            match l.joint {
+                JointKind::Revolute => {
+                    th += q[k];
+                    k += 1;
+                }
+                JointKind::Prismatic => {
+                    d += q[k];
+                    k += 1;
+                }
+                JointKind::Fixed => {}
+            }
+            let (s, c) = th.sin_cos();
+            match self.convention {
+                Convention::Dh => {
+                    let z_prev = r.column(2).into_owned();
+                    let o_prev = o;
+                    o += z_prev * d;
+                    mul_rz(&mut r, c, s);
+                    let x_i = r.column(0).into_owned();
+                    o += x_i * l.a;
+                    mul_rx(&mut r, l.cos_alpha, l.sin_alpha);
+                    if let Some(ax) = axes.as_deref_mut() {
+                        // d axis, theta axis, theta centre, a axis, alpha axis, alpha centre
+                        ax[i] = [z_prev, z_prev, o_prev, x_i, x_i, o];
+                    }
+                }
+                Convention::Mdh => {
+                    let x_prev = r.column(0).into_owned();
+                    let o_prev = o;
+                    mul_rx(&mut r, l.cos_alpha, l.sin_alpha);
+                    o += x_prev * l.a;
+                    mul_rz(&mut r, c, s);
+                    let z_i = r.column(2).into_owned();
+                    o += z_i * d;
+                    if let Some(ax) = axes.as_deref_mut() {
+                        ax[i] = [z_i, z_i, o, x_prev, x_prev, o_prev];
+                    }
+                }
+            }
+        }
+        (r, o)
+    }
+
+    /// The measured point for joint values `q` (rad for revolute, m for prismatic).
+    pub fn position(&self, q: &[f64]) -> Vector3<f64> {
+        let (r, o) = self.walk(q, None);
+        o + r * self.tool
+    }
+
+    /// The 4x4 homogeneous transform of the last link frame with the tool offset applied.
+    pub fn transform(&self, q: &[f64]) -> Matrix4<f64> {
+        let (r, o) = self.walk(q, None);
+        let p = o + r * self.tool;
+        let mut m = Matrix4::identity();
+        m.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+        m.fixed_view_mut::<3, 1>(0, 3).copy_from(&p);
+        m
+    }
+
+    /// Origins and rotations of every link frame (after each link), for model checks and URDF.
+    pub fn frames(&self, q: &[f64]) -> Vec<(Matrix3<f64>, Vector3<f64>)> {
+        let mut out = Vec::with_capacity(self.links.len());
+        for n in 1..=self.links.len() {
+            let part = Kinematics {
+                links: self.links[..n].to_vec(),
+                dof: self.links[..n]
+                    .iter()
+                    .filter(|l| l.joint != JointKind::Fixed)
+                    .count(),
+                ..self.clone()
+            };
+            out.push(part.walk(&q[..part.dof], None));
+        }
+        out
+    }
+
+    /// The measured point and its full parameter Jacobian, into `out`.
+    pub fn jacobian_into(&self, q: &[f64], out: &mut PointJacobian) {
+        let n = self.links.len();
+        if out.axes.len() != n {
+            *out = PointJacobian::new(n);
+        }
+        let (r, o) = self.walk(q, Some(&mut out.axes));
+        let p = o + r * self.tool;
+        out.position = p;
+        for (i, ax) in out.axes.iter().enumerate() {
+            let [u_d, u_th, c_th, u_a, u_al, c_al] = *ax;
+            out.columns[4 * i] = u_d;
+            out.columns[4 * i + 1] = u_th.cross(&(p - c_th));
+            out.columns[4 * i + 2] = u_a;
+            out.columns[4 * i + 3] = u_al.cross(&(p - c_al));
+        }
+        let b = 4 * n;
+        out.columns[b] = Vector3::x();
+        out.columns[b + 1] = Vector3::y();
+        out.columns[b + 2] = Vector3::z();
+        // R = Rz(yaw) Ry(pitch) Rx(roll): dR/droll = [Rz Ry ex]x R, dR/dpitch = [Rz ey]x R,
+        // dR/dyaw = [ez]x R, each acting on p - t.
+        let (sy, cy) = self.base_rpy[2].sin_cos();
+        let (sp, cp) = self.base_rpy[1].sin_cos();
+        let w_roll = Vector3::new(cy * cp, sy * cp, -sp);
+        let w_pitch = Vector3::new(-sy, cy, 0.0);
+        let w_yaw = Vector3::z();
+        let rel = p - self.base_t;
+        out.columns[b + 3] = w_roll.cross(&rel);
+        out.columns[b + 4] = w_pitch.cross(&rel);
+        out.columns[b + 5] = w_yaw.cross(&rel);
+        out.columns[b + 6] = r.column(0).into_owned();
+        out.columns[b + 7] = r.column(1).into_owned();
+        out.columns[b + 8] = r.column(2).into_owned();
+    }
+}

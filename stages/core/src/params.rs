@@ -1,0 +1,216 @@
+//! Parameter naming, shared by fit flags, bounds and reports: `<link>.d_m`, `<link>.theta_deg`,
+//! `<link>.a_m`, `<link>.alpha_deg`, `base.{x,y,z}_m`, `base.{roll,pitch,yaw}_deg`,
+//! `tool.{x,y,z}_m`. Internally every parameter lives in SI units (m, rad) at a fixed index of
+//! the full parameter vector: four per link in link order, then six base, then three tool.
+
+use crate::error::{Error, Result};
+use crate::robot::Robot;
+
+/// One of the four DH fields of a link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum ParamField {
+    D,
+    Theta,
+    A,
+    Alpha,
+}
+
+impl ParamField {
+    /// All four, in index order.
+    pub const ALL: [ParamField; 4] = [ParamField::D, ParamField::Theta, ParamField::A, ParamField::Alpha];
+
+    /// Field name with unit, as in documents and flags.
+    pub fn suffix(self) -> &'static str {
+        match self {
+            ParamField::D => "d_m",
+            ParamField::Theta => "theta_deg",
+            ParamField::A => "a_m",
+            ParamField::Alpha => "alpha_deg",
+        }
+    }
+}
+
+const BASE_SUFFIX: [&str; 6] = ["x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg"];
+const TOOL_SUFFIX: [&str; 3] = ["x_m", "y_m", "z_m"];
+
+/// A geometric parameter of a model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum ParamId {
+    /// A DH field of link `link` (index into `Robot::links`).
+    Link { link: usize, field: ParamField },
+    /// Base placement: 0..3 translation, 3..6 roll, pitch, yaw.
+    Base(usize),
+    /// Tool point: 0..3.
+    Tool(usize),
+}
+
+/// What a parameter measures, which decides its default bound and display unit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ParamKind {
+    /// A length, in m.
+    Length,
+    /// An angle, internally rad, displayed in deg.
+    Angle,
+}
+
+impl ParamId {
+    /// Number of parameters of a model with `n_links` links.
+    pub fn count(n_links: usize) -> usize {
+        4 * n_links + 9
+    }
+
+    /// Every parameter of `robot`, in index order.
+    pub fn all(robot: &Robot) -> Vec<ParamId> {
+        (0..Self::count(robot.links.len()))
+            .map(|i| Self::from_index(i, robot.links.len()))
+            .collect()
+    }
+
+    /// Position in the full parameter vector.
+    pub fn index(self, n_links: usize) -> usize {
+        match self {
+            ParamId::Link { link, field } => 4 * link + field as usize,
+            ParamId::Base(k) => 4 * n_links + k,
+            ParamId::Tool(k) => 4 * n_links + 6 + k,
+        }
+    }
+
+    /// Inverse of [`ParamId::index`].
+    pub fn from_index(i: usize, n_links: usize) -> Self {
+        if i < 4 * n_links {
+            ParamId::Link {
+                link: i / 4,
+                field: ParamField::ALL[i % 4],
+            }
+        } else if i < 4 * n_links + 6 {
+            ParamId::Base(i - 4 * n_links)
+        } else {
+            ParamId::Tool(i - 4 * n_links - 6)
+        }
+    }
+
+    /// Length or angle.
+    pub fn kind(self) -> ParamKind {
+        match self {
+            ParamId::Link {
+                field: ParamField::Theta | ParamField::Alpha,
+                ..
+            } => ParamKind::Angle,
+            ParamId::Base(k) if k >= 3 => ParamKind::Angle,
+            _ => ParamKind::Length,
+        }
+    }
+
+    /// Factor from the internal SI value to the named unit (deg for angles, m for lengths).
+    pub fn display_scale(self) -> f64 {
+        match self.kind() {
+            ParamKind::Angle => 180.0 / std::f64::consts::PI,
+            ParamKind::Length => 1.0,
+        }
+    }
+
+    /// The unit suffix of the name alone: `d_m`, `theta_deg`, `x_m`, `roll_deg`, ...
+    pub fn suffix(self) -> &'static str {
+        match self {
+            ParamId::Link { field, .. } => field.suffix(),
+            ParamId::Base(k) => BASE_SUFFIX[k],
+            ParamId::Tool(k) => TOOL_SUFFIX[k],
+        }
+    }
+
+    /// Full name, e.g. `j2.d_m`, `base.yaw_deg`, `tool.x_m`.
+    pub fn name(self, robot: &Robot) -> String {
+        match self {
+            ParamId::Link { link, field } => format!("{}.{}", robot.links[link].name, field.suffix()),
+            ParamId::Base(k) => format!("base.{}", BASE_SUFFIX[k]),
+            ParamId::Tool(k) => format!("tool.{}", TOOL_SUFFIX[k]),
+        }
+    }
+
+    /// Parse a full parameter name for `robot`.
+    pub fn parse(name: &str, robot: &Robot) -> Option<Self> {
+        ParamId::all(robot).into_iter().find(|p| p.name(robot) == name)
+    }
+
+    /// Current value (SI) in `robot`.
+    pub fn get(self, robot: &Robot) -> f64 {
+        match self {
+            ParamId::Link { link, field } => {
+                let l = &robot.links[link];
+                match field {
+                    ParamField::D => l.d,
+                    ParamField::Theta => l.theta,
+                    ParamField::A => l.a,
+                    ParamField::Alpha => l.alpha,
+                }
+            }
+            ParamId::Base(k) if k < 3 => robot.base_xyz[k],
+            ParamId::Base(k) => robot.base_rpy[k - 3],
+            ParamId::Tool(k) => robot.tool[k],
+        }
+    }
+
+    /// Set the value (SI) in `robot`.
+    pub fn set(self, robot: &mut Robot, value: f64) {
+        match self {
+            ParamId::Link { link, field } => {
+                let l = &mut robot.links[link];
+                match field {
+                    ParamField::D => l.d = value,
+                    ParamField::Theta => l.theta = value,
+                    ParamField::A => l.a = value,
+                    ParamField::Alpha => l.alpha = value,
+                }
+            }
+            ParamId::Base(k) if k < 3 => robot.base_xyz[k] = value,
+            ParamId::Base(k) => robot.base_rpy[k - 3] = value,
+            ParamId::Tool(k) => robot.tool[k] = value,
+        }
+    }
+}
+
+/// `*` matches any run of characters, `?` one character; everything else literally.
+pub fn glob_match(pattern: &str, text: &str) -> bool {
+    fn go(p: &[u8], t: &[u8]) -> bool {
+        match (p.first(), t.first()) {
+            (None, None) => true,
+            (Some(b'*'), _) => go(&p[1..], t) || (!t.is_empty() && go(p, &t[1..])),
+            (Some(b'?'), Some(_)) => go(&p[1..], &t[1..]),
+            (Some(a), Some(b)) if a == b => go(&p[1..], &t[1..]),
+            _ => false,
+        }
+    }
+    go(pattern.as_bytes(), text.as_bytes())
+}
+
+/// Every parameter of `robot` whose name matches `pattern` (a name or a glob). An empty match is
+/// a usage error naming the pattern, so a typo never silently frees or fixes nothing.
+pub fn select(pattern: &str, robot: &Robot) -> Result<Vec<ParamId>> {
+    let hits: Vec<ParamId> = ParamId::all(robot)
+        .into_iter()
+        .filter(|p| glob_match(pattern, &p.name(robot)))
+        .collect();
+    if hits.is_empty() {
+        let names: Vec<String> = ParamId::all(robot).iter().map(|p| p.name(robot)).collect();
+        return Err(Error::usage(format!(
+            "parameter pattern {pattern:?} matches no parameter of model {:?}; parameters are: {}",
+            robot.name,
+            names.join(", ")
+        )));
+    }
+    Ok(hits)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn globs() {
+        assert!(glob_match("j1.*", "j1.d_m"));
+        assert!(glob_match("*.d_m", "tool.d_m"));
+        assert!(!glob_match("j1.*", "j11.d_m"));
+        assert!(glob_match("j?.a_m", "j3.a_m"));
+        assert!(!glob_match("j?.a_m", "j3.d_m"));
+    }
+}

@@ -1,0 +1,251 @@
+//! The kinematic model, `dhcal.robot/1`: the serde document exactly as DESIGN.md fixes it, and
+//! the typed model the maths works on (SI units, angles in radians). Unknown optional fields of
+//! the document (joint limits, encoder scales, ...) are carried through untouched, so a
+//! calibrated model written by `dhcal-fit` keeps everything the nominal one had.
+
+use std::collections::BTreeMap;
+
+use nalgebra::{Matrix3, Rotation3, Vector3};
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use crate::error::{Error, Result};
+
+/// Schema tag of a robot model document.
+pub const SCHEMA: &str = "dhcal.robot/1";
+
+/// Which link transform the model uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Convention {
+    /// Standard DH (the paper's appendix): `Tz(d) Rz(theta) Tx(a) Rx(alpha)`.
+    Dh,
+    /// Modified DH (Craig): `Rx(alpha) Tx(a) Rz(theta) Tz(d)`.
+    Mdh,
+}
+
+/// What moves in a link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum JointKind {
+    /// The joint value (rad) is added to `theta`.
+    Revolute,
+    /// The joint value (m) is added to `d`.
+    Prismatic,
+    /// No joint value.
+    Fixed,
+}
+
+/// One link as written in the document (human units).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkDoc {
+    pub name: String,
+    pub joint: JointKind,
+    pub d_m: f64,
+    pub theta_deg: f64,
+    pub a_m: f64,
+    pub alpha_deg: f64,
+}
+
+/// The base placement as written in the document.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BaseDoc {
+    pub xyz_m: [f64; 3],
+    /// `[roll, pitch, yaw]`, applied as `Rz(yaw) Ry(pitch) Rx(roll)`.
+    pub rpy_deg: [f64; 3],
+}
+
+/// The tool point as written in the document.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ToolDoc {
+    pub xyz_m: [f64; 3],
+}
+
+/// The `dhcal.robot/1` document.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RobotDoc {
+    pub schema: String,
+    pub name: String,
+    pub convention: Convention,
+    pub links: Vec<LinkDoc>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base: Option<BaseDoc>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tool: Option<ToolDoc>,
+    /// Optional further fields, kept in a stable (sorted) order.
+    #[serde(flatten)]
+    pub extra: BTreeMap<String, Value>,
+}
+
+/// One link of the typed model. Lengths in metres, angles in radians.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Link {
+    pub name: String,
+    pub joint: JointKind,
+    pub d: f64,
+    pub theta: f64,
+    pub a: f64,
+    pub alpha: f64,
+}
+
+/// A serial arm: links, base placement and tool point. SI units, radians.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Robot {
+    pub name: String,
+    pub convention: Convention,
+    pub links: Vec<Link>,
+    /// Translation of link 0 in the measurement frame (m).
+    pub base_xyz: Vector3<f64>,
+    /// `[roll, pitch, yaw]` of link 0 in the measurement frame (rad).
+    pub base_rpy: Vector3<f64>,
+    /// Measured point in the last link's frame (m).
+    pub tool: Vector3<f64>,
+    /// Whether the document had explicit `base` / `tool` sections (kept on output).
+    pub has_base: bool,
+    pub has_tool: bool,
+    /// Optional further document fields, carried through.
+    pub extra: BTreeMap<String, Value>,
+}
+
+fn finite(v: f64, file: &str, field: &str) -> Result<f64> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(Error::input(
+            file,
+            format!("field {field}"),
+            "expected a finite number",
+        ))
+    }
+}
+
+impl Robot {
+    /// Build the typed model from a parsed document, checking it. `file` names the source in
+    /// error messages.
+    pub fn from_doc(doc: RobotDoc, file: &str) -> Result<Self> {
+        if doc.schema != SCHEMA {
+            return Err(crate::artefact::schema_mismatch(file, &doc.schema, SCHEMA));
+        }
+        if doc.links.is_empty() {
+            return Err(Error::input(file, "field links", "expected at least one link"));
+        }
+        let mut links = Vec::with_capacity(doc.links.len());
+        for (i, l) in doc.links.iter().enumerate() {
+            if l.name.is_empty() || l.name.contains(['.', '*', '?', ',', '=']) {
+                return Err(Error::input(
+                    file,
+                    format!("field links[{i}].name"),
+                    format!(
+                        "expected a non-empty name without '.', '*', '?', ',' or '=', got {:?}",
+                        l.name
+                    ),
+                ));
+            }
+            if links.iter().any(|k: &Link| k.name == l.name) {
+                return Err(Error::input(
+                    file,
+                    format!("field links[{i}].name"),
+                    format!("link names must be unique, {:?} appears twice", l.name),
+                ));
+            }
+            if l.name == "base" {
+                // `base.*` names the base placement; a link called "base" would be ambiguous.
+                // (A link called "tool" is fine: its fields d/theta/a/alpha differ from x/y/z.)
+                return Err(Error::input(
+                    file,
+                    format!("field links[{i}].name"),
+                    "\"base\" is reserved for the base placement parameters",
+                ));
+            }
+            let f = |v: f64, what: &str| finite(v, file, &format!("links[{i}].{what}"));
+            links.push(Link {
+                name: l.name.clone(),
+                joint: l.joint,
+                d: f(l.d_m, "d_m")?,
+                theta: f(l.theta_deg, "theta_deg")?.to_radians(),
+                a: f(l.a_m, "a_m")?,
+                alpha: f(l.alpha_deg, "alpha_deg")?.to_radians(),
+            });
+        }
+        let (base_xyz, base_rpy) = match &doc.base {
+            Some(b) => {
+                for (k, v) in b.xyz_m.iter().chain(b.rpy_deg.iter()).enumerate() {
+                    finite(*v, file, &format!("base[{k}]"))?;
+                }
+                (
+                    Vector3::from(b.xyz_m),
+                    Vector3::from(b.rpy_deg).map(f64::to_radians),
+                )
+            }
+            None => (Vector3::zeros(), Vector3::zeros()),
+        };
+        let tool = match &doc.tool {
+            Some(t) => {
+                for (k, v) in t.xyz_m.iter().enumerate() {
+                    finite(*v, file, &format!("tool.xyz_m[{k}]"))?;
+                }
+                Vector3::from(t.xyz_m)
+            }
+            None => Vector3::zeros(),
+        };
+        Ok(Robot {
+            name: doc.name,
+            convention: doc.convention,
+            links,
+            base_xyz,
+            base_rpy,
+            tool,
+            has_base: doc.base.is_some(),
+            has_tool: doc.tool.is_some(),
+            extra: doc.extra,
+        })
+    }
+
+    /// The document form of this model (degrees in the angle fields).
+    pub fn to_doc(&self) -> RobotDoc {
+        RobotDoc {
+            schema: SCHEMA.to_string(),
+            name: self.name.clone(),
+            convention: self.convention,
+            links: self
+                .links
+                .iter()
+                .map(|l| LinkDoc {
+                    name: l.name.clone(),
+                    joint: l.joint,
+                    d_m: l.d,
+                    theta_deg: l.theta.to_degrees(),
+                    a_m: l.a,
+                    alpha_deg: l.alpha.to_degrees(),
+                })
+                .collect(),
+            base: (self.has_base || self.base_xyz != Vector3::zeros() || self.base_rpy != Vector3::zeros())
+                .then(|| BaseDoc {
+                    xyz_m: self.base_xyz.into(),
+                    rpy_deg: self.base_rpy.map(f64::to_degrees).into(),
+                }),
+            tool: (self.has_tool || self.tool != Vector3::zeros()).then(|| ToolDoc {
+                xyz_m: self.tool.into(),
+            }),
+            extra: self.extra.clone(),
+        }
+    }
+
+    /// Number of movable (non-fixed) links, i.e. the length of a joint vector.
+    pub fn dof(&self) -> usize {
+        self.links.iter().filter(|l| l.joint != JointKind::Fixed).count()
+    }
+
+    /// Rotation of link 0 in the measurement frame: `Rz(yaw) Ry(pitch) Rx(roll)`.
+    pub fn base_rotation(&self) -> Matrix3<f64> {
+        rpy_matrix(self.base_rpy)
+    }
+}
+
+/// `Rz(yaw) Ry(pitch) Rx(roll)` for `rpy = [roll, pitch, yaw]` in radians.
+pub fn rpy_matrix(rpy: Vector3<f64>) -> Matrix3<f64> {
+    *Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]).matrix()
+}

@@ -1,0 +1,171 @@
+//! Kinematics tests: the analytic parameter Jacobian against central finite differences for DH
+//! and MDH arms of 3 to 7 joints (with base and tool), and the paper's arm against its
+//! appendix Eqs. (10)-(13) multiplied out as plain 4x4 matrices.
+
+use dhcal_core::robot::{Convention, JointKind, Link, Robot};
+use dhcal_core::{Kinematics, ParamId, PointJacobian};
+use nalgebra::{Matrix4, Vector3};
+
+/// Small deterministic generator so the tests need no extra crate.
+struct Lcg(u64);
+impl Lcg {
+    fn next(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64) / ((1u64 << 53) as f64)
+    }
+    fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.next()
+    }
+}
+
+fn random_robot(rng: &mut Lcg, n: usize, convention: Convention) -> Robot {
+    let mut links = Vec::new();
+    for i in 0..n {
+        let joint = match i % 5 {
+            3 => JointKind::Prismatic,
+            _ => JointKind::Revolute,
+        };
+        links.push(Link {
+            name: format!("j{}", i + 1),
+            joint,
+            d: rng.range(-0.3, 0.3),
+            theta: rng.range(-3.0, 3.0),
+            a: rng.range(-0.4, 0.4),
+            alpha: rng.range(-3.0, 3.0),
+        });
+    }
+    links.push(Link {
+        name: "flange".into(),
+        joint: JointKind::Fixed,
+        d: 0.1,
+        theta: 0.3,
+        a: 0.05,
+        alpha: 0.7,
+    });
+    Robot {
+        name: "random".into(),
+        convention,
+        links,
+        base_xyz: Vector3::new(0.3, -0.2, 0.1),
+        base_rpy: Vector3::new(0.2, -0.4, 1.1),
+        tool: Vector3::new(0.02, -0.03, 0.12),
+        has_base: true,
+        has_tool: true,
+        extra: Default::default(),
+    }
+}
+
+#[test]
+fn analytic_jacobian_matches_central_differences() {
+    let mut rng = Lcg(7);
+    for convention in [Convention::Dh, Convention::Mdh] {
+        for n in 3..=7 {
+            let robot = random_robot(&mut rng, n, convention);
+            let params = ParamId::all(&robot);
+            for _ in 0..5 {
+                let q: Vec<f64> = (0..robot.dof()).map(|_| rng.range(-2.5, 2.5)).collect();
+                let mut jac = PointJacobian::new(robot.links.len());
+                Kinematics::new(&robot).jacobian_into(&q, &mut jac);
+                assert!((jac.position - Kinematics::new(&robot).position(&q)).norm() < 1e-15);
+                for p in &params {
+                    let h = 1e-6;
+                    let mut plus = robot.clone();
+                    p.set(&mut plus, p.get(&robot) + h);
+                    let mut minus = robot.clone();
+                    p.set(&mut minus, p.get(&robot) - h);
+                    let fd = (Kinematics::new(&plus).position(&q) - Kinematics::new(&minus).position(&q))
+                        / (2.0 * h);
+                    let an = jac.columns[p.index(robot.links.len())];
+                    assert!(
+                        (fd - an).norm() < 1e-8,
+                        "{convention:?} n={n} {}: analytic {an:?} vs central difference {fd:?}",
+                        p.name(&robot)
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// Eq. (10) of the paper: the DH link matrix written out element by element.
+fn eq10(d: f64, th: f64, l: f64, al: f64) -> Matrix4<f64> {
+    let (st, ct) = th.sin_cos();
+    let (sa, ca) = al.sin_cos();
+    Matrix4::new(
+        ct,
+        -ca * st,
+        sa * st,
+        l * ct, //
+        st,
+        ca * ct,
+        -sa * ct,
+        l * st, //
+        0.0,
+        sa,
+        ca,
+        d, //
+        0.0,
+        0.0,
+        0.0,
+        1.0,
+    )
+}
+
+#[test]
+fn paper_arm_matches_appendix_matrices() {
+    let doc: dhcal_core::robot::RobotDoc = serde_json::from_str(
+        r#"{"schema":"dhcal.robot/1","name":"paper","convention":"dh","links":[
+        {"name":"j1","joint":"revolute","d_m":0.076,"theta_deg":0,"a_m":0,"alpha_deg":90},
+        {"name":"j2","joint":"revolute","d_m":0,"theta_deg":90,"a_m":0.4,"alpha_deg":0},
+        {"name":"j3","joint":"revolute","d_m":-0.012,"theta_deg":0,"a_m":0,"alpha_deg":90},
+        {"name":"tool","joint":"fixed","d_m":0.3543,"theta_deg":0,"a_m":0,"alpha_deg":90}]}"#,
+    )
+    .unwrap();
+    let robot = Robot::from_doc(doc, "inline").unwrap();
+    let k = Kinematics::new(&robot);
+    let r90 = 90f64.to_radians();
+    for q in [
+        [0.0, 0.0, 0.0],
+        [0.3, -0.5, 1.1],
+        [-1.2, 0.7, -0.4],
+        [2.0, 1.5, 0.2],
+    ] {
+        // Eqs. (11)-(13) and the fixed fourth link, multiplied in order.
+        let a1 = eq10(0.076, q[0], 0.0, r90);
+        let a2 = eq10(0.0, r90 + q[1], 0.4, 0.0);
+        let a3 = eq10(-0.012, q[2], 0.0, r90);
+        let a4 = eq10(0.3543, 0.0, 0.0, r90);
+        let t = a1 * a2 * a3 * a4;
+        let m = k.transform(&q);
+        assert!((t - m).abs().max() < 1e-14, "q={q:?}\n{t}\n{m}");
+        // Eq. (11) itself, as printed: cos t1, 0, sin t1, 0 / sin t1, 0, -cos t1, 0 / 0 1 0 0.076.
+        let (s1, c1) = q[0].sin_cos();
+        let printed = Matrix4::new(
+            c1, 0.0, s1, 0.0, s1, 0.0, -c1, 0.0, 0.0, 1.0, 0.0, 0.076, 0.0, 0.0, 0.0, 1.0,
+        );
+        assert!((a1 - printed).abs().max() < 1e-15);
+    }
+    // q = 0 by hand: frame 1 sits 0.076 up with z1 = -y0; link 2 (theta 90) puts x2 = z0 and
+    // lifts 0.4; d3 = -0.012 runs along z2 = -y0, so +0.012 in y; z3 = x0 carries the 0.3543.
+    let p = k.position(&[0.0, 0.0, 0.0]);
+    assert!((p - Vector3::new(0.3543, 0.012, 0.476)).norm() < 1e-12, "{p:?}");
+}
+
+#[test]
+fn base_rpy_is_rz_ry_rx() {
+    let mut robot = random_robot(&mut Lcg(3), 3, Convention::Dh);
+    robot.base_rpy = Vector3::new(0.3, 0.0, 0.0);
+    let r = robot.base_rotation();
+    assert!((r * Vector3::y() - Vector3::new(0.0, 0.3f64.cos(), 0.3f64.sin())).norm() < 1e-15);
+    robot.base_rpy = Vector3::new(0.0, 0.0, 0.4);
+    let r = robot.base_rotation();
+    assert!((r * Vector3::x() - Vector3::new(0.4f64.cos(), 0.4f64.sin(), 0.0)).norm() < 1e-15);
+    robot.base_rpy = Vector3::new(0.1, 0.2, 0.3);
+    let rx = nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), 0.1);
+    let ry = nalgebra::Rotation3::from_axis_angle(&Vector3::y_axis(), 0.2);
+    let rz = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), 0.3);
+    assert!((robot.base_rotation() - (rz * ry * rx).matrix()).abs().max() < 1e-15);
+}
