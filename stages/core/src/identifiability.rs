@@ -1,0 +1,200 @@
+//! Identifiability of kinematic parameters from position-only data: which parameter
+//! combinations the measured points can see, which they cannot, and how well.
+//!
+//! Everything works on the *column-scaled* Jacobian `J S` (stacked 3N x P, each column
+//! multiplied by its parameter's scale, normally its bound), so singular values compare
+//! parameters of different units on the footing of "how much the point moves when the
+//! parameter moves across its range". Two tools:
+//! - [`split_dependent`]: a greedy pass in parameter order that keeps a column when it adds a
+//!   new direction and holds it otherwise; every held parameter comes with the exact
+//!   combination of kept parameters that mimics it, which is how a null direction is named
+//!   ("only `j2.d_m + j3.d_m` is visible").
+//! - [`svd_summary`]: singular values, numerical rank, weak directions and the Borm–Menq
+//!   observability index O1.
+
+use nalgebra::{DMatrix, DVector};
+
+/// Relative size below which a column (or singular value) counts as exactly dependent.
+pub const EXACT_TOL: f64 = 1e-7;
+
+/// Relative singular value below which an identifiable direction is reported as weak.
+pub const WEAK_RELATIVE: f64 = 1e-2;
+
+/// Outcome of [`split_dependent`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Split {
+    /// Columns kept (identifiable together), ascending.
+    pub kept: Vec<usize>,
+    /// Held columns: `(column, combination)` where `combination[k]` is the weight of kept
+    /// column `kept[k]` such that `J[:, column] = sum_k combination[k] J[:, kept[k]]`; an
+    /// all-zero combination with `zero_effect` means the column itself vanishes.
+    pub held: Vec<Held>,
+}
+
+/// One held (dependent) column.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Held {
+    pub column: usize,
+    /// The column does not move the point at all.
+    pub zero_effect: bool,
+    /// Weights over `Split::kept` reproducing this column.
+    pub combination: Vec<f64>,
+}
+
+/// Greedy column selection in index order with re-orthogonalised Gram–Schmidt. A column is held
+/// when its component outside the span of the columns kept so far is below `tol` times the
+/// largest column norm. Deterministic; the order encodes the preference (earlier parameters
+/// are kept, later ones held).
+pub fn split_dependent(j: &DMatrix<f64>, tol: f64) -> Split {
+    let (m, p) = j.shape();
+    let max_norm = (0..p).map(|c| j.column(c).norm()).fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+    let mut q: Vec<DVector<f64>> = Vec::new();
+    let mut kept = Vec::new();
+    let mut held_cols = Vec::new();
+    for c in 0..p {
+        let mut v: DVector<f64> = j.column(c).into_owned();
+        for _ in 0..2 {
+            for b in &q {
+                let dot = b.dot(&v);
+                v.axpy(-dot, b, 1.0);
+            }
+        }
+        let n = v.norm();
+        if n > tol * max_norm && m > 0 {
+            q.push(v / n);
+            kept.push(c);
+        } else {
+            held_cols.push(c);
+        }
+    }
+    let held = if kept.is_empty() {
+        held_cols
+            .into_iter()
+            .map(|c| Held {
+                column: c,
+                zero_effect: true,
+                combination: vec![],
+            })
+            .collect()
+    } else {
+        let jk = DMatrix::from_fn(m, kept.len(), |r, k| j[(r, kept[k])]);
+        let svd = jk.clone().svd(true, true);
+        held_cols
+            .into_iter()
+            .map(|c| {
+                let col = j.column(c).into_owned();
+                let zero_effect = col.norm() <= tol * max_norm;
+                let combination = if zero_effect {
+                    vec![0.0; kept.len()]
+                } else {
+                    svd.solve(&col, 1e-12 * svd.singular_values.max())
+                        .map(|x| x.iter().copied().collect())
+                        .unwrap_or_else(|_| vec![0.0; kept.len()])
+                };
+                Held {
+                    column: c,
+                    zero_effect,
+                    combination,
+                }
+            })
+            .collect()
+    };
+    Split { kept, held }
+}
+
+/// Singular-value view of a scaled Jacobian.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SvdSummary {
+    /// Descending.
+    pub singular_values: Vec<f64>,
+    /// Right singular vectors, one per singular value (in scaled coordinates).
+    pub directions: Vec<Vec<f64>>,
+    /// Number of singular values above `EXACT_TOL * s_max`.
+    pub rank: usize,
+    /// Borm–Menq O1 = (s_1 ... s_L)^(1/L) / sqrt(m) over the L = rank non-zero values, with
+    /// m the number of measured points.
+    pub observability_o1: f64,
+}
+
+/// SVD summary of `j` (3N x P) for `points` measured points.
+pub fn svd_summary(j: &DMatrix<f64>, points: usize) -> SvdSummary {
+    let p = j.ncols();
+    if p == 0 || j.nrows() == 0 {
+        return SvdSummary {
+            singular_values: vec![],
+            directions: vec![],
+            rank: 0,
+            observability_o1: 0.0,
+        };
+    }
+    // Thin SVD of a tall matrix through the P x P normal matrix would square the condition;
+    // nalgebra's bidiagonal SVD on J itself keeps the small values honest.
+    let svd = j.clone().svd(false, true);
+    let v_t = svd.v_t.expect("requested V^T");
+    let mut order: Vec<usize> = (0..svd.singular_values.len()).collect();
+    order.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]).then(a.cmp(&b)));
+    let mut singular_values: Vec<f64> = order.iter().map(|&i| svd.singular_values[i]).collect();
+    let mut directions: Vec<Vec<f64>> = order
+        .iter()
+        .map(|&i| {
+            let mut v: Vec<f64> = v_t.row(i).iter().copied().collect();
+            canonical_sign(&mut v);
+            v
+        })
+        .collect();
+    // A wide matrix (fewer rows than parameters) has P - rows extra null directions.
+    while singular_values.len() < p {
+        singular_values.push(0.0);
+        directions.push(vec![0.0; p]);
+    }
+    let s_max = singular_values[0];
+    let rank = singular_values.iter().filter(|&&s| s > EXACT_TOL * s_max).count();
+    let log_sum: f64 = singular_values[..rank].iter().map(|s| s.ln()).sum();
+    let observability_o1 = if rank > 0 {
+        (log_sum / rank as f64).exp() / (points.max(1) as f64).sqrt()
+    } else {
+        0.0
+    };
+    SvdSummary {
+        singular_values,
+        directions,
+        rank,
+        observability_o1,
+    }
+}
+
+/// Flip a direction so its largest-magnitude entry is positive (singular vectors have no sign).
+pub fn canonical_sign(v: &mut [f64]) {
+    let mut best = 0.0f64;
+    let mut sign = 1.0;
+    for x in v.iter() {
+        if x.abs() > best.abs() + 1e-12 {
+            best = *x;
+            sign = x.signum();
+        }
+    }
+    if sign < 0.0 {
+        v.iter_mut().for_each(|x| *x = -*x);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn greedy_split_names_the_combination() {
+        // Columns: a, b, a + 2b, 0, c.
+        let j = DMatrix::from_row_slice(4, 5, &[1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 3.0, 0.0, 0.0]);
+        let s = split_dependent(&j, EXACT_TOL);
+        assert_eq!(s.kept, vec![0, 1, 4]);
+        assert_eq!(s.held.len(), 2);
+        assert_eq!(s.held[0].column, 2);
+        assert!(!s.held[0].zero_effect);
+        let c = &s.held[0].combination;
+        assert!((c[0] - 1.0).abs() < 1e-12 && (c[1] - 2.0).abs() < 1e-12 && c[2].abs() < 1e-12);
+        assert!(s.held[1].zero_effect);
+        let sv = svd_summary(&j, 1);
+        assert_eq!(sv.rank, 3);
+    }
+}

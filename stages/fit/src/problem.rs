@@ -1,0 +1,363 @@
+//! The identification problem in the solver's coordinates. The free parameters are resolved
+//! from the default set (the paper's Table 3: d, a, alpha of every link and theta of every
+//! moving link) and the `--free` / `--fix` patterns; each has a box bound; the solver works on
+//! `x = deviation / bound`, so every variable lives in [-1, 1] and the Jacobian columns are
+//! scaled by their bounds. This module evaluates residuals `r_j = FK(q_j; nominal + S x) - X_j`,
+//! their Jacobians, and the objective models the SCP engine needs.
+
+use dhcal_core::params::{glob_match, select};
+use dhcal_core::{Error, Kinematics, ParamId, PointJacobian, Result, Robot};
+use nalgebra::{DMatrix, DVector, Vector3};
+
+/// What is minimised.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Objective {
+    /// `E = sum_j |r_j|`, the paper's Eq. 4.
+    SumNorm,
+    /// `sum_j |r_j|^2`.
+    LeastSquares,
+    /// `sum_j huber_delta(|r_j|)`: quadratic within `delta`, linear beyond.
+    Huber,
+}
+
+impl Objective {
+    /// Value of the objective's per-point loss at residual norm `n` (m).
+    pub fn loss(self, n: f64, delta: f64) -> f64 {
+        match self {
+            Objective::SumNorm => n,
+            Objective::LeastSquares => n * n,
+            Objective::Huber => {
+                if n <= delta {
+                    0.5 * n * n
+                } else {
+                    delta * (n - 0.5 * delta)
+                }
+            }
+        }
+    }
+}
+
+/// Default bound for a parameter, in SI units, from its suffix.
+pub fn default_bound(p: ParamId) -> f64 {
+    match p.suffix() {
+        "d_m" | "a_m" => 0.005,
+        "theta_deg" | "alpha_deg" => 2f64.to_radians(),
+        "x_m" | "y_m" | "z_m" => 0.05,
+        _ => 5f64.to_radians(),
+    }
+}
+
+/// The paper's Table 3 set: d, a, alpha of every link, theta of every moving link.
+pub fn default_free(robot: &Robot) -> Vec<ParamId> {
+    ParamId::all(robot)
+        .into_iter()
+        .filter(|p| match *p {
+            ParamId::Link { link, field } => {
+                field != dhcal_core::ParamField::Theta || robot.links[link].joint != dhcal_core::JointKind::Fixed
+            }
+            _ => false,
+        })
+        .collect()
+}
+
+fn is_glob(s: &str) -> bool {
+    s.contains(['*', '?'])
+}
+
+/// Resolve the free set: default, plus `free`, minus `fix`; an exact name in `free` beats a
+/// glob in `fix`. Returned in parameter-index order.
+pub fn resolve_free(robot: &Robot, free: &[String], fix: &[String]) -> Result<Vec<ParamId>> {
+    let mut set: Vec<ParamId> = default_free(robot);
+    let mut exact_free = Vec::new();
+    for pat in free {
+        for p in select(pat, robot)? {
+            if !is_glob(pat) {
+                exact_free.push(p);
+            }
+            if !set.contains(&p) {
+                set.push(p);
+            }
+        }
+    }
+    for pat in fix {
+        let hits = select(pat, robot)?;
+        set.retain(|p| !hits.contains(p) || (is_glob(pat) && exact_free.contains(p)));
+    }
+    set.sort_by_key(|p| p.index(robot.links.len()));
+    Ok(set)
+}
+
+/// Parse `--bound KEY=VALUE` flags into SI bounds per free parameter. `KEY` is a field suffix
+/// (`d_m`, `theta_deg`, `x_m`, ...; applies to every parameter with that suffix) or a parameter
+/// name or glob (`j1.d_m`, `base.*`); values are in the key's unit (deg for `_deg`). Suffix
+/// keys apply first, then names, each in the order given.
+pub fn resolve_bounds(robot: &Robot, params: &[ParamId], flags: &[String]) -> Result<Vec<f64>> {
+    let mut bounds: Vec<f64> = params.iter().map(|&p| default_bound(p)).collect();
+    let mut parsed = Vec::new();
+    for f in flags {
+        let (key, value) = f
+            .split_once('=')
+            .ok_or_else(|| Error::usage(format!("--bound {f:?}: expected KEY=VALUE, e.g. d_m=0.005")))?;
+        let v: f64 = value
+            .trim()
+            .parse()
+            .map_err(|_| Error::usage(format!("--bound {f:?}: {value:?} is not a number")))?;
+        if !(v.is_finite() && v > 0.0) {
+            return Err(Error::usage(format!(
+                "--bound {f:?}: a bound must be a positive number (fix a parameter with --fix instead)"
+            )));
+        }
+        parsed.push((key.trim().to_string(), v));
+    }
+    let all = ParamId::all(robot);
+    let suffixes: Vec<&str> = all.iter().map(|p| p.suffix()).collect();
+    for (key, v) in parsed.iter().filter(|(k, _)| !k.contains('.')) {
+        if !suffixes.contains(&key.as_str()) {
+            return Err(Error::usage(format!(
+                "--bound {key}={v}: {key:?} is neither a field (d_m, theta_deg, a_m, alpha_deg, x_m, \
+                 y_m, z_m, roll_deg, pitch_deg, yaw_deg) nor a parameter name"
+            )));
+        }
+        for (b, p) in bounds.iter_mut().zip(params) {
+            if p.suffix() == key {
+                *b = v / p.display_scale();
+            }
+        }
+    }
+    for (key, v) in parsed.iter().filter(|(k, _)| k.contains('.')) {
+        let hits = select(key, robot)?;
+        for (b, p) in bounds.iter_mut().zip(params) {
+            if hits.contains(p) {
+                *b = v / p.display_scale();
+            }
+        }
+        let _ = glob_match;
+    }
+    Ok(bounds)
+}
+
+/// One linearisation of the objective at `x`: value, gradient and (model) Hessian in scaled
+/// coordinates.
+#[derive(Debug, Clone)]
+pub struct QuadModel {
+    pub value: f64,
+    pub gradient: DVector<f64>,
+    pub hessian: DMatrix<f64>,
+}
+
+/// The identification problem over the parameters being solved for.
+#[derive(Debug, Clone)]
+pub struct Problem {
+    /// The model the deviations are added to.
+    pub nominal: Robot,
+    /// Parameters the solver moves, index order.
+    pub params: Vec<ParamId>,
+    /// Bound (SI) of each, which is also its scale.
+    pub scale: Vec<f64>,
+    /// Joint vectors, `dof` values per point, flattened.
+    pub joints: Vec<f64>,
+    /// Measured positions.
+    pub targets: Vec<Vector3<f64>>,
+    /// Joints per point.
+    pub dof: usize,
+    /// Loss.
+    pub objective: Objective,
+    /// Huber threshold, m.
+    pub delta: f64,
+}
+
+/// Points per work chunk. Fixed (not derived from the thread count) so that sums are formed in
+/// the same order on every machine: the results are bit-identical everywhere.
+const CHUNK: usize = 2048;
+
+impl Problem {
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.targets.len()
+    }
+
+    /// Whether there are no points.
+    pub fn is_empty(&self) -> bool {
+        self.targets.is_empty()
+    }
+
+    /// The model at scaled deviations `x`.
+    pub fn robot_at(&self, x: &[f64]) -> Robot {
+        let mut r = self.nominal.clone();
+        for ((p, s), xi) in self.params.iter().zip(&self.scale).zip(x) {
+            p.set(&mut r, p.get(&self.nominal) + s * xi);
+        }
+        r
+    }
+
+    fn q(&self, j: usize) -> &[f64] {
+        &self.joints[j * self.dof..(j + 1) * self.dof]
+    }
+
+    /// Residual vectors at `x`.
+    pub fn residuals(&self, x: &[f64]) -> Vec<Vector3<f64>> {
+        let k = Kinematics::new(&self.robot_at(x));
+        (0..self.len()).map(|j| k.position(self.q(j)) - self.targets[j]).collect()
+    }
+
+    /// Objective value at `x`.
+    pub fn value(&self, x: &[f64]) -> f64 {
+        let k = Kinematics::new(&self.robot_at(x));
+        let chunks: Vec<(usize, usize)> = chunk_ranges(self.len());
+        let partial = par_map(&chunks, |&(a, b)| {
+            let mut s = 0.0;
+            for j in a..b {
+                let n = (k.position(self.q(j)) - self.targets[j]).norm();
+                s += self.objective.loss(n, self.delta);
+            }
+            s
+        });
+        partial.into_iter().sum()
+    }
+
+    /// Stacked residual vector (3N) and scaled Jacobian (3N x P) at `x`.
+    pub fn jacobian(&self, x: &[f64]) -> (DVector<f64>, DMatrix<f64>) {
+        let k = Kinematics::new(&self.robot_at(x));
+        let n = self.len();
+        let p = self.params.len();
+        let nl = self.nominal.links.len();
+        let mut r = DVector::zeros(3 * n);
+        let mut jm = DMatrix::zeros(3 * n, p);
+        let mut buf = PointJacobian::new(nl);
+        for j in 0..n {
+            k.jacobian_into(self.q(j), &mut buf);
+            let res = buf.position - self.targets[j];
+            for a in 0..3 {
+                r[3 * j + a] = res[a];
+            }
+            for (c, (pid, s)) in self.params.iter().zip(&self.scale).enumerate() {
+                let col = buf.columns[pid.index(nl)] * *s;
+                for a in 0..3 {
+                    jm[(3 * j + a, c)] = col[a];
+                }
+            }
+        }
+        (r, jm)
+    }
+
+    /// Quadratic model of the objective at `x`: exact Gauss–Newton for least squares; for
+    /// sum-norm and Huber the exact Hessian of the loss in `r` pushed through the linearised
+    /// residual (`J^T (I - u u^T) J / |r|` on the linear part), which is positive semidefinite.
+    pub fn quad_model(&self, x: &[f64]) -> QuadModel {
+        self.quad_model_split(x, 0.0).0
+    }
+
+    /// Sum-norm residual norms below which a point is treated exactly (as a cone) rather than
+    /// through the quadratic model, whose 1/|r| curvature is meaningless at the kink r = 0:
+    /// at most P points, and only those far below the typical residual.
+    pub fn kink_threshold(&self, x: &[f64]) -> f64 {
+        if self.objective != Objective::SumNorm || self.is_empty() {
+            return 0.0;
+        }
+        let mut n: Vec<f64> = self.residuals(x).iter().map(|r| r.norm()).collect();
+        let mean = n.iter().sum::<f64>() / n.len() as f64;
+        n.sort_by(f64::total_cmp);
+        let k = self.params.len().min(n.len() - 1);
+        (0.05 * mean).min(n[k])
+    }
+
+    /// Quadratic model over the points with `|r_j| >= threshold`, and the residual and scaled
+    /// 3 x P Jacobian of the others (the kink points), whose loss is still in `value`.
+    pub fn quad_model_split(&self, x: &[f64], threshold: f64) -> (QuadModel, Vec<(Vector3<f64>, nalgebra::Matrix3xX<f64>)>) {
+        let k = Kinematics::new(&self.robot_at(x));
+        let p = self.params.len();
+        let nl = self.nominal.links.len();
+        let cols: Vec<usize> = self.params.iter().map(|q| q.index(nl)).collect();
+        let chunks = chunk_ranges(self.len());
+        let partial = par_map(&chunks, |&(a, b)| {
+            let mut buf = PointJacobian::new(nl);
+            let mut value = 0.0;
+            let mut g = DVector::<f64>::zeros(p);
+            // Accumulate J^T W J through the 3 x P block of each point.
+            let mut h = DMatrix::<f64>::zeros(p, p);
+            let mut jb = nalgebra::Matrix3xX::<f64>::zeros(p);
+            let mut kinks = Vec::new();
+            for j in a..b {
+                k.jacobian_into(self.q(j), &mut buf);
+                let r = buf.position - self.targets[j];
+                for (c, (&ci, s)) in cols.iter().zip(&self.scale).enumerate() {
+                    jb.set_column(c, &(buf.columns[ci] * *s));
+                }
+                let n = r.norm();
+                value += self.objective.loss(n, self.delta);
+                if n < threshold {
+                    kinks.push((r, jb.clone()));
+                    continue;
+                }
+                // Weight matrix W = w0 I - w1 u u^T and gradient factor gr (dloss/dr).
+                let (w0, w1, gr) = match self.objective {
+                    Objective::LeastSquares => (2.0, 0.0, r * 2.0),
+                    Objective::SumNorm => {
+                        let nn = n.max(1e-12);
+                        (1.0 / nn, 1.0 / nn, r / nn)
+                    }
+                    Objective::Huber => {
+                        if n <= self.delta {
+                            (1.0, 0.0, r)
+                        } else {
+                            let nn = n.max(1e-12);
+                            (self.delta / nn, self.delta / nn, r * (self.delta / nn))
+                        }
+                    }
+                };
+                g.gemv_tr(1.0, &jb, &gr, 1.0);
+                h.gemm_tr(w0, &jb, &jb, 1.0);
+                if w1 != 0.0 {
+                    let u = r / n.max(1e-12);
+                    let ju = jb.tr_mul(&u);
+                    h.ger(-w1, &ju, &ju, 1.0);
+                }
+            }
+            (value, g, h, kinks)
+        });
+        let mut value = 0.0;
+        let mut gradient = DVector::zeros(p);
+        let mut hessian = DMatrix::zeros(p, p);
+        let mut kinks = Vec::new();
+        for (v, g, h, k) in partial {
+            value += v;
+            gradient += g;
+            hessian += h;
+            kinks.extend(k);
+        }
+        (
+            QuadModel {
+                value,
+                gradient,
+                hessian,
+            },
+            kinks,
+        )
+    }
+}
+
+/// Split `0..n` into fixed-size chunks.
+pub fn chunk_ranges(n: usize) -> Vec<(usize, usize)> {
+    (0..n.div_ceil(CHUNK)).map(|c| (c * CHUNK, ((c + 1) * CHUNK).min(n))).collect()
+}
+
+/// Map `f` over `items` on up to two scoped threads, results in item order (so reductions over
+/// them are deterministic).
+pub fn par_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(8);
+    if items.len() < 2 || threads < 2 {
+        return items.iter().map(&f).collect();
+    }
+    let per = items.len().div_ceil(threads);
+    std::thread::scope(|s| {
+        let handles: Vec<_> = items
+            .chunks(per)
+            .map(|part| {
+                let f = &f;
+                s.spawn(move || part.iter().map(f).collect::<Vec<R>>())
+            })
+            .collect();
+        handles.into_iter().flat_map(|h| h.join().expect("worker panicked")).collect()
+    })
+}

@@ -1,0 +1,570 @@
+//! The sequential convex programming engine. At each iterate `x` the residuals are linearised
+//! with the analytic Jacobian and a convex subproblem is solved with clarabel inside the box
+//! bounds intersected with an infinity-norm trust region:
+//! - `Subproblem::Quadratic` (default): the quadratic model of the objective
+//!   (Gauss–Newton for least squares; the loss's exact Hessian in `r` for sum-norm and Huber),
+//!   a P-variable box QP whatever the number of points;
+//! - `Subproblem::Cone`: the exact linearised objective as a second-order cone program
+//!   (`min sum t_j` s.t. `|r_j + J_j s| <= t_j` for sum-norm; its Huber analogue), with N cones.
+//!
+//! A step is accepted or the region shrunk by the ratio of actual to predicted decrease. Both
+//! subproblems have the same fixed points (the KKT points of the bounded problem), so they reach
+//! the same optimum; the quadratic one does it in O(P^3) per iteration after an O(N P^2)
+//! accumulation. The outcome (status, iterations, history) is data; only the binary decides
+//! what is fatal.
+
+#![allow(non_snake_case)]
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SecondOrderConeT, SolverStatus,
+    SupportedConeT, ZeroConeT,
+};
+use nalgebra::{DMatrix, DVector};
+use serde::Serialize;
+
+use crate::problem::{Objective, Problem};
+
+/// Which convex subproblem each iteration solves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Subproblem {
+    /// Quadratic steps while they make progress, then (sum-norm and Huber, up to
+    /// `cone_max_points` points) cone steps to finish exactly at kinks where a point is fitted
+    /// exactly and the loss is not smooth.
+    Auto,
+    /// Box-constrained QP on the quadratic model (P variables).
+    Quadratic,
+    /// Exact linearised objective as an SOCP (P + N or P + 2N variables).
+    Cone,
+}
+
+/// Solver settings; every field has a default.
+#[derive(Debug, Clone, Serialize)]
+pub struct Settings {
+    /// Subproblem form.
+    pub subproblem: Subproblem,
+    /// Maximum outer (SCP) iterations.
+    pub max_iterations: usize,
+    /// Stop when the predicted decrease falls below `ftol` times the objective.
+    pub ftol: f64,
+    /// Stop when the trust radius (in bound units) falls below `xtol`.
+    pub xtol: f64,
+    /// Initial trust radius, in bound units (1 = a whole bound).
+    pub initial_radius: f64,
+    /// Largest number of points for which `Auto` finishes with cone steps.
+    pub cone_max_points: usize,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            subproblem: Subproblem::Auto,
+            max_iterations: 200,
+            ftol: 1e-13,
+            xtol: 1e-13,
+            initial_radius: 1.0,
+            cone_max_points: 0,
+        }
+    }
+}
+
+/// Why the engine stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Status {
+    /// The predicted decrease of the convex model fell below tolerance: a KKT point.
+    Converged,
+    /// The trust region shrank below `xtol` without further decrease.
+    TrustRegionCollapsed,
+    /// `max_iterations` reached.
+    MaxIterations,
+    /// clarabel failed on a subproblem (its status is in `message`).
+    SubproblemFailed,
+}
+
+/// One accepted or rejected iteration.
+#[derive(Debug, Clone, Serialize)]
+pub struct Iteration {
+    pub iteration: usize,
+    /// Identifiability round (the free set is re-decided at each round's solution).
+    pub round: usize,
+    /// Objective after the iteration (m or m^2).
+    pub objective: f64,
+    pub predicted_decrease: f64,
+    pub actual_decrease: f64,
+    pub accepted: bool,
+    /// Trust radius used, in bound units.
+    pub radius: f64,
+}
+
+/// What the engine returns.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    pub x: Vec<f64>,
+    pub status: Status,
+    pub message: String,
+    pub objective_initial: f64,
+    pub objective_final: f64,
+    pub iterations: Vec<Iteration>,
+}
+
+/// Build an upper-triangular CSC matrix from a dense symmetric one.
+fn csc_upper(h: &DMatrix<f64>) -> CscMatrix<f64> {
+    let n = h.ncols();
+    let mut colptr = vec![0];
+    let mut rowval = Vec::new();
+    let mut nzval = Vec::new();
+    for c in 0..n {
+        for r in 0..=c {
+            let v = 0.5 * (h[(r, c)] + h[(c, r)]);
+            if v != 0.0 || r == c {
+                rowval.push(r);
+                nzval.push(v);
+            }
+        }
+        colptr.push(rowval.len());
+    }
+    CscMatrix::new(n, n, colptr, rowval, nzval)
+}
+
+fn settings() -> clarabel::solver::DefaultSettings<f64> {
+    DefaultSettingsBuilder::default()
+        .verbose(false)
+        .max_iter(200)
+        .tol_gap_abs(1e-14)
+        .tol_gap_rel(1e-12)
+        .tol_feas(1e-12)
+        .build()
+        .expect("valid clarabel settings")
+}
+
+fn solved(status: SolverStatus, x: &[f64]) -> bool {
+    // An interior-point run that stalls near the optimum still returns a usable point; the
+    // accept/reject test on the true objective decides whether to take it.
+    matches!(
+        status,
+        SolverStatus::Solved | SolverStatus::AlmostSolved | SolverStatus::InsufficientProgress
+    ) && x.iter().all(|v| v.is_finite())
+}
+
+/// Box QP `min g^T s + 1/2 s^T H s`, `lo <= s <= hi`.
+fn box_qp(h: &DMatrix<f64>, g: &DVector<f64>, lo: &[f64], hi: &[f64]) -> Result<Vec<f64>, String> {
+    let p = g.len();
+    // When the unconstrained minimiser lies inside the box it *is* the QP's solution; a
+    // Cholesky solve gives it to full precision (an interior-point method on a matrix with
+    // condition 1e8 does not), and most iterations near the optimum end here.
+    if let Some(chol) = h.clone().cholesky() {
+        let s = chol.solve(&(-g));
+        if s.iter().zip(lo.iter().zip(hi)).all(|(v, (l, u))| v.is_finite() && *v >= *l && *v <= *u) {
+            return Ok(s.iter().copied().collect());
+        }
+    }
+    // Normalise so the largest curvature is 1: same minimiser, tolerances that mean something.
+    let c = 1.0 / h.diagonal().max().max(f64::MIN_POSITIVE);
+    let P = csc_upper(&(h * c));
+    // [I; -I] s + slack = [hi; -lo], slack >= 0.
+    let mut colptr = vec![0];
+    let mut rowval = Vec::new();
+    let mut nzval = Vec::new();
+    for c in 0..p {
+        rowval.extend([c, p + c]);
+        nzval.extend([1.0, -1.0]);
+        colptr.push(rowval.len());
+    }
+    let A = CscMatrix::new(2 * p, p, colptr, rowval, nzval);
+    let mut b: Vec<f64> = hi.to_vec();
+    b.extend(lo.iter().map(|v| -v));
+    let cones = [NonnegativeConeT(2 * p)];
+    let q: Vec<f64> = g.iter().map(|v| v * c).collect();
+    let mut solver = DefaultSolver::new(&P, &q, &A, &b, &cones, settings()).map_err(|e| e.to_string())?;
+    solver.solve();
+    if !solved(solver.solution.status, &solver.solution.x) {
+        return Err(format!("clarabel: {:?}", solver.solution.status));
+    }
+    // Clamp the interior-point answer onto the box exactly: bounds must hold to the last bit.
+    Ok(solver
+        .solution
+        .x
+        .iter()
+        .zip(lo.iter().zip(hi))
+        .map(|(v, (l, u))| v.clamp(*l, *u))
+        .collect())
+}
+
+/// Quadratic model plus exact cones for the kink points:
+/// `min g^T s + 1/2 s^T H s + sum_k t_k` s.t. `|r_k + J_k s| <= t_k`, `lo <= s <= hi`.
+fn hybrid_step(
+    h: &DMatrix<f64>,
+    g: &DVector<f64>,
+    kinks: &[(nalgebra::Vector3<f64>, nalgebra::Matrix3xX<f64>)],
+    lo: &[f64],
+    hi: &[f64],
+) -> Result<Vec<f64>, String> {
+    if kinks.is_empty() {
+        return box_qp(h, g, lo, hi);
+    }
+    let p = g.len();
+    let nk = kinks.len();
+    let nv = p + nk;
+    let c = 1.0 / h.diagonal().max().max(f64::MIN_POSITIVE);
+    let mut hh = DMatrix::zeros(nv, nv);
+    hh.view_mut((0, 0), (p, p)).copy_from(&(h * c));
+    let P = csc_upper(&hh);
+    let mut q: Vec<f64> = g.iter().map(|v| v * c).collect();
+    q.extend(std::iter::repeat_n(c, nk));
+    let (mut ti, mut tj, mut tv, mut b) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for c in 0..p {
+        ti.extend([c, p + c]);
+        tj.extend([c, c]);
+        tv.extend([1.0, -1.0]);
+    }
+    b.extend_from_slice(hi);
+    b.extend(lo.iter().map(|v| -v));
+    let mut row = 2 * p;
+    let mut cones: Vec<SupportedConeT<f64>> = vec![NonnegativeConeT(2 * p)];
+    for (k, (r, jk)) in kinks.iter().enumerate() {
+        ti.push(row);
+        tj.push(p + k);
+        tv.push(-1.0);
+        b.push(0.0);
+        row += 1;
+        for a in 0..3 {
+            for c in 0..p {
+                if jk[(a, c)] != 0.0 {
+                    ti.push(row);
+                    tj.push(c);
+                    tv.push(-jk[(a, c)]);
+                }
+            }
+            b.push(r[a]);
+            row += 1;
+        }
+        cones.push(SecondOrderConeT(4));
+    }
+    let A = CscMatrix::new_from_triplets(row, nv, ti, tj, tv);
+    let mut solver = DefaultSolver::new(&P, &q, &A, &b, &cones, settings()).map_err(|e| e.to_string())?;
+    solver.solve();
+    if !solved(solver.solution.status, &solver.solution.x) {
+        return Err(format!("clarabel: {:?}", solver.solution.status));
+    }
+    Ok(solver.solution.x[..p]
+        .iter()
+        .zip(lo.iter().zip(hi))
+        .map(|(v, (l, u))| v.clamp(*l, *u))
+        .collect())
+}
+
+/// The exact linearised subproblem as an SOCP; returns the step and the model value at it.
+fn cone_step(
+    objective: Objective,
+    delta: f64,
+    r: &DVector<f64>,
+    J: &DMatrix<f64>,
+    lo: &[f64],
+    hi: &[f64],
+) -> Result<Vec<f64>, String> {
+    let p = J.ncols();
+    let n = r.len() / 3;
+    // Variables z = [s (p), t (n)] for sum-norm; [s (p), w (n), v (n)] for Huber (t = w + v).
+    let huber = objective == Objective::Huber;
+    let nv = if huber { p + 2 * n } else { p + n };
+    let mut trip_i = Vec::new();
+    let mut trip_j = Vec::new();
+    let mut trip_v = Vec::new();
+    let mut b = Vec::new();
+    let mut cones: Vec<SupportedConeT<f64>> = Vec::new();
+    let mut row = 0;
+    // Box on s.
+    for c in 0..p {
+        trip_i.push(row);
+        trip_j.push(c);
+        trip_v.push(1.0);
+        b.push(hi[c]);
+        row += 1;
+    }
+    for c in 0..p {
+        trip_i.push(row);
+        trip_j.push(c);
+        trip_v.push(-1.0);
+        b.push(-lo[c]);
+        row += 1;
+    }
+    if huber {
+        for k in 0..n {
+            trip_i.push(row);
+            trip_j.push(p + n + k);
+            trip_v.push(-1.0);
+            b.push(0.0);
+            row += 1;
+        }
+    }
+    let nonneg = row;
+    cones.push(NonnegativeConeT(nonneg));
+    for k in 0..n {
+        // (t_k, r_k + J_k s) in SOC: slack = b - A z.
+        trip_i.push(row);
+        trip_j.push(p + k);
+        trip_v.push(-1.0);
+        if huber {
+            trip_i.push(row);
+            trip_j.push(p + n + k);
+            trip_v.push(-1.0);
+        }
+        b.push(0.0);
+        row += 1;
+        for a in 0..3 {
+            for c in 0..p {
+                let v = J[(3 * k + a, c)];
+                if v != 0.0 {
+                    trip_i.push(row);
+                    trip_j.push(c);
+                    trip_v.push(-v);
+                }
+            }
+            b.push(r[3 * k + a]);
+            row += 1;
+        }
+        cones.push(SecondOrderConeT(4));
+    }
+    let A = CscMatrix::new_from_triplets(row, nv, trip_i, trip_j, trip_v);
+    let mut q = vec![0.0; nv];
+    let P = if huber {
+        for qk in q.iter_mut().skip(p + n) {
+            *qk = delta;
+        }
+        let mut colptr = vec![0; p + 1];
+        let mut rowval = Vec::new();
+        let mut nzval = Vec::new();
+        for k in 0..n {
+            rowval.push(p + k);
+            nzval.push(1.0);
+            colptr.push(rowval.len());
+        }
+        colptr.extend(std::iter::repeat_n(rowval.len(), n));
+        CscMatrix::new(nv, nv, colptr, rowval, nzval)
+    } else {
+        for qk in q.iter_mut().skip(p) {
+            *qk = 1.0;
+        }
+        CscMatrix::zeros((nv, nv))
+    };
+    let _ = ZeroConeT::<f64>;
+    let mut solver = DefaultSolver::new(&P, &q, &A, &b, &cones, settings()).map_err(|e| e.to_string())?;
+    solver.solve();
+    if !solved(solver.solution.status, &solver.solution.x) {
+        return Err(format!("clarabel: {:?}", solver.solution.status));
+    }
+    Ok(solver.solution.x[..p]
+        .iter()
+        .zip(lo.iter().zip(hi))
+        .map(|(v, (l, u))| v.clamp(*l, *u))
+        .collect())
+}
+
+/// Value of the linearised objective `sum loss(|r_j + J_j s|)`.
+fn linear_model_value(objective: Objective, delta: f64, r: &DVector<f64>, J: &DMatrix<f64>, s: &[f64]) -> f64 {
+    let rs = r + J * DVector::from_column_slice(s);
+    (0..r.len() / 3)
+        .map(|k| objective.loss(rs.fixed_rows::<3>(3 * k).norm(), delta))
+        .sum()
+}
+
+/// Minimise the problem's objective over `x in [-1, 1]^P` from `x = 0`.
+pub fn solve(problem: &Problem, settings: &Settings) -> Outcome {
+    solve_from(problem, settings, vec![0.0; problem.params.len()])
+}
+
+/// Minimise from a given start `x0` (clamped into the box).
+pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outcome {
+    let p = problem.params.len();
+    let mut x: Vec<f64> = x0.into_iter().map(|v| v.clamp(-1.0, 1.0)).collect();
+    let f0 = problem.value(&x);
+    let mut f = f0;
+    let mut radius = settings.initial_radius;
+    let mut iterations = Vec::new();
+    let mut status = Status::MaxIterations;
+    let mut message = format!("stopped after {} iterations", settings.max_iterations);
+    if p == 0 {
+        return Outcome {
+            x,
+            status: Status::Converged,
+            message: "no free parameter: nothing to solve".into(),
+            objective_initial: f0,
+            objective_final: f0,
+            iterations,
+        };
+    }
+    type Kinks = Vec<(nalgebra::Vector3<f64>, nalgebra::Matrix3xX<f64>)>;
+    let mut model_cache: Option<(f64, DVector<f64>, DMatrix<f64>, Kinks)> = None;
+    let mut cone_cache: Option<(DVector<f64>, DMatrix<f64>)> = None;
+    let cone_allowed = problem.objective != Objective::LeastSquares && problem.len() <= settings.cone_max_points;
+    let mut mode = match settings.subproblem {
+        Subproblem::Cone => Subproblem::Cone,
+        _ => Subproblem::Quadratic,
+    };
+    let mut rejected_in_a_row = 0;
+    for it in 1..=settings.max_iterations {
+        let lo: Vec<f64> = x.iter().map(|xi| (-1.0 - xi).max(-radius)).collect();
+        let hi: Vec<f64> = x.iter().map(|xi| (1.0 - xi).min(radius)).collect();
+        let (step, predicted) = match mode {
+            Subproblem::Quadratic | Subproblem::Auto => {
+                if model_cache.is_none() {
+                    let threshold = if mode == Subproblem::Auto || settings.subproblem == Subproblem::Auto {
+                        problem.kink_threshold(&x)
+                    } else {
+                        0.0
+                    };
+                    let (m, kinks) = problem.quad_model_split(&x, threshold);
+                    // A whisper of Levenberg damping keeps the QP strictly convex along exact
+                    // null directions (which then do not drift) without changing its answer
+                    // elsewhere.
+                    let mut h = m.hessian;
+                    let lambda = 1e-10 * h.diagonal().max().max(f64::MIN_POSITIVE);
+                    for i in 0..h.ncols() {
+                        h[(i, i)] += lambda;
+                    }
+                    model_cache = Some((m.value, m.gradient, h, kinks));
+                }
+                let (_, g, h, kinks) = model_cache.as_ref().expect("model");
+                match hybrid_step(h, g, kinks, &lo, &hi) {
+                    Ok(s) => {
+                        let sv = DVector::from_column_slice(&s);
+                        let mut pred = -(g.dot(&sv) + 0.5 * sv.dot(&(h * &sv)));
+                        for (r, jk) in kinks {
+                            pred += r.norm() - (r + jk * &sv).norm();
+                        }
+                        (s, pred)
+                    }
+                    Err(e) => {
+                        status = Status::SubproblemFailed;
+                        message = e;
+                        break;
+                    }
+                }
+            }
+            Subproblem::Cone => {
+                if cone_cache.is_none() {
+                    cone_cache = Some(problem.jacobian(&x));
+                }
+                let (r, J) = cone_cache.as_ref().expect("jacobian");
+                let s = if problem.objective == Objective::LeastSquares {
+                    // Least squares: the convex subproblem is the Gauss-Newton QP.
+                    let g = 2.0 * J.tr_mul(r);
+                    let h = 2.0 * J.tr_mul(J);
+                    box_qp(&h, &g, &lo, &hi)
+                } else {
+                    cone_step(problem.objective, problem.delta, r, J, &lo, &hi)
+                };
+                match s {
+                    Ok(s) => {
+                        let m0 = linear_model_value(problem.objective, problem.delta, r, J, &vec![0.0; p]);
+                        let m1 = linear_model_value(problem.objective, problem.delta, r, J, &s);
+                        (s, m0 - m1)
+                    }
+                    Err(e) => {
+                        status = Status::SubproblemFailed;
+                        message = e;
+                        break;
+                    }
+                }
+            }
+        };
+        let step_norm = step.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        if std::env::var_os("DHCAL_DEBUG").is_some() {
+            eprintln!(
+                "it {it} mode {mode:?} f {f:.12e} pred {predicted:.3e} |s| {step_norm:.3e} radius {radius:.3e} kinks {}",
+                model_cache.as_ref().map_or(0, |m| m.3.len())
+            );
+        }
+        let small = !(predicted > settings.ftol * f.abs().max(f64::MIN_POSITIVE)) || step_norm == 0.0;
+        // A small predicted decrease only means optimality when the trust region did not cut
+        // the step short.
+        let region_binding = step_norm >= 0.999 * radius && radius < 1.0;
+        if small && region_binding {
+            radius *= 4.0;
+            continue;
+        }
+        if small && settings.subproblem == Subproblem::Auto && mode == Subproblem::Quadratic && cone_allowed {
+            mode = Subproblem::Cone;
+            cone_cache = None;
+            continue;
+        }
+        if small {
+            status = Status::Converged;
+            message = format!(
+                "predicted decrease {predicted:.3e} below ftol {:.1e} x objective: a KKT point of the bounded problem",
+                settings.ftol
+            );
+            iterations.push(Iteration {
+                iteration: it,
+                round: 1,
+                objective: f,
+                predicted_decrease: predicted.max(0.0),
+                actual_decrease: 0.0,
+                accepted: false,
+                radius,
+            });
+            break;
+        }
+        let trial: Vec<f64> = x
+            .iter()
+            .zip(&step)
+            .map(|(xi, si)| (xi + si).clamp(-1.0, 1.0))
+            .collect();
+        let f_trial = problem.value(&trial);
+        let actual = f - f_trial;
+        let rho = actual / predicted;
+        let accepted = rho > 1e-4 && actual > 0.0;
+        iterations.push(Iteration {
+            iteration: it,
+            round: 1,
+            objective: if accepted { f_trial } else { f },
+            predicted_decrease: predicted,
+            actual_decrease: actual,
+            accepted,
+            radius,
+        });
+        if accepted {
+            rejected_in_a_row = 0;
+        } else {
+            rejected_in_a_row += 1;
+            if rejected_in_a_row >= 2
+                && settings.subproblem == Subproblem::Auto
+                && mode == Subproblem::Quadratic
+                && cone_allowed
+            {
+                mode = Subproblem::Cone;
+                cone_cache = None;
+            }
+        }
+        if accepted {
+            x = trial;
+            f = f_trial;
+            model_cache = None;
+            cone_cache = None;
+            if rho > 0.75 && step_norm > 0.9 * radius {
+                radius = (2.0 * radius).min(2.0);
+            }
+        }
+        if rho < 0.25 {
+            radius = 0.25 * step_norm;
+        }
+        if radius < settings.xtol {
+            status = Status::TrustRegionCollapsed;
+            message = format!(
+                "trust radius {radius:.1e} below xtol {:.1e}: no step decreases the objective further",
+                settings.xtol
+            );
+            break;
+        }
+    }
+    Outcome {
+        x,
+        status,
+        message,
+        objective_initial: f0,
+        objective_final: f,
+        iterations,
+    }
+}
