@@ -1,0 +1,277 @@
+//! Identification tests on synthetic data with known truth: the paper's arm with Table 5
+//! "normal" as the truth and 0.28 mm Vicon noise must be predicted at the noise floor on
+//! held-out points; bounds hold exactly; the identifiability analysis finds the three exact
+//! null directions of links 3-4 and the weak d2/d3 direction; a 6-DOF arm with a tool offset
+//! calibrates too; the sum-norm optimum is a local minimum; cone and quadratic subproblems agree.
+
+use dhcal_core::robot::{Convention, JointKind, Link, Robot};
+use dhcal_core::{Kinematics, Observation};
+use dhcal_fit::{fit, FitOptions, Objective, Settings, Subproblem};
+use nalgebra::Vector3;
+
+struct Rng(u64);
+impl Rng {
+    fn uniform(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64 + 0.5) / ((1u64 << 53) as f64)
+    }
+    fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.uniform()
+    }
+    fn gauss(&mut self) -> f64 {
+        let (u, v) = (self.uniform(), self.uniform());
+        (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
+    }
+}
+
+fn link(name: &str, joint: JointKind, d: f64, th_deg: f64, a: f64, al_deg: f64) -> Link {
+    Link {
+        name: name.into(),
+        joint,
+        d,
+        theta: th_deg.to_radians(),
+        a,
+        alpha: al_deg.to_radians(),
+    }
+}
+
+fn robot(name: &str, convention: Convention, links: Vec<Link>, tool: Vector3<f64>) -> Robot {
+    Robot {
+        name: name.into(),
+        convention,
+        links,
+        base_xyz: Vector3::zeros(),
+        base_rpy: Vector3::zeros(),
+        tool,
+        has_base: false,
+        has_tool: false,
+        extra: Default::default(),
+    }
+}
+
+/// Table 2 of the paper (nominal).
+fn paper_nominal() -> Robot {
+    use JointKind::*;
+    robot(
+        "paper",
+        Convention::Dh,
+        vec![
+            link("j1", Revolute, 0.076, 0.0, 0.0, 90.0),
+            link("j2", Revolute, 0.0, 90.0, 0.4, 0.0),
+            link("j3", Revolute, -0.012, 0.0, 0.0, 90.0),
+            link("tool", Fixed, 0.3543, 0.0, 0.0, 90.0),
+        ],
+        Vector3::zeros(),
+    )
+}
+
+/// Table 5 "normal" of the paper (shared/data/paper/tables.json), used as the geometric truth.
+fn paper_truth() -> Robot {
+    use JointKind::*;
+    robot(
+        "truth",
+        Convention::Dh,
+        vec![
+            link("j1", Revolute, 0.0755, -0.6036, 0.0003, 90.0783),
+            link("j2", Revolute, -0.0004, 90.0704, 0.4002, -1.0250),
+            link("j3", Revolute, -0.0124, -0.1320, -0.0001, 89.4740),
+            link("tool", Fixed, 0.3545, 0.0, -0.0001, 90.0),
+        ],
+        Vector3::zeros(),
+    )
+}
+
+const SIGMA: f64 = 0.28e-3;
+
+/// Points of a tilted board in front of the arm: joints spread over the reachable front region.
+fn sample(truth: &Robot, n: usize, rng: &mut Rng, ranges: &[(f64, f64)]) -> Vec<Observation> {
+    let k = Kinematics::new(truth);
+    (0..n)
+        .map(|i| {
+            let q: Vec<f64> = ranges.iter().map(|&(a, b)| rng.range(a, b)).collect();
+            let p = k.position(&q) + Vector3::new(rng.gauss(), rng.gauss(), rng.gauss()) * SIGMA;
+            Observation {
+                id: format!("p{i:04}"),
+                joints_rad: q,
+                position_m: p.into(),
+                sigma_m: Some(SIGMA),
+                extra: Default::default(),
+            }
+        })
+        .collect()
+}
+
+fn mean_error_mm(robot: &Robot, pts: &[Observation]) -> f64 {
+    let k = Kinematics::new(robot);
+    pts.iter()
+        .map(|o| (k.position(&o.joints_rad) - Vector3::from(o.position_m)).norm())
+        .sum::<f64>()
+        / pts.len() as f64
+        * 1e3
+}
+
+fn noise_floor_mm() -> f64 {
+    1.15 * SIGMA * 1e3 * (8.0 / std::f64::consts::PI).sqrt()
+}
+
+const PAPER_RANGES: [(f64, f64); 3] = [(-1.2, 0.2), (-1.4, -0.2), (0.3, 1.6)];
+
+#[test]
+fn paper_arm_reaches_the_noise_floor_on_held_out_points() {
+    let mut rng = Rng(2024);
+    let cal = sample(&paper_truth(), 300, &mut rng, &PAPER_RANGES);
+    let held_out = sample(&paper_truth(), 500, &mut rng, &PAPER_RANGES);
+    let nominal = paper_nominal();
+    for objective in [Objective::SumNorm, Objective::LeastSquares, Objective::Huber] {
+        let opts = FitOptions {
+            objective,
+            huber_delta_m: 0.5e-3,
+            ..FitOptions::default()
+        };
+        let f = fit(&nominal, &cal, &opts).unwrap();
+        let before = mean_error_mm(&nominal, &held_out);
+        let after = mean_error_mm(&f.calibrated, &held_out);
+        assert!(before > 8.0 && before < 20.0, "nominal error {before} mm");
+        assert!(
+            after <= noise_floor_mm(),
+            "{objective:?}: held-out mean {after} mm > {} mm",
+            noise_floor_mm()
+        );
+        // Bounds hold exactly.
+        for p in &f.report.parameters {
+            assert!(
+                p.deviation.abs() <= p.bound,
+                "{} deviation {} beyond {}",
+                p.name,
+                p.deviation,
+                p.bound
+            );
+        }
+    }
+}
+
+#[test]
+fn identifiability_of_the_papers_fourteen_parameters() {
+    let mut rng = Rng(99);
+    let cal = sample(&paper_truth(), 300, &mut rng, &PAPER_RANGES);
+    let f = fit(&paper_nominal(), &cal, &FitOptions::default()).unwrap();
+    let id = &f.report.identifiability;
+    assert_eq!(id.parameters, 15);
+    // tool.alpha_deg moves nothing; links 3 and 4 reach the tool point only through its
+    // radius, angle and height about axis 3, so three more exact null directions.
+    assert_eq!(id.rank, 11, "singular values {:?}", id.singular_values);
+    let zero: Vec<&str> = id
+        .held
+        .iter()
+        .filter(|h| h.mimicked_by.is_empty())
+        .map(|h| h.name.as_str())
+        .collect();
+    assert_eq!(zero, ["tool.alpha_deg"]);
+    let exact: Vec<_> = id.null_space.iter().filter(|d| d.len() > 1).collect();
+    assert_eq!(exact.len(), 3, "{:?}", id.null_space);
+    for d in &exact {
+        assert!(
+            d.keys()
+                .all(|k| k.starts_with("j3.") || k.starts_with("tool.") || k == "j2.d_m"),
+            "null direction outside links 3-4: {d:?}"
+        );
+    }
+    // The near-parallel axes 2 and 3: a weak direction with d2 against d3.
+    let weak_d = id.weak.iter().any(|w| {
+        let d2 = w.direction.get("j2.d_m").copied().unwrap_or(0.0);
+        let d3 = w.direction.get("j3.d_m").copied().unwrap_or(0.0);
+        d2.abs() > 1e-3 && d3.abs() > 1e-3 && d2.signum() != d3.signum()
+    });
+    assert!(weak_d, "no weak d2-vs-d3 direction in {:?}", id.weak);
+    assert!(id.observability_o1 > 0.0);
+}
+
+#[test]
+fn sum_norm_optimum_is_a_local_minimum() {
+    let mut rng = Rng(5);
+    let cal = sample(&paper_truth(), 60, &mut rng, &PAPER_RANGES);
+    let f = fit(&paper_nominal(), &cal, &FitOptions::default()).unwrap();
+    let e = |r: &Robot| mean_error_mm(r, &cal) * cal.len() as f64;
+    let e0 = e(&f.calibrated);
+    let params = dhcal_fit::problem::resolve_free(&paper_nominal(), &[], &[]).unwrap();
+    let nominal = paper_nominal();
+    for trial in 0..200 {
+        let mut r = f.calibrated.clone();
+        for p in &params {
+            let b = dhcal_fit::problem::default_bound(*p);
+            let v =
+                (p.get(&r) + b * 1e-4 * rng.range(-1.0, 1.0)).clamp(p.get(&nominal) - b, p.get(&nominal) + b);
+            p.set(&mut r, v);
+        }
+        let e1 = e(&r);
+        assert!(
+            e1 >= e0 * (1.0 - 1e-12),
+            "trial {trial}: perturbed E {e1} < fitted E {e0}"
+        );
+    }
+}
+
+#[test]
+fn cone_and_quadratic_subproblems_reach_the_same_optimum() {
+    let mut rng = Rng(17);
+    let cal = sample(&paper_truth(), 80, &mut rng, &PAPER_RANGES);
+    let mut es = Vec::new();
+    for sub in [Subproblem::Auto, Subproblem::Cone] {
+        let opts = FitOptions {
+            settings: Settings {
+                subproblem: sub,
+                ..Settings::default()
+            },
+            ..FitOptions::default()
+        };
+        es.push(fit(&paper_nominal(), &cal, &opts).unwrap().report.e_after_m);
+    }
+    assert!((es[0] - es[1]).abs() <= 1e-6 * es[1], "{es:?}");
+}
+
+#[test]
+fn six_dof_arm_with_tool_offset() {
+    use JointKind::*;
+    // PUMA 560 (Craig's modified DH table), with a tool point off the flange axis.
+    let nominal = robot(
+        "puma560",
+        Convention::Mdh,
+        vec![
+            link("j1", Revolute, 0.0, 0.0, 0.0, 0.0),
+            link("j2", Revolute, 0.0, 0.0, 0.0, -90.0),
+            link("j3", Revolute, 0.15, 0.0, 0.4318, 0.0),
+            link("j4", Revolute, 0.4318, 0.0, 0.0203, -90.0),
+            link("j5", Revolute, 0.0, 0.0, 0.0, 90.0),
+            link("j6", Revolute, 0.0, 0.0, 0.0, -90.0),
+        ],
+        Vector3::new(0.03, 0.01, 0.1),
+    );
+    let mut truth = nominal.clone();
+    let mut rng = Rng(31);
+    for p in dhcal_fit::problem::default_free(&nominal) {
+        let b = dhcal_fit::problem::default_bound(p);
+        p.set(&mut truth, p.get(&nominal) + b * rng.range(-0.6, 0.6));
+    }
+    let ranges = [
+        (-1.5, 1.5),
+        (-1.2, 0.3),
+        (-0.8, 0.8),
+        (-2.0, 2.0),
+        (-1.5, 1.5),
+        (-2.5, 2.5),
+    ];
+    let cal = sample(&truth, 400, &mut rng, &ranges);
+    let held_out = sample(&truth, 400, &mut rng, &ranges);
+    let opts = FitOptions {
+        free: vec!["tool.*".into()],
+        ..FitOptions::default()
+    };
+    let f = fit(&nominal, &cal, &opts).unwrap();
+    let after = mean_error_mm(&f.calibrated, &held_out);
+    assert!(mean_error_mm(&nominal, &held_out) > 3.0);
+    assert!(after <= noise_floor_mm(), "6-DOF held-out mean {after} mm");
+    assert!(!f.report.identifiability.null_space.is_empty());
+}
