@@ -1,0 +1,113 @@
+//! `dhcal-model`: flags and files only; `fk` and `check` live in the library.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use dhcal_core::{artefact, Error, Result};
+
+/// Inspect a dhcal.robot/1 model: forward kinematics and structural checks.
+#[derive(Parser)]
+#[command(name = "dhcal-model", version, about)]
+struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Print position_m and the 4x4 matrix of the tool frame for one configuration.
+    Fk {
+        /// Model, dhcal.robot/1 JSON.
+        #[arg(long, value_name = "FILE")]
+        robot: PathBuf,
+        /// Joint values in rad (m for prismatic joints), comma-separated, link order.
+        #[arg(
+            long,
+            value_name = "Q1,Q2,..",
+            allow_hyphen_values = true,
+            conflicts_with = "joints_deg"
+        )]
+        joints_rad: Option<String>,
+        /// Joint values in degrees (m for prismatic joints), comma-separated, link order.
+        #[arg(long, value_name = "Q1,Q2,..", allow_hyphen_values = true)]
+        joints_deg: Option<String>,
+    },
+    /// Validate the model and print its structure and structural null space as JSON.
+    Check {
+        /// Model, dhcal.robot/1 JSON.
+        #[arg(long, value_name = "FILE")]
+        robot: PathBuf,
+        /// Extra free parameters (names or globs), as for dhcal-fit.
+        #[arg(long, value_name = "PATTERN", value_delimiter = ',')]
+        free: Vec<String>,
+        /// Parameters to hold (names or globs), as for dhcal-fit.
+        #[arg(long, value_name = "PATTERN", value_delimiter = ',')]
+        fix: Vec<String>,
+        /// Random configurations to analyse.
+        #[arg(long, default_value_t = 200)]
+        configurations: usize,
+    },
+}
+
+fn main() -> ExitCode {
+    dhcal_core::cli::run("dhcal-model", || run(Args::parse()))
+}
+
+fn print_json<T: serde::Serialize>(v: &T) -> Result<()> {
+    artefact::write_atomic(std::path::Path::new("-"), &artefact::to_json_bytes(v)?)
+}
+
+fn run(args: Args) -> Result<()> {
+    match args.command {
+        Command::Fk {
+            robot,
+            joints_rad,
+            joints_deg,
+        } => {
+            let robot_m = artefact::read_robot(&robot)?;
+            let q: Vec<f64> = match (joints_rad, joints_deg) {
+                (Some(s), None) => dhcal_core::cli::parse_list("--joints-rad", &s)?,
+                (None, Some(s)) => {
+                    let movable = robot_m
+                        .links
+                        .iter()
+                        .filter(|l| l.joint != dhcal_core::JointKind::Fixed);
+                    dhcal_core::cli::parse_list("--joints-deg", &s)?
+                        .into_iter()
+                        .zip(movable)
+                        .map(|(v, l)| {
+                            if l.joint == dhcal_core::JointKind::Prismatic {
+                                v
+                            } else {
+                                v.to_radians()
+                            }
+                        })
+                        .collect()
+                }
+                _ => return Err(Error::usage("fk needs --joints-rad or --joints-deg")),
+            };
+            if q.len() != robot_m.dof() {
+                return Err(Error::usage(format!(
+                    "model {} has {} movable joints, got {} joint values",
+                    robot.display(),
+                    robot_m.dof(),
+                    q.len()
+                )));
+            }
+            print_json(&dhcal_model::fk(&robot_m, &q))
+        }
+        Command::Check {
+            robot,
+            free,
+            fix,
+            configurations,
+        } => {
+            let robot_m = artefact::read_robot(&robot)?;
+            if configurations == 0 {
+                return Err(Error::usage("--configurations must be at least 1"));
+            }
+            print_json(&dhcal_model::check(&robot_m, &free, &fix, configurations)?)
+        }
+    }
+}
