@@ -99,57 +99,73 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
     let mut notes = Vec::new();
 
     // 1. Which free parameters can the data see? Decide at the start point (nominal), then
-    // again at the solution: a parameter that is exactly dependent at nominal (d3 of the paper's
-    // arm, whose axis is parallel to axis 2 only while alpha2 = 0) can become (weakly)
-    // identifiable once other parameters moved. Re-solve with the set of the solution until the
-    // set no longer changes; exact null directions never move the objective, so this only ever
-    // adds parameters the data does see.
+    // again at each solution, until the set is stable:
+    // - a parameter exactly dependent at nominal (d3 of the paper's arm, whose axis is parallel
+    //   to axis 2 only while alpha2 = 0) can become (weakly) identifiable once others moved;
+    // - a solved parameter that ends on its bound while it belongs to a null group (its effect
+    //   can also be produced by other parameters) is *pinned* at that bound and a group member
+    //   off its bound is solved for instead. Without this, holding the group at nominal would
+    //   cap the combination the data sees at one parameter's bound, and the bounded optimum of
+    //   Eq. 4 would be missed; with it the problem stays non-degenerate.
     let joints: Vec<f64> = points.iter().flat_map(|o| o.joints_rad.iter().copied()).collect();
     let targets: Vec<Vector3<f64>> = points.iter().map(|o| Vector3::from(o.position_m)).collect();
+    let at_bound =
+        |r: &Robot, i: usize| (free[i].get(r) - free[i].get(nominal)).abs() >= (1.0 - 1e-3) * bounds[i];
     let mut at = nominal.clone();
     let mut held: Vec<report::HeldParam>;
-    let mut solve_idx: Vec<usize>;
-    let mut previous: Option<Vec<usize>> = None;
+    let mut pinned: Vec<usize> = Vec::new();
+    let mut previous: Option<(Vec<usize>, Vec<usize>)> = None;
     let mut rounds = 0;
     let mut history: Vec<solver::Iteration> = Vec::new();
-    let mut released: Vec<String> = Vec::new();
-    let mut release_all = false;
-    let mut phase_a: Option<(Problem, solver::Outcome, Vec<report::HeldParam>, Robot)> = None;
     let (problem, mut outcome) = loop {
         rounds += 1;
-        let j = scaled_jacobian(&at, &free, &bounds, points);
+        // Candidate columns: not pinned; parameters on a bound last, so that they are the ones
+        // found dependent when a group has a member off its bound.
+        let mut order: Vec<usize> = (0..free.len()).filter(|i| !pinned.contains(i)).collect();
+        order.sort_by_key(|&i| (at_bound(&at, i), i));
+        let params_o: Vec<ParamId> = order.iter().map(|&i| free[i]).collect();
+        let bounds_o: Vec<f64> = order.iter().map(|&i| bounds[i]).collect();
+        let j = scaled_jacobian(&at, &params_o, &bounds_o, points);
         let split = split_dependent(&j, EXACT_TOL);
-        if opts.hold_unidentifiable && !release_all {
-            solve_idx = split.kept.clone();
-            held = split
-                .held
-                .iter()
-                .map(|h| report::HeldParam::new(&at, &free, &bounds, &split.kept, h))
-                .collect();
+        let mut solve_idx: Vec<usize>;
+        if opts.hold_unidentifiable {
+            solve_idx = split.kept.iter().map(|&k| order[k]).collect();
+            held = Vec::new();
+            for h in &split.held {
+                let i = order[h.column];
+                if !h.zero_effect && at_bound(&at, i) && rounds > 1 {
+                    pinned.push(i);
+                    notes.push(format!(
+                        "{} pinned at its bound: the data sees it only together with other parameters, \
+                         which carry the rest of the combination",
+                        free[i].name(nominal)
+                    ));
+                } else {
+                    let kept_o: Vec<usize> = split.kept.clone();
+                    held.push(report::HeldParam::new(&at, &params_o, &bounds_o, &kept_o, h));
+                }
+            }
         } else {
-            // Everything that moves the point at all.
-            let zero: Vec<usize> = split
-                .held
-                .iter()
-                .filter(|h| h.zero_effect)
-                .map(|h| h.column)
-                .collect();
-            solve_idx = (0..free.len()).filter(|i| !zero.contains(i)).collect();
-            held = split
-                .held
-                .iter()
-                .filter(|h| h.zero_effect)
-                .map(|h| report::HeldParam::new(&at, &free, &bounds, &split.kept, h))
-                .collect();
+            solve_idx = split.kept.iter().map(|&k| order[k]).collect();
+            held = Vec::new();
+            for h in &split.held {
+                if h.zero_effect {
+                    held.push(report::HeldParam::new(&at, &params_o, &bounds_o, &split.kept, h));
+                } else {
+                    solve_idx.push(order[h.column]);
+                }
+            }
         }
-        // Start from the current model: held parameters go back to nominal, which leaves the
-        // predicted points unchanged because they only moved along null directions.
-        let mut start = nominal.clone();
-        for &i in &solve_idx {
-            free[i].set(&mut start, free[i].get(&at));
+        solve_idx.sort_unstable();
+        pinned.sort_unstable();
+        // The anchor: nominal with pinned parameters on their bounds (exactly).
+        let mut anchor = nominal.clone();
+        for &i in &pinned {
+            let dev = free[i].get(&at) - free[i].get(nominal);
+            free[i].set(&mut anchor, free[i].get(nominal) + bounds[i].copysign(dev));
         }
         let problem = Problem {
-            nominal: nominal.clone(),
+            nominal: anchor,
             params: solve_idx.iter().map(|&i| free[i]).collect(),
             scale: solve_idx.iter().map(|&i| bounds[i]).collect(),
             joints: joints.clone(),
@@ -158,9 +174,11 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
             objective: opts.objective,
             delta: opts.huber_delta_m,
         };
+        // Start from the current values of the solved parameters; held ones go back to
+        // nominal and the solver re-absorbs their effect through the null directions.
         let x0: Vec<f64> = solve_idx
             .iter()
-            .map(|&i| (free[i].get(&start) - free[i].get(nominal)) / bounds[i])
+            .map(|&i| (free[i].get(&at) - free[i].get(nominal)) / bounds[i])
             .collect();
         let outcome = solver::solve_from(&problem, &opts.settings, x0);
         for it in &outcome.iterations {
@@ -170,53 +188,11 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
             history.push(it);
         }
         at = problem.robot_at(&outcome.x);
-        let stable = previous.as_ref() == Some(&solve_idx);
-        previous = Some(solve_idx.clone());
-        if release_all {
-            if let Some((pa, oa, ha, ra)) = phase_a.take() {
-                let converged = matches!(outcome.status, Status::Converged | Status::TrustRegionCollapsed);
-                if !converged || outcome.objective_final >= oa.objective_final {
-                    notes.push(format!(
-                        "the released round ended {:?} at objective {:.9e} (held: {:.9e}); kept the held solution",
-                        outcome.status, outcome.objective_final, oa.objective_final
-                    ));
-                    released.clear();
-                    held = ha;
-                    at = ra;
-                    break (pa, oa);
-                }
-            }
+        let key = (solve_idx.clone(), pinned.clone());
+        let stable = previous.as_ref() == Some(&key);
+        previous = Some(key);
+        if stable || rounds >= 6 {
             break (problem, outcome);
-        }
-        if rounds >= 5 {
-            break (problem, outcome);
-        }
-        if stable {
-            // The held parameters cost nothing unless a bound is active: then moving along a
-            // null direction can relieve it, and the true optimum of Eq. 4 needs them.
-            let active: Vec<String> = problem
-                .params
-                .iter()
-                .zip(&outcome.x)
-                .filter(|(_, x)| x.abs() >= 1.0 - 1e-6)
-                .map(|(p, _)| p.name(nominal))
-                .collect();
-            let movable_held = held.iter().any(|h| !h.mimicked_by.is_empty());
-            if active.is_empty() || !movable_held || !opts.hold_unidentifiable {
-                break (problem, outcome);
-            }
-            released = held
-                .iter()
-                .filter(|h| !h.mimicked_by.is_empty())
-                .map(|h| h.name.clone())
-                .collect();
-            notes.push(format!(
-                "bounds active on {}: released {} along their null directions to reach the bounded optimum",
-                active.join(", "),
-                released.join(", ")
-            ));
-            release_all = true;
-            phase_a = Some((problem, outcome, held.clone(), at.clone()));
         }
     };
     for h in &held {
@@ -224,7 +200,15 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
     }
     let calibrated = at;
     outcome.iterations = history;
-    outcome.objective_initial = problem.value(&vec![0.0; problem.params.len()]);
+    outcome.objective_initial = {
+        let p0 = Problem {
+            nominal: nominal.clone(),
+            params: vec![],
+            scale: vec![],
+            ..problem.clone()
+        };
+        p0.value(&[])
+    };
 
     // 3. Analyse at the solution.
     let mut report = report::build(
@@ -239,7 +223,7 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
         opts,
         &mut notes,
     );
-    report.identifiability.released = released;
+    report.identifiability.pinned_at_bound = pinned.iter().map(|&i| free[i].name(nominal)).collect();
     Ok(Fit {
         calibrated,
         status: outcome.status,

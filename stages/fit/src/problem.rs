@@ -138,6 +138,9 @@ pub fn resolve_bounds(robot: &Robot, params: &[ParamId], flags: &[String]) -> Re
     Ok(bounds)
 }
 
+/// A point treated exactly at its kink: residual and scaled 3 x P Jacobian.
+pub type Kink = (Vector3<f64>, nalgebra::Matrix3xX<f64>);
+
 /// One linearisation of the objective at `x`: value, gradient and (model) Hessian in scaled
 /// coordinates.
 #[derive(Debug, Clone)]
@@ -267,11 +270,7 @@ impl Problem {
 
     /// Quadratic model over the points with `|r_j| >= threshold`, and the residual and scaled
     /// 3 x P Jacobian of the others (the kink points), whose loss is still in `value`.
-    pub fn quad_model_split(
-        &self,
-        x: &[f64],
-        threshold: f64,
-    ) -> (QuadModel, Vec<(Vector3<f64>, nalgebra::Matrix3xX<f64>)>) {
+    pub fn quad_model_split(&self, x: &[f64], threshold: f64) -> (QuadModel, Vec<Kink>) {
         let k = Kinematics::new(&self.robot_at(x));
         let p = self.params.len();
         let nl = self.nominal.links.len();

@@ -174,9 +174,9 @@ pub struct Identifiability {
     pub held_at_nominal: Vec<String>,
     /// Why each was held.
     pub held: Vec<HeldParam>,
-    /// Unidentifiable parameters released from nominal because a bound was active at the
-    /// solution (they then move only as far as the bounded optimum needs).
-    pub released: Vec<String>,
+    /// Parameters of a null group pinned on their bound at the solution (the rest of the
+    /// combination the data sees is carried by other members of the group).
+    pub pinned_at_bound: Vec<String>,
     /// Identifiable but weak directions: relative singular value below `weak_relative`, or a
     /// predicted 1-sigma above the bounds.
     pub weak: Vec<WeakDirection>,
@@ -351,10 +351,17 @@ pub fn build(
             let nom = p.get(nominal);
             let fit = p.get(calibrated);
             let solved = problem.params.iter().position(|q| q == p);
-            let at_bound = solved.is_some_and(|i| outcome.x[i].abs() >= 1.0 - 1e-6);
+            let pinned = solved.is_none() && (fit - nom).abs() > 0.0;
+            let at_bound = solved.is_some_and(|i| outcome.x[i].abs() >= 1.0 - 1e-6) || pinned;
             ParamReport {
                 name: p.name(nominal),
-                status: if solved.is_some() { "fitted" } else { "held" },
+                status: if solved.is_some() {
+                    "fitted"
+                } else if pinned {
+                    "pinned"
+                } else {
+                    "held"
+                },
                 nominal: clean(nom * scale),
                 deviation: clean((fit - nom) * scale),
                 fitted: fit * scale,
@@ -397,7 +404,7 @@ pub fn build(
             null_space,
             held_at_nominal: held.iter().map(|h| h.name.clone()).collect(),
             held,
-            released: vec![],
+            pinned_at_bound: vec![],
             weak,
             weak_relative: WEAK_RELATIVE,
             correlations,

@@ -54,6 +54,8 @@ pub struct Settings {
     pub initial_radius: f64,
     /// Largest number of points for which `Auto` finishes with cone steps.
     pub cone_max_points: usize,
+    /// Levenberg damping of the quadratic model, relative to its largest curvature.
+    pub damping: f64,
 }
 
 impl Default for Settings {
@@ -65,6 +67,7 @@ impl Default for Settings {
             xtol: 1e-13,
             initial_radius: 1.0,
             cone_max_points: 0,
+            damping: 1e-10,
         }
     }
 }
@@ -132,7 +135,7 @@ fn settings() -> clarabel::solver::DefaultSettings<f64> {
     DefaultSettingsBuilder::default()
         .verbose(false)
         .max_iter(200)
-        .tol_gap_abs(1e-14)
+        .tol_gap_abs(1e-12)
         .tol_gap_rel(1e-12)
         .tol_feas(1e-12)
         .build()
@@ -150,7 +153,6 @@ fn solved(status: SolverStatus, x: &[f64]) -> bool {
 
 /// Box QP `min g^T s + 1/2 s^T H s`, `lo <= s <= hi`.
 fn box_qp(h: &DMatrix<f64>, g: &DVector<f64>, lo: &[f64], hi: &[f64]) -> Result<Vec<f64>, String> {
-    let p = g.len();
     // When the unconstrained minimiser lies inside the box it *is* the QP's solution; a
     // Cholesky solve gives it to full precision (an interior-point method on a matrix with
     // condition 1e8 does not), and most iterations near the optimum end here.
@@ -163,10 +165,31 @@ fn box_qp(h: &DMatrix<f64>, g: &DVector<f64>, lo: &[f64], hi: &[f64]) -> Result<
             return Ok(s.iter().copied().collect());
         }
     }
-    // Normalise so the largest curvature is 1: same minimiser, tolerances that mean something.
+    // First on the unit-size problem, then, if that fails, on the curvature-normalised one.
+    box_qp_ipm(h, g, lo, hi, true).or_else(|_| box_qp_ipm(h, g, lo, hi, false))
+}
+
+/// clarabel on the box QP; `unit_step` also rescales the variables to a unit step length.
+fn box_qp_ipm(
+    h: &DMatrix<f64>,
+    g: &DVector<f64>,
+    lo: &[f64],
+    hi: &[f64],
+    unit_step: bool,
+) -> Result<Vec<f64>, String> {
+    let p = g.len();
+    // Normalise to unit size, which an interior-point method needs to be accurate: with
+    // c = 1 / max diag(H) and the step length alpha = c |g|_inf, solve for u = s / alpha
+    // `min 1/2 u^T (c H) u + (g / |g|_inf)^T u`, the same minimiser up to the scale alpha.
     let c = 1.0 / h.diagonal().max().max(f64::MIN_POSITIVE);
+    let (gmax, alpha) = if unit_step {
+        let gmax = g.amax().max(f64::MIN_POSITIVE);
+        (gmax, c * gmax)
+    } else {
+        (1.0 / c, 1.0)
+    };
     let P = csc_upper(&(h * c));
-    // [I; -I] s + slack = [hi; -lo], slack >= 0.
+    // [I; -I] u + slack = [hi; -lo] / alpha, slack >= 0.
     let mut colptr = vec![0];
     let mut rowval = Vec::new();
     let mut nzval = Vec::new();
@@ -176,31 +199,135 @@ fn box_qp(h: &DMatrix<f64>, g: &DVector<f64>, lo: &[f64], hi: &[f64]) -> Result<
         colptr.push(rowval.len());
     }
     let A = CscMatrix::new(2 * p, p, colptr, rowval, nzval);
-    let mut b: Vec<f64> = hi.to_vec();
-    b.extend(lo.iter().map(|v| -v));
+    let mut b: Vec<f64> = hi.iter().map(|v| v / alpha).collect();
+    b.extend(lo.iter().map(|v| -v / alpha));
     let cones = [NonnegativeConeT(2 * p)];
-    let q: Vec<f64> = g.iter().map(|v| v * c).collect();
+    let q: Vec<f64> = g.iter().map(|v| v / gmax).collect();
     let mut solver = DefaultSolver::new(&P, &q, &A, &b, &cones, settings()).map_err(|e| e.to_string())?;
     solver.solve();
+    if std::env::var_os("DHCAL_DEBUG").is_some() {
+        eprintln!(
+            "box qp: {:?} after {} iterations",
+            solver.solution.status, solver.solution.iterations
+        );
+    }
     if !solved(solver.solution.status, &solver.solution.x) {
         return Err(format!("clarabel: {:?}", solver.solution.status));
     }
     // Clamp the interior-point answer onto the box exactly: bounds must hold to the last bit.
-    Ok(solver
+    let s: Vec<f64> = solver
         .solution
         .x
         .iter()
         .zip(lo.iter().zip(hi))
-        .map(|(v, (l, u))| v.clamp(*l, *u))
-        .collect())
+        .map(|(v, (l, u))| (v * alpha).clamp(*l, *u))
+        .collect();
+    Ok(polish(h, g, &[], lo, hi, s))
 }
+
+/// Active-set polish of an interior-point answer (as OSQP does): an IPM stops a little inside
+/// the bounds it should sit on and a little off the kinks it should sit at. Take the variables
+/// within a whisker of a bound as fixed there and the kink points whose linearised residual
+/// (nearly) vanishes as fitted exactly, solve that equality-constrained QP exactly
+/// (`[H C^T; C 0]`), and keep the result when it is a KKT point: primal feasible, the bound
+/// multipliers of the right sign and each kink multiplier inside the unit ball (a subgradient
+/// of its norm). Otherwise the interior-point answer stands.
+fn polish(
+    h: &DMatrix<f64>,
+    g: &DVector<f64>,
+    kinks: &[Kink],
+    lo: &[f64],
+    hi: &[f64],
+    s: Vec<f64>,
+) -> Vec<f64> {
+    let p = g.len();
+    let sv = DVector::from_column_slice(&s);
+    let width: Vec<f64> = lo
+        .iter()
+        .zip(hi)
+        .map(|(l, u)| (u - l).max(f64::MIN_POSITIVE))
+        .collect();
+    // -1 at lower bound, +1 at upper, 0 free.
+    let side: Vec<i8> = (0..p)
+        .map(|i| {
+            if s[i] - lo[i] <= 1e-4 * width[i] {
+                -1
+            } else if hi[i] - s[i] <= 1e-4 * width[i] {
+                1
+            } else {
+                0
+            }
+        })
+        .collect();
+    for (r, jk) in kinks {
+        // A kink point that the IPM did not bring (nearly) to zero has a smooth loss at the
+        // solution that this linear polish cannot represent.
+        if (r + jk * &sv).norm() > 1e-3 * r.norm().max(1e-12) {
+            return s;
+        }
+    }
+    let active: Vec<usize> = (0..p).filter(|&i| side[i] != 0).collect();
+    let m = active.len() + 3 * kinks.len();
+    let n = p + m;
+    let mut kkt = DMatrix::<f64>::zeros(n, n);
+    let mut rhs = DVector::<f64>::zeros(n);
+    kkt.view_mut((0, 0), (p, p)).copy_from(h);
+    for i in 0..p {
+        rhs[i] = -g[i];
+    }
+    for (row, &i) in active.iter().enumerate() {
+        kkt[(p + row, i)] = 1.0;
+        kkt[(i, p + row)] = 1.0;
+        rhs[p + row] = if side[i] < 0 { lo[i] } else { hi[i] };
+    }
+    for (k, (r, jk)) in kinks.iter().enumerate() {
+        for a in 0..3 {
+            let row = p + active.len() + 3 * k + a;
+            for c in 0..p {
+                kkt[(row, c)] = jk[(a, c)];
+                kkt[(c, row)] = jk[(a, c)];
+            }
+            rhs[row] = -r[a];
+        }
+    }
+    let Some(sol) = kkt.lu().solve(&rhs) else {
+        return s;
+    };
+    let out: Vec<f64> = (0..p).map(|i| sol[i]).collect();
+    for i in 0..p {
+        if !(out[i] >= lo[i] - 1e-15 && out[i] <= hi[i] + 1e-15) {
+            return s;
+        }
+    }
+    for (row, &i) in active.iter().enumerate() {
+        let nu = sol[p + row];
+        // Stationarity H s + g + nu e_i = 0: at a lower bound the gradient must point up.
+        let ok = if side[i] < 0 { nu <= 1e-12 } else { nu >= -1e-12 };
+        if !ok {
+            return s;
+        }
+    }
+    for k in 0..kinks.len() {
+        let base = p + active.len() + 3 * k;
+        let w = nalgebra::Vector3::new(sol[base], sol[base + 1], sol[base + 2]);
+        if w.norm() > 1.0 + 1e-9 {
+            return s;
+        }
+    }
+    out.into_iter()
+        .zip(lo.iter().zip(hi))
+        .map(|(v, (l, u))| v.clamp(*l, *u))
+        .collect()
+}
+
+use crate::problem::Kink;
 
 /// Quadratic model plus exact cones for the kink points:
 /// `min g^T s + 1/2 s^T H s + sum_k t_k` s.t. `|r_k + J_k s| <= t_k`, `lo <= s <= hi`.
 fn hybrid_step(
     h: &DMatrix<f64>,
     g: &DVector<f64>,
-    kinks: &[(nalgebra::Vector3<f64>, nalgebra::Matrix3xX<f64>)],
+    kinks: &[Kink],
     lo: &[f64],
     hi: &[f64],
 ) -> Result<Vec<f64>, String> {
@@ -251,11 +378,12 @@ fn hybrid_step(
     if !solved(solver.solution.status, &solver.solution.x) {
         return Err(format!("clarabel: {:?}", solver.solution.status));
     }
-    Ok(solver.solution.x[..p]
+    let s: Vec<f64> = solver.solution.x[..p]
         .iter()
         .zip(lo.iter().zip(hi))
         .map(|(v, (l, u))| v.clamp(*l, *u))
-        .collect())
+        .collect();
+    Ok(polish(h, g, kinks, lo, hi, s))
 }
 
 /// The exact linearised subproblem as an SOCP; returns the step and the model value at it.
@@ -279,18 +407,18 @@ fn cone_step(
     let mut cones: Vec<SupportedConeT<f64>> = Vec::new();
     let mut row = 0;
     // Box on s.
-    for c in 0..p {
+    for (c, u) in hi.iter().enumerate() {
         trip_i.push(row);
         trip_j.push(c);
         trip_v.push(1.0);
-        b.push(hi[c]);
+        b.push(*u);
         row += 1;
     }
-    for c in 0..p {
+    for (c, l) in lo.iter().enumerate() {
         trip_i.push(row);
         trip_j.push(c);
         trip_v.push(-1.0);
-        b.push(-lo[c]);
+        b.push(-l);
         row += 1;
     }
     if huber {
@@ -404,7 +532,7 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
             iterations,
         };
     }
-    type Kinks = Vec<(nalgebra::Vector3<f64>, nalgebra::Matrix3xX<f64>)>;
+    type Kinks = Vec<Kink>;
     let mut model_cache: Option<(f64, DVector<f64>, DMatrix<f64>, Kinks)> = None;
     let mut cone_cache: Option<(DVector<f64>, DMatrix<f64>)> = None;
     let cone_allowed =
@@ -430,7 +558,7 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
                     // null directions (which then do not drift) without changing its answer
                     // elsewhere.
                     let mut h = m.hessian;
-                    let lambda = 1e-10 * h.diagonal().max().max(f64::MIN_POSITIVE);
+                    let lambda = settings.damping * h.diagonal().max().max(f64::MIN_POSITIVE);
                     for i in 0..h.ncols() {
                         h[(i, i)] += lambda;
                     }
@@ -487,7 +615,8 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
                 model_cache.as_ref().map_or(0, |m| m.3.len())
             );
         }
-        let small = !(predicted > settings.ftol * f.abs().max(f64::MIN_POSITIVE)) || step_norm == 0.0;
+        let enough = predicted > settings.ftol * f.abs().max(f64::MIN_POSITIVE);
+        let small = !enough || step_norm == 0.0;
         // A small predicted decrease only means optimality when the trust region did not cut
         // the step short.
         let region_binding = step_norm >= 0.999 * radius && radius < 1.0;
@@ -553,7 +682,7 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
             f = f_trial;
             model_cache = None;
             cone_cache = None;
-            if rho > 0.75 && step_norm > 0.9 * radius {
+            if rho > 0.4 && step_norm > 0.9 * radius {
                 radius = (2.0 * radius).min(2.0);
             }
         }
