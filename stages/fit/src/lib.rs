@@ -174,12 +174,26 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
             objective: opts.objective,
             delta: opts.huber_delta_m,
         };
-        // Start from the current values of the solved parameters; held ones go back to
-        // nominal and the solver re-absorbs their effect through the null directions.
-        let x0: Vec<f64> = solve_idx
+        // Start from the current values of the solved parameters. A held parameter goes back
+        // to nominal; its current deviation is handed to the kept parameters that mimic it
+        // (J_h = sum_k c_k J_k in scaled columns), so the predicted points barely move and the
+        // new round starts next to the optimum.
+        let mut x0: Vec<f64> = solve_idx
             .iter()
             .map(|&i| (free[i].get(&at) - free[i].get(nominal)) / bounds[i])
             .collect();
+        for h in &split.held {
+            let i = order[h.column];
+            let xh = (free[i].get(&at) - free[i].get(nominal)) / bounds[i];
+            if h.zero_effect || pinned.contains(&i) || xh == 0.0 || !opts.hold_unidentifiable {
+                continue;
+            }
+            for (k, c) in split.kept.iter().zip(&h.combination) {
+                if let Some(pos) = solve_idx.iter().position(|&s| s == order[*k]) {
+                    x0[pos] += c * xh;
+                }
+            }
+        }
         let outcome = solver::solve_from(&problem, &opts.settings, x0);
         for it in &outcome.iterations {
             let mut it = it.clone();

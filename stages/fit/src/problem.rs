@@ -265,7 +265,7 @@ impl Problem {
         let mean = n.iter().sum::<f64>() / n.len() as f64;
         n.sort_by(f64::total_cmp);
         let k = self.params.len().min(n.len() - 1);
-        (0.05 * mean).min(n[k])
+        (0.2 * mean).min(n[k])
     }
 
     /// Quadratic model over the points with `|r_j| >= threshold`, and the residual and scaled

@@ -259,13 +259,30 @@ fn polish(
             }
         })
         .collect();
-    for (r, jk) in kinks {
-        // A kink point that the IPM did not bring (nearly) to zero has a smooth loss at the
-        // solution that this linear polish cannot represent.
-        if (r + jk * &sv).norm() > 1e-3 * r.norm().max(1e-12) {
-            return s;
-        }
+    // A kink point that the IPM did not bring (nearly) to zero has a smooth loss at the
+    // solution that this linear polish cannot represent.
+    if kinks
+        .iter()
+        .any(|(r, jk)| (r + jk * &sv).norm() > 1e-3 * r.norm().max(1e-12))
+    {
+        return s;
     }
+    kkt_candidate(h, g, kinks, &side, lo, hi).unwrap_or(s)
+}
+
+/// Solve the QP with the bounds marked in `side` (-1 lower, +1 upper) held as equalities and
+/// every kink point fitted exactly, through the KKT system `[H C^T; C 0]`; return the step if
+/// it is a KKT point of the full subproblem (feasible, bound multipliers of the right sign, kink
+/// multipliers in the unit ball), else `None`.
+fn kkt_candidate(
+    h: &DMatrix<f64>,
+    g: &DVector<f64>,
+    kinks: &[Kink],
+    side: &[i8],
+    lo: &[f64],
+    hi: &[f64],
+) -> Option<Vec<f64>> {
+    let p = g.len();
     let active: Vec<usize> = (0..p).filter(|&i| side[i] != 0).collect();
     let m = active.len() + 3 * kinks.len();
     let n = p + m;
@@ -290,13 +307,14 @@ fn polish(
             rhs[row] = -r[a];
         }
     }
-    let Some(sol) = kkt.lu().solve(&rhs) else {
-        return s;
-    };
+    let sol = kkt.lu().solve(&rhs)?;
+    if !sol.iter().all(|v| v.is_finite()) {
+        return None;
+    }
     let out: Vec<f64> = (0..p).map(|i| sol[i]).collect();
     for i in 0..p {
         if !(out[i] >= lo[i] - 1e-15 && out[i] <= hi[i] + 1e-15) {
-            return s;
+            return None;
         }
     }
     for (row, &i) in active.iter().enumerate() {
@@ -304,20 +322,22 @@ fn polish(
         // Stationarity H s + g + nu e_i = 0: at a lower bound the gradient must point up.
         let ok = if side[i] < 0 { nu <= 1e-12 } else { nu >= -1e-12 };
         if !ok {
-            return s;
+            return None;
         }
     }
     for k in 0..kinks.len() {
         let base = p + active.len() + 3 * k;
         let w = nalgebra::Vector3::new(sol[base], sol[base + 1], sol[base + 2]);
         if w.norm() > 1.0 + 1e-9 {
-            return s;
+            return None;
         }
     }
-    out.into_iter()
-        .zip(lo.iter().zip(hi))
-        .map(|(v, (l, u))| v.clamp(*l, *u))
-        .collect()
+    Some(
+        out.into_iter()
+            .zip(lo.iter().zip(hi))
+            .map(|(v, (l, u))| v.clamp(*l, *u))
+            .collect(),
+    )
 }
 
 use crate::problem::Kink;
@@ -333,6 +353,11 @@ fn hybrid_step(
 ) -> Result<Vec<f64>, String> {
     if kinks.is_empty() {
         return box_qp(h, g, lo, hi);
+    }
+    // Most iterations near the optimum: no bound active and every kink point fitted exactly;
+    // the KKT system gives that step to full precision without an interior-point run.
+    if let Some(s) = kkt_candidate(h, g, kinks, &vec![0; g.len()], lo, hi) {
+        return Ok(s);
     }
     let p = g.len();
     let nk = kinks.len();
