@@ -10,6 +10,7 @@
 pub mod artefact;
 pub mod cli;
 pub mod error;
+pub mod iso9283;
 pub mod kinematics;
 pub mod observations;
 pub mod params;
