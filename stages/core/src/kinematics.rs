@@ -3,9 +3,12 @@
 //! standard and modified DH. The Jacobian columns follow from the screw geometry of each
 //! elementary transform: a translation along a unit axis `u` moves the point by `u`; a rotation
 //! about an axis `u` through `c` moves it by `u x (p - c)`. No I/O, no allocation per point
-//! once a [`PointJacobian`] buffer exists.
+//! once a [`PointJacobian`] buffer exists. The same geometry gives the *joint* Jacobian that
+//! inverse kinematics needs ([`Kinematics::joint_jacobian`]): a revolute joint turns the point
+//! about its axis (`z_{i-1}` through `o_{i-1}` in DH, `z_i` through `o_i` in MDH), a prismatic
+//! one slides it along that axis.
 
-use nalgebra::{Matrix3, Matrix4, Vector3};
+use nalgebra::{Matrix3, Matrix3xX, Matrix4, Vector3};
 
 use crate::params::ParamId;
 use crate::robot::{Convention, JointKind, Robot};
@@ -231,5 +234,28 @@ impl Kinematics {
         out.columns[b + 6] = r.column(0).into_owned();
         out.columns[b + 7] = r.column(1).into_owned();
         out.columns[b + 8] = r.column(2).into_owned();
+    }
+
+    /// The measured point for joint values `q` and its joint Jacobian `d position / d q`, one
+    /// column per movable link in link order (m/rad for revolute, m/m for prismatic joints).
+    pub fn joint_jacobian(&self, q: &[f64]) -> (Vector3<f64>, Matrix3xX<f64>) {
+        let mut axes = vec![[Vector3::zeros(); 6]; self.links.len()];
+        let (r, o) = self.walk(q, Some(&mut axes));
+        let p = o + r * self.tool;
+        let mut jac = Matrix3xX::zeros(self.dof);
+        let movable = self
+            .links
+            .iter()
+            .zip(&axes)
+            .filter(|(l, _)| l.joint != JointKind::Fixed);
+        for (k, (l, ax)) in movable.enumerate() {
+            let [u_d, u_th, c_th, ..] = *ax;
+            let col = match l.joint {
+                JointKind::Prismatic => u_d,
+                _ => u_th.cross(&(p - c_th)),
+            };
+            jac.set_column(k, &col);
+        }
+        (p, jac)
     }
 }

@@ -1,7 +1,10 @@
 //! The kinematic model, `dhcal.robot/1`: the serde document exactly as DESIGN.md fixes it, and
 //! the typed model the maths works on (SI units, angles in radians). Unknown optional fields of
 //! the document (joint limits, encoder scales, ...) are carried through untouched, so a
-//! calibrated model written by `dhcal-fit` keeps everything the nominal one had.
+//! calibrated model written by `dhcal-fit` keeps everything the nominal one had; this holds per
+//! link too (a link's `encoder`, say). Optional joint limits are typed: `limits_deg` on a revolute
+//! link, `limits_m` on a prismatic one, `[lower, upper]` in joint-value terms (the value added to
+//! `theta` or `d`, not the total angle).
 
 use std::collections::BTreeMap;
 
@@ -36,9 +39,9 @@ pub enum JointKind {
     Fixed,
 }
 
-/// One link as written in the document (human units).
+/// One link as written in the document (human units). Fields beyond the contract's six are
+/// optional: typed joint limits, and anything else (kept in `extra`, written back unchanged).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct LinkDoc {
     pub name: String,
     pub joint: JointKind,
@@ -46,6 +49,15 @@ pub struct LinkDoc {
     pub theta_deg: f64,
     pub a_m: f64,
     pub alpha_deg: f64,
+    /// `[lower, upper]` joint value of a revolute link, deg.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub limits_deg: Option<[f64; 2]>,
+    /// `[lower, upper]` joint value of a prismatic link, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub limits_m: Option<[f64; 2]>,
+    /// Optional further per-link fields (encoder scales, ...), kept sorted.
+    #[serde(flatten)]
+    pub extra: BTreeMap<String, Value>,
 }
 
 /// The base placement as written in the document.
@@ -89,6 +101,10 @@ pub struct Link {
     pub theta: f64,
     pub a: f64,
     pub alpha: f64,
+    /// `[lower, upper]` of the joint value (rad for revolute, m for prismatic), if known.
+    pub limits: Option<[f64; 2]>,
+    /// Optional further document fields of this link, carried through.
+    pub extra: BTreeMap<String, Value>,
 }
 
 /// A serial arm: links, base placement and tool point. SI units, radians.
@@ -161,6 +177,7 @@ impl Robot {
                 ));
             }
             let f = |v: f64, what: &str| finite(v, file, &format!("links[{i}].{what}"));
+            let limits = link_limits(l, i, file)?;
             links.push(Link {
                 name: l.name.clone(),
                 joint: l.joint,
@@ -168,6 +185,8 @@ impl Robot {
                 theta: f(l.theta_deg, "theta_deg")?.to_radians(),
                 a: f(l.a_m, "a_m")?,
                 alpha: f(l.alpha_deg, "alpha_deg")?.to_radians(),
+                limits,
+                extra: l.extra.clone(),
             });
         }
         let (base_xyz, base_rpy) = match &doc.base {
@@ -220,6 +239,12 @@ impl Robot {
                     theta_deg: l.theta.to_degrees(),
                     a_m: l.a,
                     alpha_deg: l.alpha.to_degrees(),
+                    limits_deg: l
+                        .limits
+                        .filter(|_| l.joint == JointKind::Revolute)
+                        .map(|[lo, hi]| [lo.to_degrees(), hi.to_degrees()]),
+                    limits_m: l.limits.filter(|_| l.joint == JointKind::Prismatic),
+                    extra: l.extra.clone(),
                 })
                 .collect(),
             base: (self.has_base || self.base_xyz != Vector3::zeros() || self.base_rpy != Vector3::zeros())
@@ -243,6 +268,37 @@ impl Robot {
     pub fn base_rotation(&self) -> Matrix3<f64> {
         rpy_matrix(self.base_rpy)
     }
+}
+
+/// The typed limits of link `i` (rad or m), checked: the unit must match the joint kind and
+/// `lower <= upper`, both finite.
+fn link_limits(l: &LinkDoc, i: usize, file: &str) -> Result<Option<[f64; 2]>> {
+    let (field, value, scale) = match (l.joint, l.limits_deg, l.limits_m) {
+        (_, None, None) => return Ok(None),
+        (JointKind::Revolute, Some(v), None) => ("limits_deg", v, std::f64::consts::PI / 180.0),
+        (JointKind::Prismatic, None, Some(v)) => ("limits_m", v, 1.0),
+        (kind, _, _) => {
+            let expected = match kind {
+                JointKind::Revolute => "a revolute link takes limits_deg only",
+                JointKind::Prismatic => "a prismatic link takes limits_m only",
+                JointKind::Fixed => "a fixed link has no joint limits",
+            };
+            return Err(Error::input(
+                file,
+                format!("field links[{i}] ({:?})", l.name),
+                expected,
+            ));
+        }
+    };
+    let [lo, hi] = value;
+    if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+        return Err(Error::input(
+            file,
+            format!("field links[{i}].{field}"),
+            format!("expected [lower, upper] with finite lower <= upper, got [{lo}, {hi}]"),
+        ));
+    }
+    Ok(Some([lo * scale, hi * scale]))
 }
 
 /// `Rz(yaw) Ry(pitch) Rx(roll)` for `rpy = [roll, pitch, yaw]` in radians.

@@ -35,6 +35,8 @@ fn random_robot(rng: &mut Lcg, n: usize, convention: Convention) -> Robot {
             theta: rng.range(-3.0, 3.0),
             a: rng.range(-0.4, 0.4),
             alpha: rng.range(-3.0, 3.0),
+            limits: None,
+            extra: Default::default(),
         });
     }
     links.push(Link {
@@ -44,6 +46,8 @@ fn random_robot(rng: &mut Lcg, n: usize, convention: Convention) -> Robot {
         theta: 0.3,
         a: 0.05,
         alpha: 0.7,
+        limits: None,
+        extra: Default::default(),
     });
     Robot {
         name: "random".into(),
@@ -87,6 +91,66 @@ fn analytic_jacobian_matches_central_differences() {
                 }
             }
         }
+    }
+}
+
+#[test]
+fn joint_jacobian_matches_central_differences() {
+    let mut rng = Lcg(11);
+    for convention in [Convention::Dh, Convention::Mdh] {
+        for n in 3..=7 {
+            let robot = random_robot(&mut rng, n, convention);
+            let kin = Kinematics::new(&robot);
+            for _ in 0..5 {
+                let q: Vec<f64> = (0..robot.dof()).map(|_| rng.range(-2.5, 2.5)).collect();
+                let (p, jac) = kin.joint_jacobian(&q);
+                assert!((p - kin.position(&q)).norm() < 1e-15);
+                assert_eq!(jac.ncols(), robot.dof());
+                for k in 0..robot.dof() {
+                    let h = 1e-6;
+                    let (mut plus, mut minus) = (q.clone(), q.clone());
+                    plus[k] += h;
+                    minus[k] -= h;
+                    let fd = (kin.position(&plus) - kin.position(&minus)) / (2.0 * h);
+                    let an = jac.column(k).into_owned();
+                    assert!(
+                        (fd - an).norm() < 1e-8,
+                        "{convention:?} n={n} joint {k}: analytic {an:?} vs central difference {fd:?}"
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn link_limits_and_extra_fields_round_trip() {
+    let text = r#"{"schema": "dhcal.robot/1", "name": "r", "convention": "dh", "links": [
+        {"name": "j1", "joint": "revolute", "d_m": 0.1, "theta_deg": 0, "a_m": 0, "alpha_deg": 90,
+         "limits_deg": [-90, 45], "encoder": {"counts_per_rev": 4096}},
+        {"name": "j2", "joint": "prismatic", "d_m": 0, "theta_deg": 0, "a_m": 0.2, "alpha_deg": 0,
+         "limits_m": [0, 0.3]}]}"#;
+    let doc: dhcal_core::robot::RobotDoc = serde_json::from_str(text).unwrap();
+    let robot = Robot::from_doc(doc.clone(), "r.json").unwrap();
+    let [lo, hi] = robot.links[0].limits.unwrap();
+    assert!(
+        (lo + std::f64::consts::FRAC_PI_2).abs() < 1e-15 && (hi - std::f64::consts::FRAC_PI_4).abs() < 1e-15
+    );
+    assert_eq!(robot.links[1].limits, Some([0.0, 0.3]));
+    assert_eq!(robot.links[0].extra["encoder"]["counts_per_rev"], 4096);
+    let back = robot.to_doc();
+    assert_eq!(back.links[0].extra, doc.links[0].extra);
+    assert_eq!(back.links[1].limits_m, Some([0.0, 0.3]));
+    assert!((back.links[0].limits_deg.unwrap()[0] + 90.0).abs() < 1e-12);
+    // Degrees on a prismatic link, limits on a fixed one, or lower > upper are input errors.
+    for bad in [
+        text.replace(r#""limits_m": [0, 0.3]"#, r#""limits_deg": [0, 3]"#),
+        text.replace(r#""limits_deg": [-90, 45]"#, r#""limits_deg": [45, -90]"#),
+        text.replace(r#""joint": "prismatic""#, r#""joint": "fixed""#),
+    ] {
+        let doc: dhcal_core::robot::RobotDoc = serde_json::from_str(&bad).unwrap();
+        let e = Robot::from_doc(doc, "r.json").unwrap_err();
+        assert_eq!(e.exit_code(), 2, "{e}");
     }
 }
 
