@@ -4,17 +4,24 @@
 //! and the artefact plumbing (schema checks, atomic writes, provenance) and error type with
 //! which every stage reports bad input the same way.
 //!
-//! The maths modules (`kinematics`, `params`) do no I/O; `artefact` and `cli` are the only
-//! places that touch files and process exit codes.
+//! It also holds the maths the later stages share: inverse kinematics (`ik`), the paper's
+//! Cartesian cubic trajectory (`trajectory`), encoder scales (`encoder`) and the ISO 9283 and
+//! Table 6 figures (`iso9283`).
+//!
+//! The maths modules (`kinematics`, `params`, `ik`, `trajectory`, `iso9283`) do no I/O;
+//! `artefact` and `cli` are the only places that touch files and process exit codes.
 
 pub mod artefact;
 pub mod cli;
+pub mod encoder;
 pub mod error;
+pub mod ik;
 pub mod iso9283;
 pub mod kinematics;
 pub mod observations;
 pub mod params;
 pub mod robot;
+pub mod trajectory;
 
 pub use error::{Error, Result};
 pub use kinematics::{Kinematics, PointJacobian};
