@@ -124,6 +124,16 @@ impl IkSolver {
         &self.settings
     }
 
+    /// Shift every unlimited revolute joint of `q` by whole turns to lie within π of `near`
+    /// (forward kinematics is unchanged), so consecutive setpoints of a trajectory never jump by 2π.
+    pub fn nearest_turn(&self, q: &mut [f64], near: &[f64]) {
+        for (k, v) in q.iter_mut().enumerate() {
+            if self.revolute[k] && self.limits[k].is_none() {
+                *v = near[k] + wrap(*v - near[k]);
+            }
+        }
+    }
+
     /// Project `q` into the joint limits.
     fn clamp(&self, q: &mut [f64]) {
         for (v, lim) in q.iter_mut().zip(&self.limits) {

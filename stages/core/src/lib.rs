@@ -21,6 +21,7 @@ pub mod kinematics;
 pub mod observations;
 pub mod params;
 pub mod robot;
+pub mod setpoints;
 pub mod trajectory;
 
 pub use error::{Error, Result};

@@ -1,0 +1,419 @@
+//! dhcal-compensate: the paper's fourth step. Given a calibrated model and targets for the tool
+//! point (static points, or trajectories through waypoints with velocities that become the
+//! paper's Eq. 3 Cartesian cubic, sampled on a clock), find the joint commands that put the
+//! *calibrated* model's tool point on each target: damped least-squares inverse kinematics
+//! (`dhcal_core::ik`) started from the nominal model's solution, within the joint limits. The
+//! commands go out as `dhcal.setpoints/1` JSON, in radians and, when the encoder scales are known,
+//! in encoder counts; trajectories can also go out as MCAP (`/setpoints`, one message per sample).
+//!
+//! A target the calibrated model cannot reach fails the run (exit 1) with every such target
+//! named; nothing is written then.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use dhcal_core::artefact::{self, AtomicFile, Provenance};
+use dhcal_core::encoder::{self, Encoder, EncoderConfig};
+use dhcal_core::ik::{IkSettings, IkSolution, IkSolver, IkStatus};
+use dhcal_core::robot::{RobotDoc, SCHEMA as ROBOT_SCHEMA};
+use dhcal_core::setpoints::{
+    Setpoint, SetpointsDoc, SetpointsSummary, TargetsDoc, TrajectorySetpoints, SETPOINTS_SCHEMA,
+    TARGETS_SCHEMA,
+};
+use dhcal_core::trajectory;
+use dhcal_core::{Error, JointKind, Result, Robot};
+use nalgebra::Vector3;
+
+/// Stage name, as in messages and provenance.
+pub const STAGE: &str = "dhcal-compensate";
+
+/// JSON Schema of one `/setpoints` MCAP message.
+pub const SETPOINT_MESSAGE_SCHEMA: &str = include_str!("../../../schemas/setpoint.v1.schema.json");
+
+/// What a run needs; `main.rs` builds it from the flags.
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// Calibrated `dhcal.robot/1` model: the commands are for it.
+    pub robot: PathBuf,
+    /// `dhcal.targets/1` document.
+    pub targets: PathBuf,
+    /// `dhcal.setpoints/1` output (`-` = stdout).
+    pub output: PathBuf,
+    /// Nominal model: its IK solution starts the calibrated one and is reported beside it.
+    pub nominal: Option<PathBuf>,
+    /// `dhcal.encoders/1` scales (else the robot's per-link `encoder` fields, if any).
+    pub encoders: Option<PathBuf>,
+    /// MCAP output of the trajectory setpoints.
+    pub output_mcap: Option<PathBuf>,
+    /// Trajectory sampling rate, Hz.
+    pub rate_hz: f64,
+    /// Inverse kinematics settings.
+    pub ik: IkSettings,
+}
+
+/// Read a robot model, hashing its bytes into `prov` under `role`.
+fn read_robot(path: &Path, role: &str, prov: &mut Provenance) -> Result<Robot> {
+    let bytes = artefact::read_input(path)?;
+    prov.input_bytes(role, path, &bytes);
+    let file = path.display().to_string();
+    let doc: RobotDoc = artefact::decode_json(&file, &bytes, ROBOT_SCHEMA)?;
+    Robot::from_doc(doc, &file)
+}
+
+/// Run the stage.
+pub fn run(opts: &Options) -> Result<()> {
+    if !(opts.rate_hz.is_finite() && opts.rate_hz > 0.0) {
+        return Err(Error::usage(format!(
+            "--rate-hz: expected a positive rate in Hz, got {}",
+            opts.rate_hz
+        )));
+    }
+    if !(opts.ik.tolerance_m.is_finite() && opts.ik.tolerance_m > 0.0) {
+        return Err(Error::usage(format!(
+            "--tolerance-m: expected a positive distance in m, got {}",
+            opts.ik.tolerance_m
+        )));
+    }
+    let mut inputs: Vec<&Path> = vec![&opts.robot, &opts.targets];
+    inputs.extend(opts.nominal.as_deref());
+    inputs.extend(opts.encoders.as_deref());
+    artefact::check_output_not_input(&opts.output, &inputs)?;
+    if let Some(m) = &opts.output_mcap {
+        artefact::check_output_not_input(m, &inputs)?;
+        if m == &opts.output {
+            return Err(Error::usage("--output and --output-mcap name the same file"));
+        }
+    }
+
+    let mut prov = Provenance::new(STAGE);
+    let robot = read_robot(&opts.robot, "robot", &mut prov)?;
+    let nominal = match &opts.nominal {
+        Some(path) => {
+            let nominal = read_robot(path, "nominal", &mut prov)?;
+            check_same_joints(&robot, &nominal, &path.display().to_string())?;
+            Some(nominal)
+        }
+        None => None,
+    };
+    let encoders = match &opts.encoders {
+        Some(path) => {
+            let bytes = artefact::read_input(path)?;
+            prov.input_bytes("encoders", path, &bytes);
+            let file = path.display().to_string();
+            let config: EncoderConfig = artefact::decode_json(&file, &bytes, encoder::SCHEMA)?;
+            Some(config.for_robot(&robot, &file)?)
+        }
+        None => encoder::from_robot(&robot, &opts.robot.display().to_string())?,
+    };
+    let bytes = artefact::read_input(&opts.targets)?;
+    prov.input_bytes("targets", &opts.targets, &bytes);
+    let file = opts.targets.display().to_string();
+    let targets: TargetsDoc = artefact::decode_json(&file, &bytes, TARGETS_SCHEMA)?;
+    targets.validate(&file, robot.dof())?;
+
+    prov.parameters = serde_json::json!({
+        "rate_hz": opts.rate_hz,
+        "tolerance_m": opts.ik.tolerance_m,
+        "max_iterations": opts.ik.max_iterations,
+        "initial_damping": opts.ik.initial_damping,
+        "seeds": opts.ik.seeds,
+    });
+    let comp = Compensator::new(&robot, nominal.as_ref(), encoders, opts.ik.clone());
+    let doc = comp.compensate(&targets, opts.rate_hz, prov)?;
+
+    // Write the MCAP first: a failure there leaves no JSON that looks complete.
+    if let Some(m) = &opts.output_mcap {
+        write_mcap(m, &doc)?;
+    }
+    artefact::write_atomic(&opts.output, &artefact::to_json_bytes(&doc)?)
+}
+
+/// The nominal model must drive the same joints as the calibrated one.
+fn check_same_joints(robot: &Robot, nominal: &Robot, file: &str) -> Result<()> {
+    let names = |r: &Robot| -> Vec<(String, JointKind)> {
+        r.links
+            .iter()
+            .filter(|l| l.joint != JointKind::Fixed)
+            .map(|l| (l.name.clone(), l.joint))
+            .collect()
+    };
+    if names(robot) != names(nominal) {
+        return Err(Error::input(
+            file,
+            "field links",
+            format!(
+                "the nominal model's movable links {:?} differ from the calibrated model's {:?}",
+                names(nominal),
+                names(robot)
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The solving part of the stage, free of files.
+pub struct Compensator {
+    robot_name: String,
+    joint_names: Vec<String>,
+    kinds: Vec<JointKind>,
+    calibrated: IkSolver,
+    nominal: Option<IkSolver>,
+    encoders: Option<Vec<Encoder>>,
+}
+
+/// A target that could not be reached.
+struct Miss {
+    what: String,
+    target: Vector3<f64>,
+    error_m: f64,
+}
+
+/// Solve from `start` when given and good; else search every seed, preferring `reference`.
+fn track(solver: &IkSolver, x: &Vector3<f64>, start: Option<&[f64]>, reference: &[f64]) -> IkSolution {
+    if let Some(s) = start {
+        let sol = solver.solve_from(x, s);
+        if sol.status == IkStatus::Converged {
+            return sol;
+        }
+    }
+    solver.solve(x, start, Some(reference))
+}
+
+impl Compensator {
+    /// Prepare the calibrated `robot` (and the `nominal` one, if given) with `settings`.
+    pub fn new(
+        robot: &Robot,
+        nominal: Option<&Robot>,
+        encoders: Option<Vec<Encoder>>,
+        settings: IkSettings,
+    ) -> Self {
+        let movable = robot.links.iter().filter(|l| l.joint != JointKind::Fixed);
+        Compensator {
+            robot_name: robot.name.clone(),
+            joint_names: movable.clone().map(|l| l.name.clone()).collect(),
+            kinds: movable.map(|l| l.joint).collect(),
+            calibrated: IkSolver::new(robot, settings.clone()),
+            nominal: nominal.map(|n| IkSolver::new(n, settings)),
+            encoders,
+        }
+    }
+
+    /// One setpoint: the nominal solution (if any) from `start`, then the calibrated one from
+    /// it; `near` (the previous sample of a trajectory) keeps unlimited joints on the same turn.
+    fn solve(
+        &self,
+        x: &Vector3<f64>,
+        start: Option<&[f64]>,
+        reference: &[f64],
+        near: Option<(&[f64], Option<&[f64]>)>,
+    ) -> (IkSolution, Option<IkSolution>) {
+        let nominal = self.nominal.as_ref().map(|solver| {
+            let mut sol = track(solver, x, near.and_then(|n| n.1).or(start), reference);
+            solver.nearest_turn(&mut sol.joints, near.and_then(|n| n.1).unwrap_or(reference));
+            sol
+        });
+        let cal_start = match &nominal {
+            Some(n) if n.status == IkStatus::Converged => Some(n.joints.as_slice()),
+            _ => near.map(|n| n.0).or(start),
+        };
+        let mut sol = track(&self.calibrated, x, cal_start, reference);
+        let turn_ref = match &nominal {
+            Some(n) if n.status == IkStatus::Converged => n.joints.as_slice(),
+            _ => near.map(|n| n.0).unwrap_or(reference),
+        };
+        self.calibrated.nearest_turn(&mut sol.joints, turn_ref);
+        (sol, nominal)
+    }
+
+    fn setpoint(&self, x: Vector3<f64>, sol: &IkSolution, nominal: Option<&IkSolution>) -> Setpoint {
+        Setpoint {
+            id: None,
+            time_s: None,
+            target_m: x.into(),
+            velocity_m_s: None,
+            joints_rad: sol.joints.clone(),
+            fk_error_m: sol.error_m,
+            iterations: sol.iterations,
+            encoder_counts: self.encoders.as_ref().map(|enc| {
+                enc.iter()
+                    .zip(&sol.joints)
+                    .zip(&self.kinds)
+                    .map(|((e, q), k)| e.counts(*q, *k).round() as i64)
+                    .collect()
+            }),
+            nominal_joints_rad: nominal.map(|n| n.joints.clone()),
+        }
+    }
+
+    /// Setpoints for every target; a target out of reach of the calibrated model is an
+    /// [`Error::Failed`] naming it (all of them, if several).
+    pub fn compensate(
+        &self,
+        targets: &TargetsDoc,
+        rate_hz: f64,
+        provenance: Provenance,
+    ) -> Result<SetpointsDoc> {
+        let default_reference = self.calibrated.reference();
+        let reference = targets
+            .reference_joints_rad
+            .as_deref()
+            .unwrap_or(&default_reference);
+        let mut misses = Vec::new();
+        let mut note = |what: String, x: &Vector3<f64>, sol: &IkSolution| {
+            if sol.status != IkStatus::Converged {
+                misses.push(Miss {
+                    what,
+                    target: *x,
+                    error_m: sol.error_m,
+                });
+            }
+        };
+
+        let mut points = Vec::with_capacity(targets.points.len());
+        for p in &targets.points {
+            let x = Vector3::from(p.position_m);
+            let seed = p.seed_joints_rad.as_deref();
+            let (sol, nominal) = self.solve(&x, seed, seed.unwrap_or(reference), None);
+            note(format!("point {:?}", p.id), &x, &sol);
+            let mut sp = self.setpoint(x, &sol, nominal.as_ref());
+            sp.id = Some(p.id.clone());
+            points.push(sp);
+        }
+
+        let mut trajectories = Vec::with_capacity(targets.trajectories.len());
+        for t in &targets.trajectories {
+            let waypoints: Vec<_> = t.waypoints.iter().map(|w| w.to_waypoint()).collect();
+            let segments = trajectory::segments(&waypoints).expect("validated: waypoint times increase");
+            let mut samples = Vec::new();
+            let mut prev: Option<(Vec<f64>, Option<Vec<f64>>)> = None;
+            for (k, s) in trajectory::sample(&segments, rate_hz).iter().enumerate() {
+                let start = t.seed_joints_rad.as_deref();
+                let near = prev.as_ref().map(|(c, n)| (c.as_slice(), n.as_deref()));
+                let reference = near.map(|n| n.0).or(start).unwrap_or(reference);
+                let (sol, nominal) = self.solve(&s.position, start, reference, near);
+                note(
+                    format!("trajectory {:?} sample {k} (t = {} s)", t.id, s.time_s),
+                    &s.position,
+                    &sol,
+                );
+                let mut sp = self.setpoint(s.position, &sol, nominal.as_ref());
+                sp.time_s = Some(s.time_s);
+                sp.velocity_m_s = Some(s.velocity.into());
+                prev = Some((sol.joints, nominal.map(|n| n.joints)));
+                samples.push(sp);
+            }
+            trajectories.push(TrajectorySetpoints {
+                id: t.id.clone(),
+                rate_hz,
+                samples,
+            });
+        }
+
+        if !misses.is_empty() {
+            let shown: Vec<String> = misses
+                .iter()
+                .take(10)
+                .map(|m| {
+                    format!(
+                        "{} at [{}, {}, {}] m (closest reach {:.6} m away)",
+                        m.what, m.target.x, m.target.y, m.target.z, m.error_m
+                    )
+                })
+                .collect();
+            let more = if misses.len() > 10 {
+                format!(" and {} more", misses.len() - 10)
+            } else {
+                String::new()
+            };
+            return Err(Error::Failed(format!(
+                "{} target(s) out of reach of model {:?} (tolerance {:e} m): {}{more}",
+                misses.len(),
+                self.robot_name,
+                self.calibrated.settings().tolerance_m,
+                shown.join("; ")
+            )));
+        }
+
+        let all = || points.iter().chain(trajectories.iter().flat_map(|t| &t.samples));
+        let summary = SetpointsSummary {
+            setpoints: all().count(),
+            max_fk_error_m: all().map(|s| s.fk_error_m).fold(0.0, f64::max),
+            max_compensation_rad: self.nominal.as_ref().map(|_| {
+                all()
+                    .filter_map(|s| {
+                        let n = s.nominal_joints_rad.as_ref()?;
+                        Some(
+                            s.joints_rad
+                                .iter()
+                                .zip(n)
+                                .map(|(a, b)| (a - b).abs())
+                                .fold(0.0, f64::max),
+                        )
+                    })
+                    .fold(0.0, f64::max)
+            }),
+        };
+        Ok(SetpointsDoc {
+            schema: SETPOINTS_SCHEMA.to_string(),
+            robot: self.robot_name.clone(),
+            joints: self.joint_names.clone(),
+            points,
+            trajectories,
+            summary,
+            provenance,
+        })
+    }
+}
+
+/// One `/setpoints` MCAP message (see `schemas/setpoint.v1.schema.json`).
+#[derive(serde::Serialize)]
+struct SetpointMessage<'a> {
+    trajectory: &'a str,
+    #[serde(flatten)]
+    setpoint: &'a Setpoint,
+}
+
+/// Write the trajectory setpoints as MCAP: channel `/setpoints`, JSON messages with the
+/// jsonschema of [`SETPOINT_MESSAGE_SCHEMA`], `log_time` = sample time in ns, chunked and
+/// zstd-compressed single-threaded (so the bytes do not depend on the machine).
+pub fn write_mcap(path: &Path, doc: &SetpointsDoc) -> Result<()> {
+    let fail = |e: mcap::McapError| Error::Failed(format!("{}: cannot write MCAP: {e}", path.display()));
+    let file = AtomicFile::create(path)?;
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_threads(0)
+        .library(format!("{STAGE} {}", dhcal_core::VERSION))
+        .create(file)
+        .map_err(fail)?;
+    let schema = w
+        .add_schema(
+            "dhcal.setpoint/1",
+            "jsonschema",
+            SETPOINT_MESSAGE_SCHEMA.as_bytes(),
+        )
+        .map_err(fail)?;
+    let channel = w
+        .add_channel(schema, "/setpoints", "json", &BTreeMap::new())
+        .map_err(fail)?;
+    let mut sequence = 0u32;
+    for t in &doc.trajectories {
+        for s in &t.samples {
+            let ns = (s.time_s.unwrap_or(0.0) * 1e9).round().max(0.0) as u64;
+            let data = serde_json::to_vec(&SetpointMessage {
+                trajectory: &t.id,
+                setpoint: s,
+            })
+            .map_err(|e| Error::Failed(format!("cannot encode a setpoint: {e}")))?;
+            let header = mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence,
+                log_time: ns,
+                publish_time: ns,
+            };
+            w.write_to_known_channel(&header, &data).map_err(fail)?;
+            sequence += 1;
+        }
+    }
+    w.finish().map_err(fail)?;
+    w.into_inner().commit()
+}

@@ -1,0 +1,256 @@
+//! dhcal-compensate end to end: the real binary on fixture files (the paper's arm, nominal and
+//! the paper's Table 5 "normal" calibration, Table 4 points and a circle), asserting exit codes,
+//! the setpoints it writes and the MCAP; and the library on many random reachable targets.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use dhcal_compensate::Compensator;
+use dhcal_core::artefact::Provenance;
+use dhcal_core::ik::IkSettings;
+use dhcal_core::setpoints::{PointTarget, SetpointsDoc, TargetsDoc};
+use dhcal_core::Kinematics;
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("compensate");
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_dhcal-compensate"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn points_and_circle_are_compensated() {
+    let (out, mcap) = (scratch("sp.json"), scratch("sp.mcap"));
+    let (robot, nominal, targets) = (
+        fixture("calibrated.robot.json"),
+        fixture("paper.robot.json"),
+        fixture("targets.json"),
+    );
+    let args = [
+        "--robot",
+        s(&robot),
+        "--nominal",
+        s(&nominal),
+        "--targets",
+        s(&targets),
+        "--output",
+        s(&out),
+        "--output-mcap",
+        s(&mcap),
+        "--rate-hz",
+        "10",
+    ];
+    let o = run(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let bytes = std::fs::read(&out).unwrap();
+    let doc: SetpointsDoc = serde_json::from_slice(&bytes).unwrap();
+    assert!(bytes.starts_with(b"{\n  \"schema\": \"dhcal.setpoints/1\""));
+    assert_eq!(doc.joints, ["j1", "j2", "j3"]);
+    assert_eq!(doc.points.len(), 6);
+    // 4 s at 10 Hz: 41 samples, 0.0 to 4.0 s.
+    assert_eq!(doc.trajectories[0].samples.len(), 41);
+    assert_eq!(doc.summary.setpoints, 47);
+    // FK of the calibrated model, computed here, puts every command on its target.
+    let cal = Kinematics::new(&dhcal_core::artefact::read_robot(&robot).unwrap());
+    let nom = Kinematics::new(&dhcal_core::artefact::read_robot(&nominal).unwrap());
+    for sp in doc.points.iter().chain(&doc.trajectories[0].samples) {
+        let x = nalgebra::Vector3::from(sp.target_m);
+        assert!((cal.position(&sp.joints_rad) - x).norm() < 1e-6);
+        // The uncompensated command reaches the target on the nominal model only; on the
+        // calibrated one it misses by millimetres (what compensation removes).
+        let nq = sp.nominal_joints_rad.as_ref().unwrap();
+        assert!((nom.position(nq) - x).norm() < 1e-6);
+        let miss = (cal.position(nq) - x).norm();
+        assert!(miss > 1e-3 && miss < 0.05, "nominal command misses by {miss} m");
+        assert_eq!(sp.encoder_counts.as_ref().unwrap().len(), 3);
+    }
+    // Encoder counts from the robot's per-link scales: j2 has sign -1, zero 1000, 4096 x 100.
+    let p1 = &doc.points[0];
+    let expect = (1000.0 - 4096.0 * 100.0 * p1.joints_rad[1] / std::f64::consts::TAU).round() as i64;
+    assert_eq!(p1.encoder_counts.as_ref().unwrap()[1], expect);
+    // Consecutive trajectory setpoints move little (no branch or 2π jumps).
+    for w in doc.trajectories[0].samples.windows(2) {
+        let jump = w[0]
+            .joints_rad
+            .iter()
+            .zip(&w[1].joints_rad)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(jump < 0.1, "joint jump {jump} rad between samples");
+    }
+    // The MCAP: one /setpoints message per sample, log_time the sample time in ns.
+    let data = std::fs::read(&mcap).unwrap();
+    let msgs: Vec<_> = mcap::MessageStream::new(&data)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .collect();
+    assert_eq!(msgs.len(), 41);
+    assert_eq!(msgs[0].channel.topic, "/setpoints");
+    assert_eq!(msgs[0].channel.message_encoding, "json");
+    assert_eq!(msgs[0].channel.schema.as_ref().unwrap().encoding, "jsonschema");
+    assert_eq!(msgs[5].log_time, 500_000_000);
+    let m: serde_json::Value = serde_json::from_slice(&msgs[5].data).unwrap();
+    assert_eq!(m["trajectory"], "circle");
+    assert_eq!(m["time_s"], 0.5);
+    // Same inputs, same bytes.
+    let (out2, mcap2) = (scratch("sp2.json"), scratch("sp2.mcap"));
+    let mut args2 = args;
+    args2[7] = s(&out2);
+    args2[9] = s(&mcap2);
+    assert!(run(&args2).status.success());
+    assert_eq!(std::fs::read(&out2).unwrap(), bytes);
+    assert_eq!(std::fs::read(&mcap2).unwrap(), data);
+}
+
+#[test]
+fn encoder_file_overrides_the_robot_scales() {
+    let out = scratch("enc.json");
+    let o = run(&[
+        "--robot",
+        s(&fixture("paper.robot.json")),
+        "--targets",
+        s(&fixture("targets.json")),
+        "--encoders",
+        s(&fixture("encoders.json")),
+        "--output",
+        s(&out),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let doc: SetpointsDoc = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let p = &doc.points[2];
+    // j3: 2048 counts/rev x 80, zero 500, sign +1.
+    let expect = (500.0 + 2048.0 * 80.0 * p.joints_rad[2] / std::f64::consts::TAU).round() as i64;
+    assert_eq!(p.encoder_counts.as_ref().unwrap()[2], expect);
+    assert!(p.nominal_joints_rad.is_none());
+}
+
+#[test]
+fn target_out_of_reach_exits_1_naming_it() {
+    let targets = scratch("far.targets.json");
+    std::fs::write(
+        &targets,
+        r#"{"schema": "dhcal.targets/1", "points": [
+            {"id": "near", "position_m": [0.355, -0.275, 0.05]},
+            {"id": "far-away", "position_m": [1.5, 0, 0]}]}"#,
+    )
+    .unwrap();
+    let out = scratch("far.json");
+    let _ = std::fs::remove_file(&out);
+    let o = run(&[
+        "--robot",
+        s(&fixture("paper.robot.json")),
+        "--targets",
+        s(&targets),
+        "--output",
+        s(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("\"far-away\"") && !err.contains("\"near\""), "{err}");
+    assert!(!out.exists(), "nothing is written when a target fails");
+}
+
+#[test]
+fn bad_input_exits_2_naming_file_and_field() {
+    let targets = scratch("bad.targets.json");
+    std::fs::write(
+        &targets,
+        r#"{"schema": "dhcal.targets/1", "trajectories": [{"id": "t", "waypoints": [
+            {"time_s": 1, "position_m": [0.3, 0, 0.2]}, {"time_s": 1, "position_m": [0.3, 0.1, 0.2]}]}]}"#,
+    )
+    .unwrap();
+    let out = scratch("bad.json");
+    let o = run(&[
+        "--robot",
+        s(&fixture("paper.robot.json")),
+        "--targets",
+        s(&targets),
+        "--output",
+        s(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("bad.targets.json") && err.contains("trajectories[0].waypoints[1].time_s"),
+        "{err}"
+    );
+    // A robot file given as targets: the schema tag is refused first.
+    let o = run(&[
+        "--robot",
+        s(&fixture("paper.robot.json")),
+        "--targets",
+        s(&fixture("paper.robot.json")),
+        "--output",
+        s(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("dhcal.targets/1"));
+    // Bad flag values are usage errors.
+    let o = run(&[
+        "--robot",
+        s(&fixture("paper.robot.json")),
+        "--targets",
+        s(&fixture("targets.json")),
+        "--output",
+        s(&out),
+        "--rate-hz",
+        "0",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn fk_of_compensated_commands_hits_random_reachable_targets() {
+    // Targets made by FK of random joint values of the calibrated model; the library solves
+    // them seeded from the nominal model, and FK(IK(x)) = x within 1 µm for every one.
+    let cal = dhcal_core::artefact::read_robot(&fixture("calibrated.robot.json")).unwrap();
+    let nom = dhcal_core::artefact::read_robot(&fixture("paper.robot.json")).unwrap();
+    let kin = Kinematics::new(&cal);
+    let mut state = 12345u64;
+    let mut uniform = move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((state >> 11) as f64) / ((1u64 << 53) as f64)
+    };
+    let points: Vec<PointTarget> = (0..300)
+        .map(|i| {
+            let q: Vec<f64> = (0..3).map(|_| (uniform() * 2.0 - 1.0) * 3.1).collect();
+            PointTarget {
+                id: format!("r{i}"),
+                position_m: kin.position(&q).into(),
+                seed_joints_rad: None,
+                extra: Default::default(),
+            }
+        })
+        .collect();
+    let targets = TargetsDoc {
+        schema: "dhcal.targets/1".into(),
+        points,
+        trajectories: vec![],
+        reference_joints_rad: None,
+        extra: Default::default(),
+    };
+    let comp = Compensator::new(&cal, Some(&nom), None, IkSettings::default());
+    let doc = comp.compensate(&targets, 100.0, Provenance::new("test")).unwrap();
+    for sp in &doc.points {
+        let err = (kin.position(&sp.joints_rad) - nalgebra::Vector3::from(sp.target_m)).norm();
+        assert!(err < 1e-6, "{:?}: {err} m", sp.id);
+    }
+}
