@@ -4,11 +4,12 @@
 //! and the artefact plumbing (schema checks, atomic writes, provenance) and error type with
 //! which every stage reports bad input the same way.
 //!
-//! It also holds the maths the later stages share: inverse kinematics (`ik`), the paper's
-//! Cartesian cubic trajectory (`trajectory`), encoder scales (`encoder`) and the ISO 9283 and
-//! Table 6 figures (`iso9283`).
+//! It also holds what the later stages share: inverse kinematics (`ik`), the paper's Cartesian
+//! cubic trajectory (`trajectory`), encoder scales (`encoder`), the targets and setpoints
+//! documents (`setpoints`), URDF export (`urdf`) and the ISO 9283 and Table 6 figures
+//! (`iso9283`).
 //!
-//! The maths modules (`kinematics`, `params`, `ik`, `trajectory`, `iso9283`) do no I/O;
+//! The maths modules (`kinematics`, `params`, `ik`, `trajectory`, `iso9283`, `urdf`) do no I/O;
 //! `artefact` and `cli` are the only places that touch files and process exit codes.
 
 pub mod artefact;
@@ -23,6 +24,7 @@ pub mod params;
 pub mod robot;
 pub mod setpoints;
 pub mod trajectory;
+pub mod urdf;
 
 pub use error::{Error, Result};
 pub use kinematics::{Kinematics, PointJacobian};

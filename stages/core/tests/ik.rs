@@ -9,20 +9,8 @@ use dhcal_core::ik::{IkSettings, IkSolver, IkStatus};
 use dhcal_core::{Kinematics, Robot};
 use nalgebra::Vector3;
 
-/// Small deterministic generator so the tests need no extra crate.
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64) / ((1u64 << 53) as f64)
-    }
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.next()
-    }
-}
+mod common;
+use common::Lcg;
 
 fn fixture(name: &str) -> Robot {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))

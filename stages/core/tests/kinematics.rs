@@ -6,20 +6,8 @@ use dhcal_core::robot::{Convention, JointKind, Link, Robot};
 use dhcal_core::{Kinematics, ParamId, PointJacobian};
 use nalgebra::{Matrix4, Vector3};
 
-/// Small deterministic generator so the tests need no extra crate.
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64) / ((1u64 << 53) as f64)
-    }
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.next()
-    }
-}
+mod common;
+use common::Lcg;
 
 fn random_robot(rng: &mut Lcg, n: usize, convention: Convention) -> Robot {
     let mut links = Vec::new();
