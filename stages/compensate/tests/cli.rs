@@ -254,3 +254,48 @@ fn fk_of_compensated_commands_hits_random_reachable_targets() {
         assert!(err < 1e-6, "{:?}: {err} m", sp.id);
     }
 }
+
+/// Validate `instance` against `schemas/<file>`, listing every violation.
+fn assert_valid(file: &str, instance: &serde_json::Value) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../schemas")
+        .join(file);
+    let schema: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let validator = jsonschema::validator_for(&schema).unwrap();
+    let errors: Vec<String> = validator.iter_errors(instance).map(|e| e.to_string()).collect();
+    assert!(errors.is_empty(), "{file}: {errors:?}");
+}
+
+#[test]
+fn artefacts_match_their_schemas() {
+    let read =
+        |p: &Path| -> serde_json::Value { serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap() };
+    assert_valid("targets.v1.schema.json", &read(&fixture("targets.json")));
+    assert_valid("encoders.v1.schema.json", &read(&fixture("encoders.json")));
+    let (out, mcap) = (scratch("schema.json"), scratch("schema.mcap"));
+    let o = run(&[
+        "--robot",
+        s(&fixture("calibrated.robot.json")),
+        "--nominal",
+        s(&fixture("paper.robot.json")),
+        "--targets",
+        s(&fixture("targets.json")),
+        "--output",
+        s(&out),
+        "--output-mcap",
+        s(&mcap),
+        "--rate-hz",
+        "5",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_valid("setpoints.v1.schema.json", &read(&out));
+    let data = std::fs::read(&mcap).unwrap();
+    for m in mcap::MessageStream::new(&data).unwrap() {
+        let m = m.unwrap();
+        let schema: serde_json::Value =
+            serde_json::from_slice(&m.channel.schema.as_ref().unwrap().data).unwrap();
+        let msg: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        let validator = jsonschema::validator_for(&schema).unwrap();
+        assert!(validator.is_valid(&msg), "{msg}");
+    }
+}
