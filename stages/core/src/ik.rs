@@ -90,6 +90,9 @@ fn radical_inverse(mut i: usize, b: usize) -> f64 {
     x
 }
 
+/// Iterations over which [`IkSolver::solve_from`] requires progress.
+const STALL_WINDOW: usize = 10;
+
 const PRIMES: [usize; 12] = [2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37];
 
 /// Wrap an angle into (-π, π].
@@ -134,12 +137,23 @@ impl IkSolver {
         }
     }
 
+    /// Joint `k`'s value `v` brought into its limits: a revolute joint first by whole turns when
+    /// that lands inside (limits wider than a turn, or a step across ±π), then by clamping.
+    fn project(&self, k: usize, v: f64) -> f64 {
+        let Some([lo, hi]) = self.limits[k] else { return v };
+        if self.revolute[k] && !(lo..=hi).contains(&v) {
+            let turned = lo + (v - lo).rem_euclid(std::f64::consts::TAU);
+            if turned <= hi {
+                return turned;
+            }
+        }
+        v.clamp(lo, hi)
+    }
+
     /// Project `q` into the joint limits.
     fn clamp(&self, q: &mut [f64]) {
-        for (v, lim) in q.iter_mut().zip(&self.limits) {
-            if let Some([lo, hi]) = lim {
-                *v = v.clamp(*lo, *hi);
-            }
+        for (k, v) in q.iter_mut().enumerate() {
+            *v = self.project(k, *v);
         }
     }
 
@@ -198,6 +212,7 @@ impl IkSolver {
         let mut status = IkStatus::MaxIterations;
         let mut iterations = 0;
         let mut q_new = q.clone();
+        let mut cost_mark = cost;
         while iterations < s.max_iterations {
             if cost.sqrt() <= s.tolerance_m {
                 status = IkStatus::Converged;
@@ -210,12 +225,15 @@ impl IkSolver {
                 nu *= 2.0;
                 continue;
             };
-            let step = jac.transpose() * chol.solve(&-r);
+            let mut dq = jac.transpose() * chol.solve(&-r);
             for (k, v) in q_new.iter_mut().enumerate() {
-                *v = q[k] + step[k];
+                *v = self.project(k, q[k] + dq[k]);
+                // The model's step in joint space: the whole step when only whole turns were
+                // taken off, else what the limit left of it.
+                if wrap(*v - q[k] - dq[k]).abs() > 1e-12 {
+                    dq[k] = *v - q[k];
+                }
             }
-            self.clamp(&mut q_new);
-            let dq = nalgebra::DVector::from_iterator(q.len(), q_new.iter().zip(&q).map(|(a, b)| a - b));
             let predicted = cost - (r + &jac * &dq).norm_squared();
             let (p_new, jac_new) = self.kin.joint_jacobian(&q_new);
             let r_new = p_new - target;
@@ -230,14 +248,8 @@ impl IkSolver {
                 mu *= shrink.max(1.0 / 3.0);
                 mu = mu.max(1e-15 * scale);
                 nu = 2.0;
-                let gain = cost - cost_new;
                 std::mem::swap(&mut q, &mut q_new);
                 (jac, r, cost) = (jac_new, r_new, cost_new);
-                // A step that changes nothing measurable: a local minimum above the tolerance.
-                if gain <= 1e-30 * scale && dq.norm() <= 1e-15 {
-                    status = IkStatus::Stalled;
-                    break;
-                }
             } else {
                 mu *= nu;
                 nu *= 2.0;
@@ -245,6 +257,16 @@ impl IkSolver {
                     status = IkStatus::Stalled;
                     break;
                 }
+            }
+            // Less than 1 % progress in a window of iterations: a local minimum above the
+            // tolerance (out of reach, or against a limit, from this start). Converging runs,
+            // even linearly near a singular configuration, do far better.
+            if iterations % STALL_WINDOW == 0 {
+                if cost > 0.99 * cost_mark && cost.sqrt() > s.tolerance_m {
+                    status = IkStatus::Stalled;
+                    break;
+                }
+                cost_mark = cost;
             }
         }
         // Unlimited revolute joints come back in (-π, π]; FK is unchanged by whole turns.
