@@ -358,6 +358,37 @@ impl IkSolver {
 mod tests {
     use super::*;
 
+    fn one_joint(limits_deg: &str) -> IkSolver {
+        let text = format!(
+            r#"{{"schema": "dhcal.robot/1", "name": "r", "convention": "dh", "links": [
+            {{"name": "j1", "joint": "revolute", "d_m": 0, "theta_deg": 0, "a_m": 1, "alpha_deg": 0,
+              "limits_deg": {limits_deg}}}]}}"#
+        );
+        let robot = Robot::from_doc(serde_json::from_str(&text).unwrap(), "r").unwrap();
+        IkSolver::new(&robot, IkSettings::default())
+    }
+
+    #[test]
+    fn wide_limits_take_whole_turns_before_clamping() {
+        use std::f64::consts::{PI, TAU};
+        // [-180, 180] deg: π + 0.1 is -π + 0.1 a turn later.
+        let s = one_joint("[-180, 180]");
+        assert!((s.project(0, PI + 0.1) - (-PI + 0.1)).abs() < 1e-12);
+        // [-266, 266] deg: 5 rad is 5 - 2π = -1.283 rad; -5 rad is 2π - 5 = 1.283 rad.
+        let s = one_joint("[-266, 266]");
+        assert!((s.project(0, 5.0) - (5.0 - TAU)).abs() < 1e-12);
+        assert!((s.project(0, -5.0) - (TAU - 5.0)).abs() < 1e-12);
+        // [0, 90] deg: no turn lands inside, so clamp.
+        let s = one_joint("[0, 90]");
+        assert_eq!(s.project(0, 2.0), PI / 2.0);
+        assert_eq!(s.project(0, -3.0), 0.0);
+        // A one-link arm with limits [-180, 180] reaches (-1, -0.01) from q = 3 rad across ±π.
+        let s = one_joint("[-180, 180]");
+        let sol = s.solve_from(&Vector3::new(-1.0, -0.01, 0.0).normalize(), &[3.0]);
+        assert_eq!(sol.status, IkStatus::Converged);
+        assert!(sol.joints[0] < -3.0);
+    }
+
     #[test]
     fn halton_and_wrap() {
         // Base 2: 1/2, 1/4, 3/4; base 3: 1/3, 2/3, 1/9.
