@@ -161,6 +161,12 @@ pub struct Compensator {
     encoders: Option<Vec<Encoder>>,
 }
 
+/// The previous sample's commands, which a trajectory's next sample starts from.
+struct Previous {
+    calibrated: Vec<f64>,
+    nominal: Option<Vec<f64>>,
+}
+
 /// A target that could not be reached.
 struct Miss {
     what: String,
@@ -198,30 +204,30 @@ impl Compensator {
         }
     }
 
-    /// One setpoint: the nominal solution (if any) from `start`, then the calibrated one from
-    /// it; `near` (the previous sample of a trajectory) keeps unlimited joints on the same turn.
+    /// One setpoint: the nominal solution (if a nominal model was given), then the calibrated
+    /// one started from it. A trajectory sample starts from the `previous` sample instead of
+    /// `start`, and unlimited joints stay on the previous sample's turn.
     fn solve(
         &self,
         x: &Vector3<f64>,
         start: Option<&[f64]>,
         reference: &[f64],
-        near: Option<(&[f64], Option<&[f64]>)>,
+        previous: Option<&Previous>,
     ) -> (IkSolution, Option<IkSolution>) {
         let nominal = self.nominal.as_ref().map(|solver| {
-            let mut sol = track(solver, x, near.and_then(|n| n.1).or(start), reference);
-            solver.nearest_turn(&mut sol.joints, near.and_then(|n| n.1).unwrap_or(reference));
+            let prev = previous.and_then(|p| p.nominal.as_deref());
+            let mut sol = track(solver, x, prev.or(start), reference);
+            solver.nearest_turn(&mut sol.joints, prev.unwrap_or(reference));
             sol
         });
-        let cal_start = match &nominal {
-            Some(n) if n.status == IkStatus::Converged => Some(n.joints.as_slice()),
-            _ => near.map(|n| n.0).or(start),
-        };
-        let mut sol = track(&self.calibrated, x, cal_start, reference);
-        let turn_ref = match &nominal {
-            Some(n) if n.status == IkStatus::Converged => n.joints.as_slice(),
-            _ => near.map(|n| n.0).unwrap_or(reference),
-        };
-        self.calibrated.nearest_turn(&mut sol.joints, turn_ref);
+        let prev = previous.map(|p| p.calibrated.as_slice());
+        let from_nominal = nominal
+            .as_ref()
+            .filter(|n| n.status == IkStatus::Converged)
+            .map(|n| n.joints.as_slice());
+        let mut sol = track(&self.calibrated, x, from_nominal.or(prev).or(start), reference);
+        self.calibrated
+            .nearest_turn(&mut sol.joints, from_nominal.or(prev).unwrap_or(reference));
         (sol, nominal)
     }
 
@@ -285,12 +291,15 @@ impl Compensator {
             let waypoints: Vec<_> = t.waypoints.iter().map(|w| w.to_waypoint()).collect();
             let segments = trajectory::segments(&waypoints).expect("validated: waypoint times increase");
             let mut samples = Vec::new();
-            let mut prev: Option<(Vec<f64>, Option<Vec<f64>>)> = None;
+            let mut previous: Option<Previous> = None;
             for (k, s) in trajectory::sample(&segments, rate_hz).iter().enumerate() {
                 let start = t.seed_joints_rad.as_deref();
-                let near = prev.as_ref().map(|(c, n)| (c.as_slice(), n.as_deref()));
-                let reference = near.map(|n| n.0).or(start).unwrap_or(reference);
-                let (sol, nominal) = self.solve(&s.position, start, reference, near);
+                let reference = previous
+                    .as_ref()
+                    .map(|p| p.calibrated.as_slice())
+                    .or(start)
+                    .unwrap_or(reference);
+                let (sol, nominal) = self.solve(&s.position, start, reference, previous.as_ref());
                 note(
                     format!("trajectory {:?} sample {k} (t = {} s)", t.id, s.time_s),
                     &s.position,
@@ -299,7 +308,10 @@ impl Compensator {
                 let mut sp = self.setpoint(s.position, &sol, nominal.as_ref());
                 sp.time_s = Some(s.time_s);
                 sp.velocity_m_s = Some(s.velocity.into());
-                prev = Some((sol.joints, nominal.map(|n| n.joints)));
+                previous = Some(Previous {
+                    calibrated: sol.joints,
+                    nominal: nominal.map(|n| n.joints),
+                });
                 samples.push(sp);
             }
             trajectories.push(TrajectorySetpoints {
