@@ -292,7 +292,8 @@ impl IkSolver {
     }
 
     /// Solve for `target` from `starts` in order; of the converged solutions the one nearest
-    /// `reference` (Euclidean in joint space, revolute differences wrapped to (-π, π]) wins, and
+    /// `reference` (Euclidean in joint space; differences of unlimited revolute joints wrapped to
+    /// (-π, π], since those joints may take the short way round) wins, and
     /// the first start wins ties. If none converges, the solution with the smallest error is
     /// returned with its status.
     pub fn solve_multi(&self, target: &Vector3<f64>, starts: &[Vec<f64>], reference: &[f64]) -> IkSolution {
@@ -301,7 +302,11 @@ impl IkSolver {
                 .zip(reference)
                 .enumerate()
                 .map(|(k, (a, b))| {
-                    let d = if self.revolute[k] { wrap(a - b) } else { a - b };
+                    let d = if self.revolute[k] && self.limits[k].is_none() {
+                        wrap(a - b)
+                    } else {
+                        a - b
+                    };
                     d * d
                 })
                 .sum()
