@@ -83,6 +83,11 @@ pub fn run(opts: &Options) -> Result<()> {
         if m == &opts.output {
             return Err(Error::usage("--output and --output-mcap name the same file"));
         }
+        if m.as_os_str() == "-" {
+            return Err(Error::usage(
+                "--output-mcap needs a file (MCAP is written with seeks), not stdout",
+            ));
+        }
     }
 
     let mut prov = Provenance::new(STAGE);
