@@ -34,6 +34,14 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// Run on the paper's nominal arm with `targets`, writing `out`, plus `extra` flags.
+fn run_paper(targets: &Path, out: &Path, extra: &[&str]) -> Output {
+    let robot = fixture("paper.robot.json");
+    let mut args = vec!["--robot", s(&robot), "--targets", s(targets), "--output", s(out)];
+    args.extend_from_slice(extra);
+    run(&args)
+}
+
 #[test]
 fn points_and_circle_are_compensated() {
     let (out, mcap) = (scratch("sp.json"), scratch("sp.mcap"));
@@ -152,14 +160,7 @@ fn target_out_of_reach_exits_1_naming_it() {
     .unwrap();
     let out = scratch("far.json");
     let _ = std::fs::remove_file(&out);
-    let o = run(&[
-        "--robot",
-        s(&fixture("paper.robot.json")),
-        "--targets",
-        s(&targets),
-        "--output",
-        s(&out),
-    ]);
+    let o = run_paper(&targets, &out, &[]);
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("\"far-away\"") && !err.contains("\"near\""), "{err}");
@@ -176,14 +177,7 @@ fn bad_input_exits_2_naming_file_and_field() {
     )
     .unwrap();
     let out = scratch("bad.json");
-    let o = run(&[
-        "--robot",
-        s(&fixture("paper.robot.json")),
-        "--targets",
-        s(&targets),
-        "--output",
-        s(&out),
-    ]);
+    let o = run_paper(&targets, &out, &[]);
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
@@ -191,27 +185,11 @@ fn bad_input_exits_2_naming_file_and_field() {
         "{err}"
     );
     // A robot file given as targets: the schema tag is refused first.
-    let o = run(&[
-        "--robot",
-        s(&fixture("paper.robot.json")),
-        "--targets",
-        s(&fixture("paper.robot.json")),
-        "--output",
-        s(&out),
-    ]);
+    let o = run_paper(&fixture("paper.robot.json"), &out, &[]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("dhcal.targets/1"));
     // Bad flag values are usage errors.
-    let o = run(&[
-        "--robot",
-        s(&fixture("paper.robot.json")),
-        "--targets",
-        s(&fixture("targets.json")),
-        "--output",
-        s(&out),
-        "--rate-hz",
-        "0",
-    ]);
+    let o = run_paper(&fixture("targets.json"), &out, &["--rate-hz", "0"]);
     assert_eq!(o.status.code(), Some(2));
 }
 
