@@ -16,6 +16,8 @@ fn arm(n: usize) -> Robot {
             theta: 0.2,
             a: 0.3,
             alpha: if i % 2 == 0 { 1.5707963 } else { 0.0 },
+            limits: None,
+            extra: Default::default(),
         })
         .collect();
     Robot {

@@ -35,6 +35,8 @@ fn link(name: &str, joint: JointKind, d: f64, th_deg: f64, a: f64, al_deg: f64) 
         theta: th_deg.to_radians(),
         a,
         alpha: al_deg.to_radians(),
+        limits: None,
+        extra: Default::default(),
     }
 }
 
