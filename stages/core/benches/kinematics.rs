@@ -15,7 +15,11 @@ fn arm(n: usize) -> Robot {
             d: 0.1 * i as f64,
             theta: 0.2,
             a: 0.3,
-            alpha: if i % 2 == 0 { 1.5707963 } else { 0.0 },
+            alpha: if i % 2 == 0 {
+                std::f64::consts::FRAC_PI_2
+            } else {
+                0.0
+            },
             limits: None,
             extra: Default::default(),
         })

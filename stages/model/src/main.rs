@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use dhcal_core::{artefact, Error, Result};
 
-/// Inspect a dhcal.robot/1 model: forward kinematics and structural checks.
+/// Inspect a dhcal.robot/1 model: forward kinematics, structural checks, URDF export.
 #[derive(Parser)]
 #[command(name = "dhcal-model", version, about)]
 struct Args {
@@ -47,6 +47,15 @@ enum Command {
         /// Random configurations to analyse.
         #[arg(long, default_value_t = 200)]
         configurations: usize,
+    },
+    /// Write a URDF whose joint origins reproduce the DH model (stdout unless --output).
+    Urdf {
+        /// Model, dhcal.robot/1 JSON.
+        #[arg(long, value_name = "FILE")]
+        robot: PathBuf,
+        /// URDF file to write (`-` = stdout).
+        #[arg(long, value_name = "FILE", default_value = "-")]
+        output: PathBuf,
     },
 }
 
@@ -108,6 +117,11 @@ fn run(args: Args) -> Result<()> {
                 return Err(Error::usage("--configurations must be at least 1"));
             }
             print_json(&dhcal_model::check(&robot_m, &free, &fix, configurations)?)
+        }
+        Command::Urdf { robot, output } => {
+            artefact::check_output_not_input(&output, &[robot.as_path()])?;
+            let robot_m = artefact::read_robot(&robot)?;
+            artefact::write_atomic(&output, dhcal_core::urdf::to_urdf(&robot_m).as_bytes())
         }
     }
 }
