@@ -325,6 +325,7 @@ pub fn build(
     // Covariance of the fitted parameters (scaled), linearised at the solution.
     let jf = crate::scaled_jacobian(calibrated, &problem.params, &problem.scale, points);
     let fitted_summary = svd_summary(&jf, n);
+    // jf is the R factor of the scaled Jacobian: R^T R = J^T J.
     let normal = jf.tr_mul(&jf);
     let cov: Option<DMatrix<f64>> = normal.clone().try_inverse().map(|c| c * (sigma * sigma));
     let mut correlations = Vec::new();
