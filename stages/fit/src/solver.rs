@@ -66,7 +66,7 @@ impl Default for Settings {
             ftol: 1e-13,
             xtol: 1e-13,
             initial_radius: 1.0,
-            cone_max_points: 0,
+            cone_max_points: 2000,
             damping: 1e-10,
         }
     }
@@ -317,6 +317,15 @@ fn kkt_candidate(
             return None;
         }
     }
+    // A nearly singular KKT matrix can give a "solution" that passes the sign tests; the model
+    // value must not exceed its value at s = 0.
+    let sv = DVector::from_column_slice(&out);
+    let model = |s: &DVector<f64>| -> f64 {
+        g.dot(s) + 0.5 * s.dot(&(h * s)) + kinks.iter().map(|(r, jk)| (r + jk * s).norm()).sum::<f64>()
+    };
+    if model(&sv) > model(&DVector::zeros(p)) {
+        return None;
+    }
     for (row, &i) in active.iter().enumerate() {
         let nu = sol[p + row];
         // Stationarity H s + g + nu e_i = 0: at a lower bound the gradient must point up.
@@ -518,6 +527,73 @@ fn cone_step(
         .collect())
 }
 
+/// Which side of the box each variable of `s` sits on: -1 lower, +1 upper, 0 inside.
+fn sides(s: &[f64], lo: &[f64], hi: &[f64]) -> Vec<i8> {
+    s.iter()
+        .zip(lo.iter().zip(hi))
+        .map(|(v, (l, u))| {
+            let w = (u - l).max(f64::MIN_POSITIVE);
+            if v - l <= 1e-9 * w {
+                -1
+            } else if u - v <= 1e-9 * w {
+                1
+            } else {
+                0
+            }
+        })
+        .collect()
+}
+
+/// The quadratic-model subproblem, cheapest route first: the previous iteration's active set
+/// (bounds held, kink points fitted exactly) solved as a KKT system and verified; then no active
+/// set; only when both fail an interior-point solve with clarabel, polished. Near the optimum
+/// the active set stops changing and clarabel is not called at all.
+fn qp_step(
+    h: &DMatrix<f64>,
+    g: &DVector<f64>,
+    kinks: &[Kink],
+    lo: &[f64],
+    hi: &[f64],
+    guess: &mut Vec<i8>,
+) -> Result<Vec<f64>, String> {
+    let p = g.len();
+    if guess.len() != p {
+        *guess = vec![0; p];
+    }
+    let none = vec![0i8; p];
+    let candidates: Vec<&Vec<i8>> = if guess.iter().all(|&v| v == 0) {
+        vec![&none]
+    } else {
+        vec![&*guess, &none]
+    };
+    for cand in candidates {
+        if cand.iter().all(|&v| v == 0) && kinks.is_empty() {
+            if let Some(chol) = h.clone().cholesky() {
+                let s = chol.solve(&(-g));
+                if s.iter()
+                    .zip(lo.iter().zip(hi))
+                    .all(|(v, (l, u))| v.is_finite() && *v >= *l && *v <= *u)
+                {
+                    *guess = none.clone();
+                    return Ok(s.iter().copied().collect());
+                }
+            }
+            continue;
+        }
+        if let Some(s) = kkt_candidate(h, g, kinks, cand, lo, hi) {
+            *guess = cand.clone();
+            return Ok(s);
+        }
+    }
+    let s = if kinks.is_empty() {
+        box_qp(h, g, lo, hi)?
+    } else {
+        hybrid_step(h, g, kinks, lo, hi)?
+    };
+    *guess = sides(&s, lo, hi);
+    Ok(s)
+}
+
 /// Value of the linearised objective `sum loss(|r_j + J_j s|)`.
 fn linear_model_value(
     objective: Objective,
@@ -567,9 +643,27 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
         _ => Subproblem::Quadratic,
     };
     let mut rejected_in_a_row = 0;
+    // Levenberg-Marquardt damping of the quadratic model (relative to its diagonal), updated by
+    // the gain ratio as Nielsen does; the cone subproblem uses the box trust region instead.
+    let mut mu = 1e-2;
+    let mut nu = 2.0;
+    let mut undamp_resets = 0;
+    let mut guess: Vec<i8> = Vec::new();
     for it in 1..=settings.max_iterations {
-        let lo: Vec<f64> = x.iter().map(|xi| (-1.0 - xi).max(-radius)).collect();
-        let hi: Vec<f64> = x.iter().map(|xi| (1.0 - xi).min(radius)).collect();
+        if f <= 1e-13 * f0 {
+            status = Status::Converged;
+            message = format!(
+                "objective {f:.3e} is at rounding level (1e-13 of its start): the data are fitted exactly"
+            );
+            break;
+        }
+        let region = if mode == Subproblem::Cone {
+            radius
+        } else {
+            f64::INFINITY
+        };
+        let lo: Vec<f64> = x.iter().map(|xi| (-1.0 - xi).max(-region)).collect();
+        let hi: Vec<f64> = x.iter().map(|xi| (1.0 - xi).min(region)).collect();
         let (step, predicted) = match mode {
             Subproblem::Quadratic | Subproblem::Auto => {
                 if model_cache.is_none() {
@@ -590,7 +684,11 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
                     model_cache = Some((m.value, m.gradient, h, kinks));
                 }
                 let (_, g, h, kinks) = model_cache.as_ref().expect("model");
-                match hybrid_step(h, g, kinks, &lo, &hi) {
+                let mut hd = h.clone();
+                for i in 0..hd.ncols() {
+                    hd[(i, i)] += mu * h[(i, i)].max(f64::MIN_POSITIVE);
+                }
+                match qp_step(&hd, g, kinks, &lo, &hi, &mut guess) {
                     Ok(s) => {
                         let sv = DVector::from_column_slice(&s);
                         let mut pred = -(g.dot(&sv) + 0.5 * sv.dot(&(h * &sv)));
@@ -640,18 +738,28 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
                 model_cache.as_ref().map_or(0, |m| m.3.len())
             );
         }
+        // A clearly negative prediction means the subproblem solve was inaccurate (s = 0 is
+        // feasible and better); damp harder and try again rather than call this optimal.
+        if mode != Subproblem::Cone && predicted < -1e-14 * f.abs() && step_norm > 0.0 && mu < 1e12 {
+            mu = (mu * nu).max(1e-6);
+            nu *= 2.0;
+            continue;
+        }
         let enough = predicted > settings.ftol * f.abs().max(f64::MIN_POSITIVE);
         let small = !enough || step_norm == 0.0;
-        // A small predicted decrease only means optimality when the trust region did not cut
-        // the step short.
-        let region_binding = step_norm >= 0.999 * radius && radius < 1.0;
+        // A small predicted decrease only means optimality when the trust region (or heavy
+        // damping) did not cut the step short.
+        let region_binding = mode == Subproblem::Cone && step_norm >= 0.999 * radius && radius < 1.0;
         if small && region_binding {
             radius *= 4.0;
             continue;
         }
-        if small && settings.subproblem == Subproblem::Auto && mode == Subproblem::Quadratic && cone_allowed {
-            mode = Subproblem::Cone;
-            cone_cache = None;
+        // Damping hides weak directions (curvature far below the diagonal): before calling a
+        // point optimal, look again with the model all but undamped.
+        if small && mode != Subproblem::Cone && mu > 1e-9 && undamp_resets < 3 {
+            undamp_resets += 1;
+            mu = 1e-9;
+            nu = 2.0;
             continue;
         }
         if small {
@@ -693,13 +801,23 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
             rejected_in_a_row = 0;
         } else {
             rejected_in_a_row += 1;
-            if rejected_in_a_row >= 2
-                && settings.subproblem == Subproblem::Auto
-                && mode == Subproblem::Quadratic
-                && cone_allowed
-            {
-                mode = Subproblem::Cone;
-                cone_cache = None;
+            let _ = rejected_in_a_row;
+        }
+        if mode != Subproblem::Cone {
+            if accepted {
+                mu *= (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3));
+                mu = mu.max(1e-12);
+                nu = 2.0;
+            } else {
+                mu *= nu;
+                nu *= 2.0;
+                // The quadratic model keeps failing (many points at their kink, e.g. exact
+                // data): finish with the exact cone subproblem where affordable.
+                if mu > 1e6 && settings.subproblem == Subproblem::Auto && cone_allowed {
+                    mode = Subproblem::Cone;
+                    cone_cache = None;
+                    radius = step_norm.max(1e-6);
+                }
             }
         }
         if accepted {
@@ -711,10 +829,10 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
                 radius = (2.0 * radius).min(2.0);
             }
         }
-        if rho < 0.25 {
+        if rho < 0.25 && mode == Subproblem::Cone {
             radius = 0.25 * step_norm;
         }
-        if radius < settings.xtol {
+        if radius < settings.xtol || mu > 1e12 {
             status = Status::TrustRegionCollapsed;
             message = format!(
                 "trust radius {radius:.1e} below xtol {:.1e}: no step decreases the objective further",

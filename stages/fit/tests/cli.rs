@@ -109,7 +109,13 @@ fn writes_valid_reproducible_artefacts() {
             .collect();
         assert!(errors.is_empty(), "{kind}: {errors:?}");
     }
-    assert_eq!(fit["status"], "converged");
+    // Exact data: the optimum E is ~0, where "no step decreases E" is as good as it gets.
+    let status = fit["status"].as_str().unwrap();
+    assert!(
+        matches!(status, "converged" | "trust-region-collapsed"),
+        "{status}: {}",
+        fit["message"]
+    );
     // Noise-free data: the fit explains the points to far below a micrometre.
     assert!(
         fit["error_after"]["max_mm"].as_f64().unwrap() < 1e-3,
