@@ -835,7 +835,7 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
         if radius < settings.xtol || mu > 1e12 {
             status = Status::TrustRegionCollapsed;
             message = format!(
-                "trust radius {radius:.1e} below xtol {:.1e}: no step decreases the objective further",
+                "trust radius {radius:.1e} (xtol {:.1e}) / damping {mu:.1e}: no step decreases the objective further",
                 settings.xtol
             );
             break;
