@@ -282,6 +282,19 @@ fn kkt_candidate(
     lo: &[f64],
     hi: &[f64],
 ) -> Option<Vec<f64>> {
+    kkt_attempt(h, g, kinks, side, lo, hi).ok()
+}
+
+/// [`kkt_candidate`], telling on failure which kink points should not sit at zero (their
+/// multiplier left the unit ball); an empty list means another test failed.
+fn kkt_attempt(
+    h: &DMatrix<f64>,
+    g: &DVector<f64>,
+    kinks: &[Kink],
+    side: &[i8],
+    lo: &[f64],
+    hi: &[f64],
+) -> Result<Vec<f64>, Vec<usize>> {
     let p = g.len();
     let active: Vec<usize> = (0..p).filter(|&i| side[i] != 0).collect();
     let m = active.len() + 3 * kinks.len();
@@ -307,14 +320,14 @@ fn kkt_candidate(
             rhs[row] = -r[a];
         }
     }
-    let sol = kkt.lu().solve(&rhs)?;
+    let sol = kkt.lu().solve(&rhs).ok_or_else(Vec::new)?;
     if !sol.iter().all(|v| v.is_finite()) {
-        return None;
+        return Err(vec![]);
     }
     let out: Vec<f64> = (0..p).map(|i| sol[i]).collect();
     for i in 0..p {
         if !(out[i] >= lo[i] - 1e-15 && out[i] <= hi[i] + 1e-15) {
-            return None;
+            return Err(vec![]);
         }
     }
     // A nearly singular KKT matrix can give a "solution" that passes the sign tests; the model
@@ -324,29 +337,30 @@ fn kkt_candidate(
         g.dot(s) + 0.5 * s.dot(&(h * s)) + kinks.iter().map(|(r, jk)| (r + jk * s).norm()).sum::<f64>()
     };
     if model(&sv) > model(&DVector::zeros(p)) {
-        return None;
+        return Err(vec![]);
     }
     for (row, &i) in active.iter().enumerate() {
         let nu = sol[p + row];
         // Stationarity H s + g + nu e_i = 0: at a lower bound the gradient must point up.
         let ok = if side[i] < 0 { nu <= 1e-12 } else { nu >= -1e-12 };
         if !ok {
-            return None;
+            return Err(vec![]);
         }
     }
-    for k in 0..kinks.len() {
-        let base = p + active.len() + 3 * k;
-        let w = nalgebra::Vector3::new(sol[base], sol[base + 1], sol[base + 2]);
-        if w.norm() > 1.0 + 1e-9 {
-            return None;
-        }
+    let outside: Vec<usize> = (0..kinks.len())
+        .filter(|k| {
+            let base = p + active.len() + 3 * k;
+            nalgebra::Vector3::new(sol[base], sol[base + 1], sol[base + 2]).norm() > 1.0 + 1e-9
+        })
+        .collect();
+    if !outside.is_empty() {
+        return Err(outside);
     }
-    Some(
-        out.into_iter()
-            .zip(lo.iter().zip(hi))
-            .map(|(v, (l, u))| v.clamp(*l, *u))
-            .collect(),
-    )
+    Ok(out
+        .into_iter()
+        .zip(lo.iter().zip(hi))
+        .map(|(v, (l, u))| v.clamp(*l, *u))
+        .collect())
 }
 
 use crate::problem::Kink;
@@ -580,9 +594,38 @@ fn qp_step(
             }
             continue;
         }
-        if let Some(s) = kkt_candidate(h, g, kinks, cand, lo, hi) {
-            *guess = cand.clone();
-            return Ok(s);
+        // Kink points the KKT multipliers say should leave zero get their smooth quadratic
+        // model instead; a few rounds settle which points sit at their kink.
+        let mut at_zero: Vec<bool> = vec![true; kinks.len()];
+        for _ in 0..4 {
+            let mut h2 = h.clone();
+            let mut g2 = g.clone();
+            let mut zero = Vec::new();
+            for (k, (r, jk)) in kinks.iter().enumerate() {
+                if at_zero[k] {
+                    zero.push((*r, jk.clone()));
+                } else {
+                    let n = r.norm().max(1e-15);
+                    let u = r / n;
+                    let ju = jk.tr_mul(&u);
+                    g2 += &ju;
+                    h2.gemm_tr(1.0 / n, jk, jk, 1.0);
+                    h2.ger(-1.0 / n, &ju, &ju, 1.0);
+                }
+            }
+            match kkt_attempt(&h2, &g2, &zero, cand, lo, hi) {
+                Ok(s) => {
+                    *guess = cand.clone();
+                    return Ok(s);
+                }
+                Err(out) if !out.is_empty() => {
+                    let idx: Vec<usize> = (0..kinks.len()).filter(|&k| at_zero[k]).collect();
+                    for o in out {
+                        at_zero[idx[o]] = false;
+                    }
+                }
+                Err(_) => break,
+            }
         }
     }
     let s = if kinks.is_empty() {
