@@ -11,9 +11,11 @@ pub mod artefact;
 pub mod cli;
 pub mod error;
 pub mod kinematics;
+pub mod mcap_io;
 pub mod observations;
 pub mod params;
 pub mod robot;
+pub mod session;
 
 pub use error::{Error, Result};
 pub use kinematics::{Kinematics, PointJacobian};

@@ -1,0 +1,422 @@
+//! The two human-written inputs of a calibration session: `session.json` (`dhcal.session/1`:
+//! which robot model, board, recordings, encoders and markers make up a session) and
+//! `board.json` (`dhcal.board/1`: the calibration board's markers and cavities in the board's own
+//! frame). Both are read with the field path in every error, then checked for the cross
+//! references serde cannot see (unknown recording in a fit, duplicate names, ...).
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// Schema tag of a session document.
+pub const SESSION_SCHEMA: &str = "dhcal.session/1";
+/// Schema tag of a board document.
+pub const BOARD_SCHEMA: &str = "dhcal.board/1";
+
+/// A named point, m.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NamedPoint {
+    /// Marker name (`Subject:Marker`) or cavity / target id.
+    #[serde(alias = "id")]
+    pub name: String,
+    /// Position, m.
+    pub position_m: [f64; 3],
+}
+
+/// One cavity of the board.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cavity {
+    pub id: String,
+    /// Where the tool point sits when the tool is in the cavity, board frame, m.
+    pub position_m: [f64; 3],
+    /// Which path of the board the cavity belongs to (`circle`, `line`, ...), informative.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path: Option<String>,
+}
+
+/// `dhcal.board/1`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Board {
+    pub schema: String,
+    pub name: String,
+    /// 1-sigma uncertainty of each cavity position in the board frame (machining), m.
+    #[serde(default)]
+    pub cavity_sigma_m: f64,
+    /// Markers fixed to the board, board frame, m (at least three, not collinear).
+    pub markers: Vec<NamedPoint>,
+    pub cavities: Vec<Cavity>,
+    /// Where the document came from, when a tool wrote it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<serde_json::Value>,
+}
+
+/// The markers a session relies on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SessionMarkers {
+    /// Markers fixed to the robot base, with their positions in the robot base frame, m.
+    pub base: Vec<NamedPoint>,
+    /// The end-effector marker, which sits at the model's tool point.
+    pub end_effector: String,
+}
+
+/// How one joint's encoder counts become a joint value:
+/// `q = sign * (counts - zero_count) * 2 pi / (counts_per_rev * gear_ratio)` (rad), or for a
+/// prismatic joint `q = sign * (counts - zero_count) * metres_per_count`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EncoderConfig {
+    /// Link name of the joint (in `robot`).
+    pub joint: String,
+    /// CSV column holding this joint's counts.
+    pub column: String,
+    /// Encoder counts per motor revolution.
+    pub counts_per_rev: f64,
+    /// Motor revolutions per joint revolution.
+    #[serde(default = "one")]
+    pub gear_ratio: f64,
+    /// Count at joint value zero.
+    #[serde(default)]
+    pub zero_count: f64,
+    /// +1 or -1.
+    #[serde(default = "one_i")]
+    pub sign: i32,
+    /// For a prismatic joint: metres per count (replaces the angular formula).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub metres_per_count: Option<f64>,
+}
+
+fn one() -> f64 {
+    1.0
+}
+fn one_i() -> i32 {
+    1
+}
+
+impl EncoderConfig {
+    /// Joint value for `counts` (rad, or m when `metres_per_count` is set).
+    pub fn value(&self, counts: f64) -> f64 {
+        let s = f64::from(self.sign);
+        match self.metres_per_count {
+            Some(m) => s * (counts - self.zero_count) * m,
+            None => {
+                s * (counts - self.zero_count) * std::f64::consts::TAU
+                    / (self.counts_per_rev * self.gear_ratio)
+            }
+        }
+    }
+
+    /// Counts for joint value `q` (inverse of [`EncoderConfig::value`]), unrounded.
+    pub fn counts(&self, q: f64) -> f64 {
+        let s = f64::from(self.sign);
+        match self.metres_per_count {
+            Some(m) => self.zero_count + s * q / m,
+            None => self.zero_count + s * q * self.counts_per_rev * self.gear_ratio / std::f64::consts::TAU,
+        }
+    }
+}
+
+/// The encoder log's layout.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Encoders {
+    /// Column with the sample time on the encoder clock, s.
+    #[serde(default = "time_col")]
+    pub time_column: String,
+    /// One entry per movable joint, in link order.
+    pub joints: Vec<EncoderConfig>,
+}
+
+fn time_col() -> String {
+    "time_s".into()
+}
+
+/// What a recording is for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Use {
+    /// The arm visits board cavities; the cavities are the measured positions.
+    Calibration,
+    /// The arm is commanded to targets; the end-effector marker is the measured position.
+    Verification,
+}
+
+/// One recording: a Vicon export and an encoder log taken together.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Recording {
+    /// Name, also the output folder (`out/<session>/<name>/`); `[A-Za-z0-9_-]+`.
+    pub name: String,
+    #[serde(rename = "use")]
+    pub use_: Use,
+    /// Table orientation during this recording (`normal`, `roll`, `pitch`), informative.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub orientation: Option<String>,
+    /// Vicon Nexus CSV export, relative to the session folder.
+    pub vicon: String,
+    /// Encoder log CSV, relative to the session folder.
+    pub encoders: String,
+    /// Calibration: the cavity ids in the order the arm visited them.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub visits: Vec<String>,
+    /// Verification: the commanded targets in the robot base frame, in visiting order, m.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub targets: Vec<NamedPoint>,
+}
+
+/// One identification run: which calibration recordings it pools.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FitSpec {
+    /// Name, also the output folder (`out/<session>/fit-<name>/`).
+    pub name: String,
+    pub recordings: Vec<String>,
+}
+
+/// Dwell detection and pairing settings of `dhcal-extract`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExtractSettings {
+    /// A sample is static when every joint moves slower than this, rad/s.
+    #[serde(default = "d_speed")]
+    pub max_joint_speed_rad_s: f64,
+    /// The end-effector marker is static when it moves slower than this, m/s.
+    #[serde(default = "d_mspeed")]
+    pub max_marker_speed_m_s: f64,
+    /// A dwell lasts at least this long, s.
+    #[serde(default = "d_min")]
+    pub min_dwell_s: f64,
+    /// Time cut off both ends of a dwell before averaging, s.
+    #[serde(default = "d_trim")]
+    pub trim_s: f64,
+    /// A dwell farther than this from its cavity or target under the nominal model is an error, m.
+    #[serde(default = "d_tol")]
+    pub pair_tolerance_m: f64,
+}
+
+fn d_speed() -> f64 {
+    0.002
+}
+fn d_mspeed() -> f64 {
+    0.005
+}
+fn d_min() -> f64 {
+    1.0
+}
+fn d_trim() -> f64 {
+    0.2
+}
+fn d_tol() -> f64 {
+    0.06
+}
+
+impl Default for ExtractSettings {
+    fn default() -> Self {
+        ExtractSettings {
+            max_joint_speed_rad_s: d_speed(),
+            max_marker_speed_m_s: d_mspeed(),
+            min_dwell_s: d_min(),
+            trim_s: d_trim(),
+            pair_tolerance_m: d_tol(),
+        }
+    }
+}
+
+/// Registration settings of `dhcal-table`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TableSettings {
+    /// Largest accepted RMS residual of a rigid registration, m.
+    #[serde(default = "d_res")]
+    pub max_residual_m: f64,
+}
+
+fn d_res() -> f64 {
+    0.002
+}
+
+impl Default for TableSettings {
+    fn default() -> Self {
+        TableSettings {
+            max_residual_m: d_res(),
+        }
+    }
+}
+
+/// `dhcal.session/1`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Session {
+    pub schema: String,
+    pub name: String,
+    /// Nominal `dhcal.robot/1` model, relative to the session folder.
+    pub robot: String,
+    /// `dhcal.board/1` layout, relative to the session folder.
+    pub board: String,
+    pub markers: SessionMarkers,
+    pub encoders: Encoders,
+    pub recordings: Vec<Recording>,
+    pub fits: Vec<FitSpec>,
+    #[serde(default)]
+    pub extract: ExtractSettings,
+    #[serde(default)]
+    pub table: TableSettings,
+    /// Where the document came from, when a tool wrote it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<serde_json::Value>,
+}
+
+fn valid_name(s: &str) -> bool {
+    !s.is_empty()
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+}
+
+impl Session {
+    /// Read and check `path`.
+    pub fn read(path: &Path) -> Result<Self> {
+        let s: Session = crate::artefact::read_json(path, SESSION_SCHEMA)?;
+        s.check(&path.display().to_string())?;
+        Ok(s)
+    }
+
+    /// Cross-reference checks.
+    pub fn check(&self, file: &str) -> Result<()> {
+        let mut names = BTreeSet::new();
+        for (i, r) in self.recordings.iter().enumerate() {
+            let at = |f: &str| format!("field recordings[{i}].{f}");
+            if !valid_name(&r.name) {
+                return Err(Error::input(
+                    file,
+                    at("name"),
+                    "expected a name of letters, digits, '_' or '-'",
+                ));
+            }
+            if !names.insert(r.name.clone()) {
+                return Err(Error::input(
+                    file,
+                    at("name"),
+                    format!("recording {:?} appears twice", r.name),
+                ));
+            }
+            match r.use_ {
+                Use::Calibration if r.visits.is_empty() => {
+                    return Err(Error::input(
+                        file,
+                        at("visits"),
+                        "a calibration recording needs its cavity visiting order",
+                    ))
+                }
+                Use::Verification if r.targets.is_empty() => {
+                    return Err(Error::input(
+                        file,
+                        at("targets"),
+                        "a verification recording needs its targets",
+                    ))
+                }
+                _ => {}
+            }
+        }
+        if self.fits.is_empty() {
+            return Err(Error::input(file, "field fits", "expected at least one fit"));
+        }
+        let mut fit_names = BTreeSet::new();
+        for (i, f) in self.fits.iter().enumerate() {
+            if !valid_name(&f.name) || !fit_names.insert(f.name.clone()) {
+                return Err(Error::input(
+                    file,
+                    format!("field fits[{i}].name"),
+                    "expected a unique name of letters, digits, '_' or '-'",
+                ));
+            }
+            for (k, r) in f.recordings.iter().enumerate() {
+                match self.recording(r) {
+                    Some(rec) if rec.use_ == Use::Calibration => {}
+                    _ => {
+                        return Err(Error::input(
+                            file,
+                            format!("field fits[{i}].recordings[{k}]"),
+                            format!("{r:?} is not a calibration recording of this session"),
+                        ))
+                    }
+                }
+            }
+        }
+        if self.markers.base.len() < 3 {
+            return Err(Error::input(
+                file,
+                "field markers.base",
+                "expected at least three base markers",
+            ));
+        }
+        if self.encoders.joints.is_empty() {
+            return Err(Error::input(
+                file,
+                "field encoders.joints",
+                "expected one entry per movable joint",
+            ));
+        }
+        for (i, e) in self.encoders.joints.iter().enumerate() {
+            if e.sign != 1 && e.sign != -1 {
+                return Err(Error::input(
+                    file,
+                    format!("field encoders.joints[{i}].sign"),
+                    "expected 1 or -1",
+                ));
+            }
+            if !(e.counts_per_rev > 0.0 && e.gear_ratio != 0.0) {
+                return Err(Error::input(
+                    file,
+                    format!("field encoders.joints[{i}]"),
+                    "expected counts_per_rev > 0 and a non-zero gear_ratio",
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The recording called `name`.
+    pub fn recording(&self, name: &str) -> Option<&Recording> {
+        self.recordings.iter().find(|r| r.name == name)
+    }
+
+    /// A session-relative path resolved against the folder of `session_path`.
+    pub fn resolve(session_path: &Path, rel: &str) -> PathBuf {
+        match session_path.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d.join(rel),
+            _ => PathBuf::from(rel),
+        }
+    }
+}
+
+impl Board {
+    /// Read and check `path`.
+    pub fn read(path: &Path) -> Result<Self> {
+        let b: Board = crate::artefact::read_json(path, BOARD_SCHEMA)?;
+        let file = path.display().to_string();
+        if b.markers.len() < 3 {
+            return Err(Error::input(
+                &file,
+                "field markers",
+                "expected at least three board markers",
+            ));
+        }
+        let mut ids = BTreeSet::new();
+        for (i, c) in b.cavities.iter().enumerate() {
+            if !ids.insert(c.id.clone()) {
+                return Err(Error::input(
+                    &file,
+                    format!("field cavities[{i}].id"),
+                    format!("cavity {:?} appears twice", c.id),
+                ));
+            }
+        }
+        Ok(b)
+    }
+}

@@ -1,0 +1,148 @@
+//! dhcal-ingest-encoders: an encoder log CSV (a time column in s on the encoder's own clock,
+//! then one integer counts column per joint) becomes `joints.mcap`, one `/joints` message per
+//! sample with the joint values in rad (m for a prismatic joint) by the session's encoder
+//! configuration (counts per revolution, gear ratio, zero count, sign).
+//!
+//! It streams line by line, so memory does not depend on the log's length. A malformed log is
+//! refused with the line and column at fault: a missing column, a row with the wrong number of
+//! cells, a cell that is not a number, time that does not increase, or a last row without its
+//! line end (a truncated file).
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+
+use dhcal_core::artefact::Provenance;
+use dhcal_core::mcap_io::{self, JointMsg, Stream};
+use dhcal_core::session::Session;
+use dhcal_core::{Error, Result};
+
+/// Ingest `input` with the encoder configuration of `session` into `output`. Returns the number
+/// of samples written.
+pub fn run(input: &Path, session_path: &Path, output: &Path) -> Result<usize> {
+    dhcal_core::artefact::check_output_not_input(output, &[input, session_path])?;
+    let session = Session::read(session_path)?;
+    let enc = &session.encoders;
+    let file = input.display().to_string();
+    let f = File::open(input).map_err(|e| Error::io(input, e))?;
+    let mut rd = BufReader::with_capacity(1 << 16, f);
+
+    let mut line = String::new();
+    let mut line_no = 1usize;
+    let n = rd.read_line(&mut line).map_err(|e| Error::io(input, e))?;
+    if n == 0 {
+        return Err(Error::input(&file, "line 1", "empty file; expected a header row"));
+    }
+    let header: Vec<&str> = line
+        .trim_end_matches(['\r', '\n'])
+        .split(',')
+        .map(str::trim)
+        .collect();
+    let find = |name: &str| {
+        header.iter().position(|h| *h == name).ok_or_else(|| {
+            Error::input(
+                &file,
+                "line 1 (header)",
+                format!("missing column {name:?}; the header has {}", header.join(",")),
+            )
+        })
+    };
+    let time_col = find(&enc.time_column)?;
+    let cols: Vec<usize> = enc
+        .joints
+        .iter()
+        .map(|j| find(&j.column))
+        .collect::<Result<_>>()?;
+    let width = header.len();
+
+    let mut prov = Provenance::new("dhcal-ingest-encoders");
+    prov.input_file("encoders", input)?;
+    prov.input_file("session", session_path)?;
+    prov.parameters = serde_json::json!({ "encoders": enc });
+    let names: Vec<&str> = enc.joints.iter().map(|j| j.joint.as_str()).collect();
+    let meta = BTreeMap::from([
+        (
+            "joints".to_string(),
+            serde_json::to_string(&names).expect("names"),
+        ),
+        ("source_format".to_string(), "encoder-csv".to_string()),
+    ]);
+    let mut w = mcap_io::create_file(output, Stream::Joints, &meta, &prov)?;
+
+    let mut last_t = f64::NEG_INFINITY;
+    let mut count = 0usize;
+    let mut msg = JointMsg {
+        time_s: 0.0,
+        joints_rad: vec![0.0; cols.len()],
+        counts: Some(vec![0; cols.len()]),
+    };
+    loop {
+        line.clear();
+        let n = rd.read_line(&mut line).map_err(|e| Error::io(input, e))?;
+        if n == 0 {
+            break;
+        }
+        line_no += 1;
+        let at = || format!("line {line_no}");
+        if !line.ends_with('\n') {
+            return Err(Error::input(
+                &file,
+                at(),
+                "the file ends inside a row (no line end): truncated? expected complete rows",
+            ));
+        }
+        let row = line.trim_end_matches(['\r', '\n']);
+        if row.trim().is_empty() {
+            continue;
+        }
+        let cells: Vec<&str> = row.split(',').collect();
+        if cells.len() != width {
+            return Err(Error::input(
+                &file,
+                at(),
+                format!("expected {width} cells like the header, got {}", cells.len()),
+            ));
+        }
+        let t: f64 = cells[time_col].trim().parse().map_err(|_| {
+            Error::input(
+                &file,
+                format!("line {line_no}, column {}", enc.time_column),
+                format!("expected a time in s, got {:?}", cells[time_col]),
+            )
+        })?;
+        if !(t.is_finite() && t >= 0.0 && t > last_t) {
+            return Err(Error::input(
+                &file,
+                format!("line {line_no}, column {}", enc.time_column),
+                format!("expected a non-negative time after {last_t} s, got {t}"),
+            ));
+        }
+        last_t = t;
+        for (k, (&c, cfg)) in cols.iter().zip(&enc.joints).enumerate() {
+            let v: i64 = cells[c].trim().parse().map_err(|_| {
+                Error::input(
+                    &file,
+                    format!("line {line_no}, column {}", cfg.column),
+                    format!("expected integer encoder counts, got {:?}", cells[c]),
+                )
+            })?;
+            msg.joints_rad[k] = cfg.value(v as f64);
+            if let Some(cs) = msg.counts.as_mut() {
+                cs[k] = v;
+            }
+        }
+        msg.time_s = t;
+        w.write(mcap_io::time_ns(t), &msg)?;
+        count += 1;
+    }
+    if count == 0 {
+        return Err(Error::input(
+            &file,
+            format!("line {}", line_no + 1),
+            "no samples after the header",
+        ));
+    }
+    w.finish()?.commit()?;
+    Ok(count)
+}

@@ -1,0 +1,653 @@
+//! dhcal-simulate: a complete raw calibration session from a truth model and a scenario, in the
+//! real input formats, so the whole pipeline can be run and judged against a known answer.
+//!
+//! The scenario (`dhcal.scenario/1`) places the robot base and the calibration board in the
+//! Vicon frame, lays out the board (a circle and a straight line of cavities), lists the
+//! recordings (one per table orientation, plus verification), and sets the measurement model:
+//! Vicon rate, noise and dropouts; encoder rate, resolution and clock offset; and optional
+//! non-geometric effects (approach-dependent joint backlash, gravity-dependent compliance).
+//!
+//! Physics, sampled on a 1 kHz master clock: in a calibration recording the tool is guided into
+//! each cavity, so the *link* angles follow the truth model's inverse kinematics of the
+//! Cartesian path, and the encoders (on the motor side) read them through the backlash play and
+//! the compliance; in a verification recording the controller commands the *motor* angles from
+//! the nominal model's inverse kinematics, and the tool lands where the truth model puts the
+//! resulting link angles. Moves follow the paper's Cartesian cubic (Eq. 3) with zero end
+//! velocities, lifting out of one cavity and into the next.
+
+pub mod ik;
+pub mod rng;
+mod writers;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use dhcal_core::artefact::{self, Provenance};
+use dhcal_core::robot::rpy_matrix;
+use dhcal_core::session::{
+    Board, Cavity, EncoderConfig, Encoders, ExtractSettings, FitSpec, NamedPoint, Recording, Session,
+    SessionMarkers, TableSettings, Use, BOARD_SCHEMA, SESSION_SCHEMA,
+};
+use dhcal_core::{Error, Kinematics, PointJacobian, Result, Robot};
+use nalgebra::{Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::ik::Ik;
+use crate::rng::Rng;
+
+/// Schema tag of a scenario.
+pub const SCENARIO_SCHEMA: &str = "dhcal.scenario/1";
+
+/// The master clock of the simulation, Hz. Vicon and encoder rates must divide it.
+pub const MASTER_RATE_HZ: u32 = 1000;
+
+/// A rigid placement: translation, then `Rz(yaw) Ry(pitch) Rx(roll)`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pose {
+    pub xyz_m: [f64; 3],
+    #[serde(default)]
+    pub rpy_deg: [f64; 3],
+}
+
+impl Pose {
+    fn rt(&self) -> (Matrix3<f64>, Vector3<f64>) {
+        (
+            rpy_matrix(Vector3::from(self.rpy_deg).map(f64::to_radians)),
+            Vector3::from(self.xyz_m),
+        )
+    }
+}
+
+/// A circle of cavities on the board, board frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CircleLayout {
+    pub center_m: [f64; 2],
+    pub radius_m: f64,
+    pub count: usize,
+}
+
+/// A straight line of cavities on the board, board frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LineLayout {
+    pub from_m: [f64; 2],
+    pub to_m: [f64; 2],
+    pub count: usize,
+}
+
+/// The board: its cavity paths and its markers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoardLayout {
+    pub name: String,
+    pub circle: Option<CircleLayout>,
+    pub line: Option<LineLayout>,
+    /// Board markers, board frame.
+    pub markers: Vec<NamedPoint>,
+}
+
+/// The motion-capture system.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ViconSpec {
+    pub rate_hz: u32,
+    /// 1-sigma noise of each coordinate of each marker sample, m.
+    pub noise_m: f64,
+    /// Fraction of marker samples lost to gaps.
+    #[serde(default)]
+    pub dropout_fraction: f64,
+    /// Mean length of a gap, frames.
+    #[serde(default = "three")]
+    pub dropout_mean_frames: f64,
+}
+
+fn three() -> f64 {
+    3.0
+}
+
+/// The encoders and their log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EncoderSpec {
+    pub rate_hz: u32,
+    /// Encoder clock minus Vicon clock, s.
+    pub clock_offset_s: f64,
+    pub joints: Vec<EncoderConfig>,
+}
+
+/// How the arm moves.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MotionSpec {
+    /// Peak tool speed of a move, m/s.
+    pub speed_m_s: f64,
+    /// Shortest move, s.
+    pub min_move_s: f64,
+    /// Time in each cavity or at each target, s.
+    pub dwell_s: f64,
+    /// Still time at the start and end of a recording, s.
+    pub settle_s: f64,
+    /// Height the tool lifts out of a cavity between visits, m (along the board normal).
+    pub lift_m: f64,
+    /// Seed configuration that picks the inverse-kinematics branch, rad.
+    pub ik_reference_rad: Vec<f64>,
+}
+
+/// Non-geometric effects of the real arm.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Effects {
+    /// Total play of each joint's gear train, rad (approach-direction dependent).
+    #[serde(default)]
+    pub backlash_rad: Vec<f64>,
+    /// Joint compliance, rad per N m of gravity torque.
+    #[serde(default)]
+    pub compliance_rad_per_nm: Vec<f64>,
+    /// Payload at the tool point that gravity pulls on, kg.
+    #[serde(default)]
+    pub payload_kg: f64,
+}
+
+/// One simulated recording.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimRecording {
+    pub name: String,
+    #[serde(rename = "use")]
+    pub use_: Use,
+    #[serde(default)]
+    pub orientation: Option<String>,
+    /// Board placement in the robot base frame during this recording.
+    pub board_pose: Pose,
+    /// Calibration: cavity ids in visiting order (default: all, in board order).
+    #[serde(default)]
+    pub visits: Option<Vec<String>>,
+    /// Verification: targets in the base frame, m.
+    #[serde(default)]
+    pub targets: Vec<NamedPoint>,
+}
+
+/// `dhcal.scenario/1`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    pub schema: String,
+    pub name: String,
+    pub seed: u64,
+    /// Nominal `dhcal.robot/1` model the session names (relative to the scenario file).
+    pub nominal: String,
+    pub board: BoardLayout,
+    /// Robot base frame in the Vicon frame.
+    pub base_in_vicon: Pose,
+    /// Base markers, robot base frame.
+    pub base_markers: Vec<NamedPoint>,
+    pub end_effector_marker: String,
+    pub vicon: ViconSpec,
+    pub encoders: EncoderSpec,
+    pub motion: MotionSpec,
+    #[serde(default)]
+    pub effects: Effects,
+    pub recordings: Vec<SimRecording>,
+    pub fits: Vec<FitSpec>,
+    #[serde(default)]
+    pub extract: Option<ExtractSettings>,
+    #[serde(default)]
+    pub table: Option<TableSettings>,
+}
+
+/// What was written.
+#[derive(Debug, Clone)]
+pub struct Summary {
+    pub files: Vec<PathBuf>,
+    pub frames: usize,
+}
+
+/// The board document of a layout: circle cavities first (counter-clockwise from +x), then the
+/// line, ids `c01`, `c02`, ...
+pub fn board_doc(layout: &BoardLayout) -> Board {
+    let mut cavities = Vec::new();
+    let push = |p: [f64; 3], path: &str, cavities: &mut Vec<Cavity>| {
+        cavities.push(Cavity {
+            id: format!("c{:02}", cavities.len() + 1),
+            position_m: p,
+            path: Some(path.to_string()),
+        })
+    };
+    if let Some(c) = &layout.circle {
+        for k in 0..c.count {
+            let a = std::f64::consts::TAU * k as f64 / c.count as f64;
+            let p = [
+                c.center_m[0] + c.radius_m * a.cos(),
+                c.center_m[1] + c.radius_m * a.sin(),
+                0.0,
+            ];
+            push(p.map(round_um), "circle", &mut cavities);
+        }
+    }
+    if let Some(l) = &layout.line {
+        for k in 0..l.count {
+            let s = if l.count > 1 {
+                k as f64 / (l.count - 1) as f64
+            } else {
+                0.0
+            };
+            let p = [
+                l.from_m[0] + s * (l.to_m[0] - l.from_m[0]),
+                l.from_m[1] + s * (l.to_m[1] - l.from_m[1]),
+                0.0,
+            ];
+            push(p.map(round_um), "line", &mut cavities);
+        }
+    }
+    Board {
+        schema: BOARD_SCHEMA.into(),
+        name: layout.name.clone(),
+        cavity_sigma_m: 0.0,
+        markers: layout.markers.clone(),
+        cavities,
+        provenance: None,
+    }
+}
+
+/// Round to a micrometre, so written layouts read as the designer would write them.
+fn round_um(v: f64) -> f64 {
+    (v * 1e6).round() / 1e6
+}
+
+/// A Cartesian path: a sequence of timed pieces, each a cubic from `p0` to `p1` with zero end
+/// velocities (a dwell has `p0 == p1`).
+struct Path3 {
+    pieces: Vec<(f64, f64, Vector3<f64>, Vector3<f64>)>,
+}
+
+impl Path3 {
+    fn new(start: Vector3<f64>) -> Self {
+        Path3 {
+            pieces: vec![(0.0, 0.0, start, start)],
+        }
+    }
+    fn end(&self) -> (f64, Vector3<f64>) {
+        let l = self.pieces.last().expect("non-empty");
+        (l.1, l.3)
+    }
+    fn hold(&mut self, dt: f64) {
+        let (t, p) = self.end();
+        self.pieces.push((t, t + dt, p, p));
+    }
+    fn move_to(&mut self, p1: Vector3<f64>, m: &MotionSpec) {
+        let (t, p0) = self.end();
+        let d = (p1 - p0).norm();
+        let dt = (1.5 * d / m.speed_m_s).max(m.min_move_s);
+        self.pieces.push((t, t + dt, p0, p1));
+    }
+    /// Position at `t` (Eq. 3 with s(0) = p0, s(T) = p1, zero end velocities).
+    fn at(&self, t: f64, hint: &mut usize) -> Vector3<f64> {
+        while *hint + 1 < self.pieces.len() && t > self.pieces[*hint].1 {
+            *hint += 1;
+        }
+        let (t0, t1, p0, p1) = self.pieces[*hint];
+        if t1 <= t0 {
+            return p1;
+        }
+        let s = ((t - t0) / (t1 - t0)).clamp(0.0, 1.0);
+        p0 + (p1 - p0) * (3.0 * s * s - 2.0 * s * s * s)
+    }
+}
+
+/// The play operator of a gear train with total play `b`: the driven side follows the driving
+/// side `x` only once the play is taken up.
+fn play(prev: f64, x: f64, b: f64) -> f64 {
+    prev.clamp(x - 0.5 * b, x + 0.5 * b)
+}
+
+/// Gravity torque on each joint from a payload at the tool point, N m (`J^T F`).
+fn gravity_torque(kin: &Kinematics, cols: &[usize], buf: &mut PointJacobian, q: &[f64], kg: f64) -> Vec<f64> {
+    if kg == 0.0 {
+        return vec![0.0; q.len()];
+    }
+    kin.jacobian_into(q, buf);
+    let f = Vector3::new(0.0, 0.0, -9.81 * kg);
+    cols.iter().map(|&c| buf.columns[c].dot(&f)).collect()
+}
+
+fn effect(v: &[f64], k: usize) -> f64 {
+    v.get(k).copied().unwrap_or(0.0)
+}
+
+/// Joint-space trajectories of one recording on the master clock.
+struct Motion {
+    /// Motor-side joint values (what the encoders see), rad.
+    motor: Vec<Vec<f64>>,
+    /// Tool point of the truth model, base frame, m.
+    tip: Vec<Vector3<f64>>,
+}
+
+fn input_err(file: &str, what: String) -> Error {
+    Error::input(file, "scenario", what)
+}
+
+fn simulate_motion(
+    sc: &Scenario,
+    truth: &Robot,
+    nominal: &Robot,
+    waypoints: &[Vector3<f64>],
+    lift: Vector3<f64>,
+    use_: Use,
+    file: &str,
+) -> Result<Motion> {
+    let m = &sc.motion;
+    let mut path = Path3::new(waypoints[0] + lift);
+    path.hold(m.settle_s);
+    for (i, w) in waypoints.iter().enumerate() {
+        if i > 0 {
+            path.move_to(w + lift, m);
+        }
+        path.move_to(*w, m);
+        path.hold(m.dwell_s);
+        path.move_to(w + lift, m);
+    }
+    path.hold(m.settle_s);
+    let (t_end, _) = path.end();
+    let n = (t_end * f64::from(MASTER_RATE_HZ)).floor() as usize + 1;
+
+    // Calibration: the truth model's IK gives the link angles; verification: the nominal
+    // model's IK gives the commanded motor angles.
+    let solver_model = if use_ == Use::Calibration { truth } else { nominal };
+    let mut ik = Ik::new(solver_model);
+    let kin_truth = Kinematics::new(truth);
+    let cols = ik::joint_columns(truth);
+    let mut buf = PointJacobian::new(truth.links.len());
+    let dof = truth.dof();
+    if m.ik_reference_rad.len() != dof {
+        return Err(input_err(
+            file,
+            format!("motion.ik_reference_rad needs {dof} values"),
+        ));
+    }
+    let e = &sc.effects;
+    let mut q = m.ik_reference_rad.clone();
+    let mut hint = 0;
+    let mut motor = Vec::with_capacity(n);
+    let mut tip = Vec::with_capacity(n);
+    let mut prev_driven: Option<Vec<f64>> = None;
+    for k in 0..n {
+        let t = k as f64 / f64::from(MASTER_RATE_HZ);
+        let p = path.at(t, &mut hint);
+        let (sol, err) = ik.solve(&p, &q);
+        if err > 1e-6 {
+            return Err(Error::Failed(format!(
+                "{file}: the {} model cannot reach ({:.4}, {:.4}, {:.4}) m at t = {t:.3} s (error {:.2} mm)",
+                if use_ == Use::Calibration {
+                    "truth"
+                } else {
+                    "nominal"
+                },
+                p[0],
+                p[1],
+                p[2],
+                err * 1e3
+            )));
+        }
+        q = sol;
+        match use_ {
+            Use::Calibration => {
+                // Links are placed; the motors follow through compliance and play.
+                let tau = gravity_torque(&kin_truth, &cols, &mut buf, &q, e.payload_kg);
+                let unloaded: Vec<f64> = (0..dof)
+                    .map(|j| q[j] - effect(&e.compliance_rad_per_nm, j) * tau[j])
+                    .collect();
+                let mo: Vec<f64> = match &prev_driven {
+                    None => unloaded.clone(),
+                    Some(prev) => (0..dof)
+                        .map(|j| play(prev[j], unloaded[j], effect(&e.backlash_rad, j)))
+                        .collect(),
+                };
+                prev_driven = Some(mo.clone());
+                motor.push(mo);
+                tip.push(kin_truth.position(&q));
+            }
+            Use::Verification => {
+                // Motors are commanded; the links follow through play, then sag under gravity.
+                let rigid: Vec<f64> = match &prev_driven {
+                    None => q.clone(),
+                    Some(prev) => (0..dof)
+                        .map(|j| play(prev[j], q[j], effect(&e.backlash_rad, j)))
+                        .collect(),
+                };
+                prev_driven = Some(rigid.clone());
+                let mut link = rigid.clone();
+                for _ in 0..3 {
+                    let tau = gravity_torque(&kin_truth, &cols, &mut buf, &link, e.payload_kg);
+                    link = (0..dof)
+                        .map(|j| rigid[j] + effect(&e.compliance_rad_per_nm, j) * tau[j])
+                        .collect();
+                }
+                tip.push(kin_truth.position(&link));
+                motor.push(q.clone());
+            }
+        }
+    }
+    Ok(Motion { motor, tip })
+}
+
+/// Run the whole simulation; `scenario_path` resolves `nominal`. Writes into `out_dir`.
+pub fn run(truth_path: &Path, scenario_path: &Path, out_dir: &Path) -> Result<Summary> {
+    let truth = artefact::read_robot(truth_path)?;
+    let sc_file = scenario_path.display().to_string();
+    let sc: Scenario = artefact::read_json(scenario_path, SCENARIO_SCHEMA)?;
+    let nominal_path = Session::resolve(scenario_path, &sc.nominal);
+    let nominal_bytes = artefact::read_input(&nominal_path)?;
+    let nominal = artefact::read_robot(&nominal_path)?;
+    if nominal.dof() != truth.dof() {
+        return Err(input_err(
+            &sc_file,
+            "nominal and truth models differ in joint count".into(),
+        ));
+    }
+    check_scenario(&sc, &sc_file, truth.dof())?;
+    std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
+
+    let board = board_doc(&sc.board);
+    let mut prov = Provenance::new("dhcal-simulate");
+    prov.input_file("truth", truth_path)?;
+    prov.input_file("scenario", scenario_path)?;
+    prov.input_bytes("nominal", &nominal_path, &nominal_bytes);
+    prov.parameters = serde_json::json!({ "seed": sc.seed, "master_rate_hz": MASTER_RATE_HZ });
+
+    let mut files = Vec::new();
+    let mut frames = 0;
+    let (r_vb, t_vb) = sc.base_in_vicon.rt();
+    let mut rng = Rng::new(sc.seed);
+    let mut recordings = Vec::new();
+    for rec in &sc.recordings {
+        let (r_bb, t_bb) = rec.board_pose.rt();
+        let to_base = |p: &[f64; 3]| r_bb * Vector3::from(*p) + t_bb;
+        let (waypoints, lift): (Vec<Vector3<f64>>, Vector3<f64>) = match rec.use_ {
+            Use::Calibration => {
+                let ids: Vec<String> = rec
+                    .visits
+                    .clone()
+                    .unwrap_or_else(|| board.cavities.iter().map(|c| c.id.clone()).collect());
+                let mut w = Vec::new();
+                for id in &ids {
+                    let c = board.cavities.iter().find(|c| &c.id == id).ok_or_else(|| {
+                        input_err(&sc_file, format!("recording {}: unknown cavity {id:?}", rec.name))
+                    })?;
+                    w.push(to_base(&c.position_m));
+                }
+                (w, r_bb.column(2) * sc.motion.lift_m)
+            }
+            Use::Verification => (
+                rec.targets.iter().map(|t| Vector3::from(t.position_m)).collect(),
+                Vector3::z() * sc.motion.lift_m,
+            ),
+        };
+        let motion = simulate_motion(&sc, &truth, &nominal, &waypoints, lift, rec.use_, &sc_file)?;
+
+        // Vicon: board, base and end-effector markers, in the Vicon frame.
+        let mut names = Vec::new();
+        let mut fixed = Vec::new();
+        for mk in &board.markers {
+            names.push(mk.name.clone());
+            fixed.push(Some(r_vb * to_base(&mk.position_m) + t_vb));
+        }
+        for mk in &sc.base_markers {
+            names.push(mk.name.clone());
+            fixed.push(Some(r_vb * Vector3::from(mk.position_m) + t_vb));
+        }
+        names.push(sc.end_effector_marker.clone());
+        fixed.push(None);
+        let step = (MASTER_RATE_HZ / sc.vicon.rate_hz) as usize;
+        let rec_dir = out_dir.join(&rec.name);
+        std::fs::create_dir_all(&rec_dir).map_err(|e| Error::io(&rec_dir, e))?;
+        let vicon_path = rec_dir.join("vicon.csv");
+        let mut gaps = vec![false; names.len()];
+        let p_end = 1.0 / sc.vicon.dropout_mean_frames.max(1.0);
+        let p_start = if sc.vicon.dropout_fraction > 0.0 {
+            sc.vicon.dropout_fraction * p_end / (1.0 - sc.vicon.dropout_fraction).max(1e-9)
+        } else {
+            0.0
+        };
+        let mut nexus = writers::NexusWriter::create(&vicon_path, sc.vicon.rate_hz, &names)?;
+        let mut row = vec![None; names.len()];
+        for (f, k) in (0..motion.tip.len()).step_by(step).enumerate() {
+            for (i, base) in fixed.iter().enumerate() {
+                let truth_p = base.unwrap_or_else(|| r_vb * motion.tip[k] + t_vb);
+                gaps[i] = if gaps[i] {
+                    rng.uniform() >= p_end
+                } else {
+                    rng.uniform() < p_start
+                };
+                let noisy =
+                    truth_p + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * sc.vicon.noise_m;
+                row[i] = (!gaps[i]).then_some(noisy);
+            }
+            nexus.frame(f as i64 + 1, &row)?;
+            frames += 1;
+        }
+        nexus.commit()?;
+        files.push(vicon_path);
+
+        // Encoders: counts of the motor-side angles, on the encoder clock.
+        let step = (MASTER_RATE_HZ / sc.encoders.rate_hz) as usize;
+        let enc_path = rec_dir.join("encoders.csv");
+        let cols: Vec<String> = sc.encoders.joints.iter().map(|j| j.column.clone()).collect();
+        let mut enc = writers::EncoderWriter::create(&enc_path, "time_s", &cols)?;
+        for k in (0..motion.motor.len()).step_by(step) {
+            let t = k as f64 / f64::from(MASTER_RATE_HZ) + sc.encoders.clock_offset_s;
+            let counts: Vec<i64> = sc
+                .encoders
+                .joints
+                .iter()
+                .zip(&motion.motor[k])
+                .map(|(cfg, q)| cfg.counts(*q).round() as i64)
+                .collect();
+            enc.sample(t, &counts)?;
+        }
+        enc.commit()?;
+        files.push(enc_path);
+
+        recordings.push(Recording {
+            name: rec.name.clone(),
+            use_: rec.use_,
+            orientation: rec.orientation.clone(),
+            vicon: format!("{}/vicon.csv", rec.name),
+            encoders: format!("{}/encoders.csv", rec.name),
+            visits: match rec.use_ {
+                Use::Calibration => rec
+                    .visits
+                    .clone()
+                    .unwrap_or_else(|| board.cavities.iter().map(|c| c.id.clone()).collect()),
+                Use::Verification => Vec::new(),
+            },
+            targets: rec.targets.clone(),
+        });
+    }
+
+    let prov_value = serde_json::to_value(&prov).map_err(|e| Error::Failed(e.to_string()))?;
+    let session = Session {
+        schema: SESSION_SCHEMA.into(),
+        name: sc.name.clone(),
+        robot: "robot.json".into(),
+        board: "board.json".into(),
+        markers: SessionMarkers {
+            base: sc.base_markers.clone(),
+            end_effector: sc.end_effector_marker.clone(),
+        },
+        encoders: Encoders {
+            time_column: "time_s".into(),
+            joints: sc.encoders.joints.clone(),
+        },
+        recordings,
+        fits: sc.fits.clone(),
+        extract: sc.extract.clone().unwrap_or_default(),
+        table: sc.table.clone().unwrap_or_default(),
+        provenance: Some(prov_value.clone()),
+    };
+    let board = Board {
+        provenance: Some(prov_value),
+        ..board
+    };
+    for (name, bytes) in [
+        ("session.json", artefact::to_json_bytes(&session)?),
+        ("board.json", artefact::to_json_bytes(&board)?),
+        ("robot.json", nominal_bytes.clone()),
+        ("truth.robot.json", artefact::read_input(truth_path)?),
+    ] {
+        let p = out_dir.join(name);
+        artefact::write_atomic(&p, &bytes)?;
+        files.push(p);
+    }
+    Ok(Summary { files, frames })
+}
+
+fn check_scenario(sc: &Scenario, file: &str, dof: usize) -> Result<()> {
+    for (what, rate) in [
+        ("vicon.rate_hz", sc.vicon.rate_hz),
+        ("encoders.rate_hz", sc.encoders.rate_hz),
+    ] {
+        if rate == 0 || MASTER_RATE_HZ % rate != 0 {
+            return Err(Error::input(
+                file,
+                format!("field {what}"),
+                format!("expected a rate that divides {MASTER_RATE_HZ} Hz, got {rate}"),
+            ));
+        }
+    }
+    if sc.encoders.joints.len() != dof {
+        return Err(Error::input(
+            file,
+            "field encoders.joints",
+            format!("expected {dof} entries"),
+        ));
+    }
+    if sc.recordings.is_empty() {
+        return Err(Error::input(
+            file,
+            "field recordings",
+            "expected at least one recording",
+        ));
+    }
+    for (i, r) in sc.recordings.iter().enumerate() {
+        if r.use_ == Use::Verification && r.targets.is_empty() {
+            return Err(Error::input(
+                file,
+                format!("field recordings[{i}].targets"),
+                "expected targets",
+            ));
+        }
+    }
+    let mut by_name = BTreeMap::new();
+    for r in &sc.recordings {
+        if by_name.insert(r.name.clone(), ()).is_some() {
+            return Err(Error::input(
+                file,
+                "field recordings",
+                format!("{:?} appears twice", r.name),
+            ));
+        }
+    }
+    Ok(())
+}
