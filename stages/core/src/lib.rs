@@ -8,6 +8,7 @@
 //! places that touch files and process exit codes.
 
 pub mod artefact;
+pub mod cavities;
 pub mod cli;
 pub mod error;
 pub mod kinematics;

@@ -1,0 +1,254 @@
+//! dhcal-table: where the board's cavities are in the robot base frame.
+//!
+//! The board and the robot base carry markers whose positions are known in their own frames
+//! (board.json, session.json). Both stand still during a recording, so each marker is averaged
+//! over every frame it was seen in (streaming: one running sum per marker). A least-squares rigid
+//! fit (Kabsch/Umeyama without scale) registers board -> Vicon and base -> Vicon; a cavity `c` of
+//! the board is then `T_base^-1 T_board c` in the base frame. A marker that is missing, that
+//! moved, or whose registration residual is above the session's tolerance is an input error
+//! naming it.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use dhcal_core::artefact::{self, Provenance};
+use dhcal_core::cavities::{BaseCavity, Cavities, MarkerMean, Registration, SCHEMA};
+use dhcal_core::mcap_io::{MarkerMsg, Stream, StreamReader};
+use dhcal_core::session::{Board, NamedPoint, Session};
+use dhcal_core::{Error, Result};
+use nalgebra::{Matrix3, Rotation3, Vector3};
+
+/// Least-squares rigid transform with `b_i ~ R a_i + t` (Kabsch), for at least three
+/// non-collinear pairs.
+pub fn rigid_fit(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Option<(Matrix3<f64>, Vector3<f64>)> {
+    let n = a.len() as f64;
+    if a.len() < 3 || a.len() != b.len() {
+        return None;
+    }
+    let ca = a.iter().sum::<Vector3<f64>>() / n;
+    let cb = b.iter().sum::<Vector3<f64>>() / n;
+    let mut h = Matrix3::zeros();
+    for (p, q) in a.iter().zip(b) {
+        h += (p - ca) * (q - cb).transpose();
+    }
+    let svd = h.svd(true, true);
+    let (u, vt) = (svd.u?, svd.v_t?);
+    // The second singular value vanishes for collinear points: the rotation is then undefined.
+    if svd.singular_values[1] < 1e-12 * svd.singular_values[0].max(1e-300) {
+        return None;
+    }
+    let v = vt.transpose();
+    let d = (v * u.transpose()).determinant().signum();
+    let r = v * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * u.transpose();
+    Some((r, cb - r * ca))
+}
+
+struct Acc {
+    sum: Vector3<f64>,
+    sum_sq: f64,
+    n: u64,
+}
+
+/// Register the model points `model` (their frame is `from`) against the averaged markers.
+fn register(
+    file: &str,
+    from: &str,
+    model: &[NamedPoint],
+    means: &BTreeMap<String, MarkerMean>,
+    tolerance_m: f64,
+) -> Result<Registration> {
+    let a: Vec<Vector3<f64>> = model.iter().map(|m| Vector3::from(m.position_m)).collect();
+    let b: Vec<Vector3<f64>> = model.iter().map(|m| Vector3::from(means[&m.name].mean_m)).collect();
+    let (r, t) = rigid_fit(&a, &b).ok_or_else(|| {
+        Error::input(
+            file,
+            format!("{from} markers"),
+            "the markers are collinear or fewer than three; expected three or more spread out",
+        )
+    })?;
+    let mut residuals = BTreeMap::new();
+    let mut ss = 0.0;
+    let mut worst = (String::new(), 0.0f64);
+    for (m, (p, q)) in model.iter().zip(a.iter().zip(&b)) {
+        let e = (r * p + t - q).norm();
+        ss += e * e;
+        if e > worst.1 {
+            worst = (m.name.clone(), e);
+        }
+        residuals.insert(m.name.clone(), e);
+    }
+    let rms = (ss / a.len() as f64).sqrt();
+    if rms > tolerance_m {
+        return Err(Error::input(
+            file,
+            format!("marker {}", worst.0),
+            format!(
+                "the {from} registration residual is {:.3} mm RMS (marker {} is {:.3} mm off), above the \
+                 tolerance of {:.3} mm: is the marker where the layout says, or was it bumped?",
+                rms * 1e3,
+                worst.0,
+                worst.1 * 1e3,
+                tolerance_m * 1e3
+            ),
+        ));
+    }
+    let rot = Rotation3::from_matrix_unchecked(r);
+    let (roll, pitch, yaw) = rot.euler_angles();
+    Ok(Registration {
+        from: from.to_string(),
+        to: "vicon".to_string(),
+        rotation: [0, 1, 2].map(|i| [r[(i, 0)], r[(i, 1)], r[(i, 2)]]),
+        rpy_deg: [roll.to_degrees(), pitch.to_degrees(), yaw.to_degrees()],
+        translation_m: t.into(),
+        rms_residual_m: rms,
+        residuals_m: residuals,
+    })
+}
+
+/// Run the stage.
+pub fn run(board_path: &Path, mocap_path: &Path, session_path: &Path, output: &Path) -> Result<()> {
+    artefact::check_output_not_input(output, &[board_path, mocap_path, session_path])?;
+    let board = Board::read(board_path)?;
+    let session = Session::read(session_path)?;
+    let mocap_file = mocap_path.display().to_string();
+    let reader: StreamReader<_, MarkerMsg> = StreamReader::open(mocap_path, Stream::Markers)?;
+    let names = reader.names("markers")?;
+    let wanted: Vec<&NamedPoint> = board.markers.iter().chain(&session.markers.base).collect();
+    let mut cols = Vec::new();
+    for m in &wanted {
+        let i = names.iter().position(|n| *n == m.name).ok_or_else(|| {
+            Error::input(
+                &mocap_file,
+                format!("marker {}", m.name),
+                format!(
+                    "missing: the recording has no marker {:?} (it has {}); expected every board and base marker",
+                    m.name,
+                    names.join(", ")
+                ),
+            )
+        })?;
+        cols.push(i);
+    }
+    let mut acc: Vec<Acc> = cols
+        .iter()
+        .map(|_| Acc {
+            sum: Vector3::zeros(),
+            sum_sq: 0.0,
+            n: 0,
+        })
+        .collect();
+    // Shift by the first sample of each marker so the spread is computed without cancellation.
+    let mut origin: Vec<Option<Vector3<f64>>> = vec![None; cols.len()];
+    for item in reader {
+        let (_, msg) = item?;
+        if msg.positions_m.len() != names.len() {
+            return Err(Error::input(
+                &mocap_file,
+                format!("frame {}", msg.frame),
+                format!("expected {} marker entries, got {}", names.len(), msg.positions_m.len()),
+            ));
+        }
+        for (k, &c) in cols.iter().enumerate() {
+            if let Some(p) = msg.positions_m[c] {
+                let p = Vector3::from(p);
+                let o = *origin[k].get_or_insert(p);
+                let d = p - o;
+                acc[k].sum += d;
+                acc[k].sum_sq += d.norm_squared();
+                acc[k].n += 1;
+            }
+        }
+    }
+    let tol = session.table.max_residual_m;
+    let mut means = BTreeMap::new();
+    for (k, m) in wanted.iter().enumerate() {
+        let a = &acc[k];
+        if a.n == 0 {
+            return Err(Error::input(
+                &mocap_file,
+                format!("marker {}", m.name),
+                "never seen in this recording; expected it in at least one frame",
+            ));
+        }
+        let mean_d = a.sum / a.n as f64;
+        let spread = (a.sum_sq / a.n as f64 - mean_d.norm_squared()).max(0.0).sqrt();
+        if spread > 2.0 * tol.max(0.001) {
+            return Err(Error::input(
+                &mocap_file,
+                format!("marker {}", m.name),
+                format!(
+                    "moved during the recording (RMS spread {:.2} mm); board and base markers must stand still",
+                    spread * 1e3
+                ),
+            ));
+        }
+        let mean = origin[k].expect("seen") + mean_d;
+        means.insert(
+            m.name.clone(),
+            MarkerMean {
+                mean_m: mean.into(),
+                spread_m: spread,
+                frames: a.n,
+            },
+        );
+    }
+    let reg_board = register(&mocap_file, "board", &board.markers, &means, tol)?;
+    let reg_base = register(&mocap_file, "base", &session.markers.base, &means, tol)?;
+    let (rb, tb) = (reg_board.r(), reg_board.t());
+    // Registration noise moves every cavity by about the RMS residual over sqrt(markers).
+    let reg_sigma = |r: &Registration, n: usize| r.rms_residual_m / (n as f64).sqrt();
+    let sigma = (board.cavity_sigma_m.powi(2)
+        + reg_sigma(&reg_board, board.markers.len()).powi(2)
+        + reg_sigma(&reg_base, session.markers.base.len()).powi(2))
+    .sqrt();
+    let cavities = board
+        .cavities
+        .iter()
+        .map(|c| {
+            let v = rb * Vector3::from(c.position_m) + tb;
+            BaseCavity {
+                id: c.id.clone(),
+                position_m: reg_base.inverse_apply(&v).into(),
+                sigma_m: sigma,
+            }
+        })
+        .collect();
+    let mut prov = Provenance::new("dhcal-table");
+    prov.input_file("board", board_path)?;
+    prov.input_file("mocap", mocap_path)?;
+    prov.input_file("session", session_path)?;
+    prov.parameters = serde_json::json!({ "max_residual_m": tol });
+    let doc = Cavities {
+        schema: SCHEMA.to_string(),
+        frame: "base".to_string(),
+        board: board.name.clone(),
+        registrations: vec![reg_board, reg_base],
+        markers: means,
+        cavities,
+        provenance: prov,
+    };
+    artefact::write_atomic(output, &artefact::to_json_bytes(&doc)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kabsch_recovers_a_transform() {
+        let r = *Rotation3::from_euler_angles(0.2, -0.3, 1.1).matrix();
+        let t = Vector3::new(1.0, -2.0, 0.5);
+        let a = vec![
+            Vector3::new(0.1, 0.0, 0.0),
+            Vector3::new(0.0, 0.2, 0.0),
+            Vector3::new(0.0, 0.0, 0.3),
+            Vector3::new(0.1, 0.1, 0.1),
+        ];
+        let b: Vec<_> = a.iter().map(|p| r * p + t).collect();
+        let (r2, t2) = rigid_fit(&a, &b).unwrap();
+        assert!((r2 - r).norm() < 1e-12);
+        assert!((t2 - t).norm() < 1e-12);
+        let collinear = vec![Vector3::zeros(), Vector3::x(), Vector3::x() * 2.0];
+        assert!(rigid_fit(&collinear, &collinear).is_none());
+    }
+}
