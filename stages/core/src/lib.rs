@@ -10,6 +10,7 @@
 pub mod artefact;
 pub mod cli;
 pub mod error;
+pub mod formats;
 pub mod kinematics;
 pub mod observations;
 pub mod params;

@@ -1,0 +1,84 @@
+//! Readers of the raw recordings a lab brings: Vicon Nexus CSV exports (`nexus_csv`), C3D files
+//! (`c3d`) and ROS 2 MCAP bags (`ros2`). The marker readers share one shape: a header
+//! ([`MarkerHeader`]) parsed when the file is opened, then a streaming iterator of
+//! [`MarkerFrame`]s whose memory does not grow with the length of the recording. Positions are
+//! always in metres, and a missing sample is `None` under one rule for every format
+//! ([`is_missing`]). Every malformed input is an [`Error::Input`](crate::Error::Input) naming the
+//! file and the line, record or byte where it went wrong; no reader panics on bad input.
+
+pub mod nexus_csv;
+
+use std::path::Path;
+
+use crate::error::{Error, Result};
+
+pub use nexus_csv::NexusReader;
+
+/// What a marker recording holds, known before its first frame is read.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MarkerHeader {
+    /// Frame rate in Hz.
+    pub rate_hz: f64,
+    /// Marker names, in file order: `Subject:Marker` as a Nexus CSV writes them, or the C3D
+    /// `POINT:LABELS` entry (trimmed).
+    pub markers: Vec<String>,
+    /// Frame number of the first frame (as the file numbers frames; Nexus and C3D count from 1).
+    pub first_frame: i64,
+    /// Factor that turned the file's units into metres (0.001 for mm).
+    pub units_to_m: f64,
+}
+
+/// One frame of a marker recording.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MarkerFrame {
+    /// Frame number as the file gives it (C3D: `first_frame` + index).
+    pub frame: i64,
+    /// Sub-frame number (0 for trajectories).
+    pub sub_frame: i64,
+    /// One entry per marker of the header, in metres; `None` is a missing sample.
+    pub positions_m: Vec<Option<[f64; 3]>>,
+}
+
+impl MarkerFrame {
+    /// Time of this frame in seconds since frame `first_frame` of `header`.
+    pub fn time_s(&self, header: &MarkerHeader) -> f64 {
+        (self.frame - header.first_frame) as f64 / header.rate_hz
+    }
+}
+
+/// The missing-sample rule shared by every format (issue 4, item 2): a sample is missing when any
+/// coordinate is non-finite or all three are exactly zero. (An empty CSV cell and a negative C3D
+/// residual word also mean missing; the readers check those before calling this.)
+pub fn is_missing(xyz: [f64; 3]) -> bool {
+    !xyz.iter().all(|v| v.is_finite()) || xyz == [0.0, 0.0, 0.0]
+}
+
+/// A streaming source of marker frames: any of the marker readers of this module.
+pub trait MarkerSource: Iterator<Item = Result<MarkerFrame>> {
+    /// The recording's header.
+    fn header(&self) -> &MarkerHeader;
+}
+
+impl<R: std::io::BufRead> MarkerSource for NexusReader<R> {
+    fn header(&self) -> &MarkerHeader {
+        NexusReader::header(self)
+    }
+}
+
+/// Open a marker recording by its extension: `.csv` and `.txt` are Nexus exports (comma- or
+/// tab-delimited).
+pub fn open_markers(path: &Path) -> Result<Box<dyn MarkerSource>> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
+        .unwrap_or_default();
+    match ext.as_str() {
+        "csv" | "txt" => Ok(Box::new(NexusReader::open(path)?)),
+        _ => Err(Error::input(
+            path,
+            "file name",
+            format!("unknown marker file type {ext:?}: expected .csv or .txt (Nexus export)"),
+        )),
+    }
+}

@@ -1,0 +1,485 @@
+//! A streaming reader of the `Trajectories` section of a Vicon Nexus CSV export (and of the
+//! tab-delimited `.txt` export): the header is parsed when the reader is made, then every data
+//! row becomes one [`MarkerFrame`] with positions in metres, reading one line at a time so
+//! memory stays flat however long the recording is.
+//!
+//! The layout Nexus writes, one section after another, each ended by a blank line:
+//!
+//! ```text
+//! Trajectories
+//! 100
+//! ,,Subject:Marker1,,,Subject:Marker2,,,...
+//! Frame,Sub Frame,X,Y,Z,X,Y,Z,...
+//! ,,mm,mm,mm,mm,mm,mm,...
+//! 1,0,12.5,-3.25,800.0,,,,...
+//! ```
+//!
+//! What it accepts besides: CRLF or LF line endings, a UTF-8 byte-order mark, comma-only (or
+//! empty) rows before the first section (Nexus 2.16), header rows padded with delimiters to the
+//! full width, other sections (`Devices`, `Model Outputs`, `Joints`, ...) before or after
+//! `Trajectories` (skipped), tab instead of comma as the delimiter (found from the first row that
+//! holds either), units `mm`, `cm` or `m`. An empty cell is a gap, and a sample is missing when
+//! any of its three cells is empty or non-finite or all three are exactly zero
+//! ([`super::is_missing`]).
+//!
+//! What it refuses, with the line number: no `Trajectories` section, a missing rate, names,
+//! `Frame,Sub Frame,X,Y,Z` or units row, a cell that is neither a number nor empty, a row with
+//! fewer columns than the header promises, a value beyond the last marker's columns, frame
+//! numbers that do not increase, and a last data row without a line ending (a truncated file).
+//! The file is never read past the end of the `Trajectories` section.
+
+use std::fs::File;
+use std::io::{BufRead, BufReader, Read};
+use std::path::Path;
+
+use super::{is_missing, MarkerFrame, MarkerHeader};
+use crate::error::{Error, Result};
+
+/// Longest line accepted (a guard against a file that is not text: memory stays bounded).
+const MAX_LINE_BYTES: usize = 64 << 20;
+
+/// Streaming reader of a Nexus CSV `Trajectories` section; iterate it for the frames.
+///
+/// After the first error the iterator ends (it returns `None`), so a caller may `collect` or
+/// `?` through it without looping on a broken file.
+pub struct NexusReader<R: BufRead> {
+    file: String,
+    reader: R,
+    /// Number (1-based) of the line now in `buf`.
+    line_no: u64,
+    buf: Vec<u8>,
+    /// Whether the line in `buf` ended with a line feed.
+    terminated: bool,
+    delim: Option<u8>,
+    header: MarkerHeader,
+    /// File units per metre (division is exact where `units_to_m` multiplication is not:
+    /// 7 mm is 0.007 m, not 0.007000000000000001).
+    per_m: f64,
+    pending: Option<MarkerFrame>,
+    last: Option<(i64, i64)>,
+    done: bool,
+}
+
+impl NexusReader<BufReader<File>> {
+    /// Open the file at `path` and parse its header (up to the first data row).
+    pub fn open(path: &Path) -> Result<NexusReader<BufReader<File>>> {
+        let f = File::open(path).map_err(|e| Error::io(path, e))?;
+        NexusReader::from_reader(&path.display().to_string(), BufReader::with_capacity(1 << 18, f))
+    }
+}
+
+impl<R: BufRead> NexusReader<R> {
+    /// Parse the header of a Nexus export read from `r` (up to and including the first data
+    /// row); `file_label` names the input in error messages.
+    pub fn from_reader(file_label: &str, r: R) -> Result<Self> {
+        let mut me = NexusReader {
+            file: file_label.to_string(),
+            reader: r,
+            line_no: 0,
+            buf: Vec::with_capacity(4096),
+            terminated: true,
+            delim: None,
+            header: MarkerHeader {
+                rate_hz: 0.0,
+                markers: Vec::new(),
+                first_frame: 1,
+                units_to_m: 0.001,
+            },
+            per_m: 1000.0,
+            pending: None,
+            last: None,
+            done: false,
+        };
+        me.find_trajectories()?;
+        me.parse_header()?;
+        // The first data row, for `first_frame`.
+        if me.next_line()? && !me.is_blank() {
+            let frame = me.parse_row()?;
+            me.header.first_frame = frame.frame;
+            me.pending = Some(frame);
+        } else {
+            me.done = true;
+        }
+        Ok(me)
+    }
+
+    /// The header: rate, marker names, first frame, units.
+    pub fn header(&self) -> &MarkerHeader {
+        &self.header
+    }
+
+    /// The input's name as given to the reader.
+    pub fn file_label(&self) -> &str {
+        &self.file
+    }
+
+    fn err(&self, message: impl Into<String>) -> Error {
+        Error::input(&self.file, format!("line {}", self.line_no), message)
+    }
+
+    /// Read the next line into `buf` without its line ending. `false` at the end of the input.
+    fn next_line(&mut self) -> Result<bool> {
+        self.buf.clear();
+        let n = (&mut self.reader)
+            .take(MAX_LINE_BYTES as u64 + 1)
+            .read_until(b'\n', &mut self.buf)
+            .map_err(|e| Error::io(&self.file, e))?;
+        if n == 0 {
+            return Ok(false);
+        }
+        self.line_no += 1;
+        self.terminated = self.buf.last() == Some(&b'\n');
+        if self.terminated {
+            self.buf.pop();
+            if self.buf.last() == Some(&b'\r') {
+                self.buf.pop();
+            }
+        } else if self.buf.len() > MAX_LINE_BYTES {
+            return Err(self.err(format!(
+                "line longer than {MAX_LINE_BYTES} bytes: expected a text export of Nexus"
+            )));
+        }
+        if self.line_no == 1 && self.buf.starts_with(b"\xEF\xBB\xBF") {
+            self.buf.drain(..3);
+        }
+        if self.delim.is_none() {
+            if self.buf.contains(&b'\t') {
+                self.delim = Some(b'\t');
+            } else if self.buf.contains(&b',') {
+                self.delim = Some(b',');
+            }
+        }
+        Ok(true)
+    }
+
+    /// The cells of the current line (header use: lossy text, trimmed).
+    fn header_cells(&self) -> Vec<String> {
+        let text = String::from_utf8_lossy(&self.buf);
+        match self.delim {
+            Some(d) => text
+                .split(d as char)
+                .map(|c| c.trim().trim_matches('"').trim().to_string())
+                .collect(),
+            None => vec![text.trim().trim_matches('"').trim().to_string()],
+        }
+    }
+
+    /// A line with no content but delimiters and white space: the end of a section, or one of
+    /// the comma-only rows Nexus 2.16 writes before the first section.
+    fn is_blank(&self) -> bool {
+        self.buf
+            .iter()
+            .all(|&b| b == b',' || b == b'\t' || b == b' ' || b == b'\r')
+    }
+
+    /// Skip to the line after the `Trajectories` section name.
+    fn find_trajectories(&mut self) -> Result<()> {
+        let mut seen: Vec<String> = Vec::new();
+        loop {
+            if !self.next_line()? {
+                let found = if seen.is_empty() {
+                    "no section at all".to_string()
+                } else {
+                    format!("only {}", seen.join(", "))
+                };
+                return Err(self.err(format!(
+                    "the file ends without a Trajectories section (found {found}): \
+                     expected a Vicon Nexus CSV export with trajectories"
+                )));
+            }
+            if self.is_blank() {
+                continue;
+            }
+            let cells = self.header_cells();
+            let name = cells[0].as_str();
+            if name.eq_ignore_ascii_case("Trajectories") {
+                return Ok(());
+            }
+            let looks_like_section =
+                !name.is_empty() && name.parse::<f64>().is_err() && cells[1..].iter().all(|c| c.is_empty());
+            if !looks_like_section {
+                return Err(self.err(format!(
+                    "expected a section name (Trajectories, Devices, Model Outputs, ...), found {:?}",
+                    truncate(&String::from_utf8_lossy(&self.buf), 60)
+                )));
+            }
+            seen.push(name.to_string());
+            // Skip the section: it ends at a blank line.
+            while self.next_line()? {
+                if self.is_blank() {
+                    break;
+                }
+            }
+        }
+    }
+
+    /// Parse the rate, names, axis and units rows of the `Trajectories` section.
+    fn parse_header(&mut self) -> Result<()> {
+        // Rate.
+        if !self.next_line()? {
+            return Err(self.err("the file ends after 'Trajectories': expected the frame rate in Hz"));
+        }
+        let cells = self.header_cells();
+        let rate = cells[0].parse::<f64>().ok().filter(|r| r.is_finite() && *r > 0.0);
+        let Some(rate) = rate else {
+            return Err(self.err(format!(
+                "expected the frame rate in Hz (e.g. 100) on the line after 'Trajectories', found {:?}",
+                truncate(&cells[0], 40)
+            )));
+        };
+        self.header.rate_hz = rate;
+
+        // Marker names.
+        if !self.next_line()? || self.is_blank() {
+            return Err(self.err("expected the row of marker names (,,Subject:Marker,,,...)"));
+        }
+        let names_line = self.line_no;
+        let names = self.header_cells();
+
+        // Axis row.
+        if !self.next_line()? || self.is_blank() {
+            return Err(self.err("expected the row Frame,Sub Frame,X,Y,Z,..."));
+        }
+        let axes = self.header_cells();
+        if axes.len() < 2
+            || !axes[0].eq_ignore_ascii_case("Frame")
+            || !axes[1].eq_ignore_ascii_case("Sub Frame")
+        {
+            return Err(self.err(format!(
+                "expected the row Frame,Sub Frame,X,Y,Z,..., found {:?}",
+                truncate(&String::from_utf8_lossy(&self.buf), 60)
+            )));
+        }
+        let used = axes.iter().rposition(|c| !c.is_empty()).map_or(0, |i| i + 1);
+        if used <= 2 || (used - 2) % 3 != 0 {
+            return Err(self.err(format!(
+                "expected X,Y,Z for every marker after Frame,Sub Frame, found {} coordinate columns",
+                used.saturating_sub(2)
+            )));
+        }
+        let n = (used - 2) / 3;
+        for (k, chunk) in axes[2..used].chunks(3).enumerate() {
+            for (j, want) in ["X", "Y", "Z"].iter().enumerate() {
+                if !chunk[j].eq_ignore_ascii_case(want) {
+                    return Err(self.err(format!(
+                        "column {}: expected {want} (marker {} of {n}), found {:?}",
+                        2 + 3 * k + j + 1,
+                        k + 1,
+                        truncate(&chunk[j], 20)
+                    )));
+                }
+            }
+        }
+        let names_err = |msg: String| Error::input(&self.file, format!("line {names_line}"), msg);
+        if names.first().is_some_and(|c| !c.is_empty()) || names.get(1).is_some_and(|c| !c.is_empty()) {
+            return Err(names_err(
+                "expected the marker names row to start with two empty cells (under Frame and Sub Frame)"
+                    .into(),
+            ));
+        }
+        let mut markers = Vec::with_capacity(n);
+        for k in 0..n {
+            let col = 2 + 3 * k;
+            let name = names.get(col).map(String::as_str).unwrap_or("");
+            if name.is_empty() {
+                return Err(names_err(format!(
+                    "column {}: expected the name of marker {} of {n} (above its X column)",
+                    col + 1,
+                    k + 1
+                )));
+            }
+            for c in [col + 1, col + 2] {
+                if names.get(c).is_some_and(|s| !s.is_empty()) {
+                    return Err(names_err(format!(
+                        "column {}: expected an empty cell (the Y/Z column of marker {name:?}), found {:?}",
+                        c + 1,
+                        truncate(&names[c], 30)
+                    )));
+                }
+            }
+            markers.push(name.to_string());
+        }
+        if let Some(c) = names.iter().skip(used).position(|s| !s.is_empty()) {
+            return Err(names_err(format!(
+                "column {}: a marker name with no X,Y,Z columns under it",
+                used + c + 1
+            )));
+        }
+        self.header.markers = markers;
+
+        // Units row.
+        if !self.next_line()? || self.is_blank() {
+            return Err(self.err("expected the units row (,,mm,mm,mm,...) after Frame,Sub Frame,X,Y,Z"));
+        }
+        let units = self.header_cells();
+        if units[0].parse::<i64>().is_ok() {
+            return Err(self.err(
+                "expected the units row (,,mm,mm,mm,...) after Frame,Sub Frame,X,Y,Z, found a data row",
+            ));
+        }
+        let mut unit: Option<&str> = None;
+        for col in 2..used {
+            let u = units.get(col).map(String::as_str).unwrap_or("");
+            match unit {
+                None => unit = Some(u),
+                Some(prev) if prev != u => {
+                    return Err(self.err(format!(
+                        "column {}: unit {u:?} differs from {prev:?}: expected one unit for all coordinates",
+                        col + 1
+                    )))
+                }
+                Some(_) => {}
+            }
+        }
+        let unit = unit.unwrap_or("");
+        self.per_m = match unit {
+            "mm" => 1000.0,
+            "cm" => 100.0,
+            "m" => 1.0,
+            other => {
+                return Err(self.err(format!(
+                    "column 3: expected the unit mm, cm or m, found {:?}",
+                    truncate(other, 20)
+                )))
+            }
+        };
+        self.header.units_to_m = 1.0 / self.per_m;
+        Ok(())
+    }
+
+    /// Parse the data row now in `buf`.
+    fn parse_row(&mut self) -> Result<MarkerFrame> {
+        let n = self.header.markers.len();
+        let delim = self.delim.unwrap_or(b',') as char;
+        let text = match std::str::from_utf8(&self.buf) {
+            Ok(t) => t,
+            Err(e) => {
+                return Err(self.err(format!(
+                    "byte {} of the row is not text: expected numbers",
+                    e.valid_up_to() + 1
+                )))
+            }
+        };
+        let mut cells = text.split(delim);
+        let mut col = 0usize;
+        let mut next_cell = |col: &mut usize| {
+            *col += 1;
+            cells.next()
+        };
+        let want_cols = 2 + 3 * n;
+        let short = |found: usize| {
+            format!(
+                "expected {want_cols} columns (Frame, Sub Frame and X,Y,Z of {n} markers), found {found}: \
+                 is the file truncated?"
+            )
+        };
+        let frame_cell = next_cell(&mut col).unwrap_or("").trim();
+        let Ok(frame) = frame_cell.parse::<i64>() else {
+            return Err(self.err(format!(
+                "column 1 (Frame): expected an integer frame number, found {:?}",
+                truncate(frame_cell, 30)
+            )));
+        };
+        let Some(sub_cell) = next_cell(&mut col) else {
+            return Err(self.err(short(1)));
+        };
+        let sub_cell = sub_cell.trim();
+        let Ok(sub_frame) = sub_cell.parse::<i64>() else {
+            return Err(self.err(format!(
+                "column 2 (Sub Frame): expected an integer, found {:?}",
+                truncate(sub_cell, 30)
+            )));
+        };
+        let per_m = self.per_m;
+        let mut positions = Vec::with_capacity(n);
+        for k in 0..n {
+            let mut xyz = [0.0f64; 3];
+            let mut gap = false;
+            for (j, v) in xyz.iter_mut().enumerate() {
+                let Some(cell) = next_cell(&mut col) else {
+                    return Err(self.err(short(col - 1)));
+                };
+                let cell = cell.trim_ascii();
+                if cell.is_empty() {
+                    gap = true;
+                    continue;
+                }
+                match cell.parse::<f64>() {
+                    Ok(x) => *v = x,
+                    Err(_) => {
+                        return Err(self.err(format!(
+                            "column {col} ({} {}): expected a number or an empty cell, found {:?}",
+                            self.header.markers[k],
+                            ["X", "Y", "Z"][j],
+                            truncate(cell, 30)
+                        )))
+                    }
+                }
+            }
+            positions.push(if gap || is_missing(xyz) {
+                None
+            } else {
+                Some([xyz[0] / per_m, xyz[1] / per_m, xyz[2] / per_m])
+            });
+        }
+        while let Some(cell) = next_cell(&mut col) {
+            if !cell.trim_ascii().is_empty() {
+                return Err(self.err(format!(
+                    "column {col}: unexpected value {:?} after the last marker's Z column (column {want_cols})",
+                    truncate(cell, 30)
+                )));
+            }
+        }
+        if !self.terminated {
+            return Err(self.err(
+                "the file ends inside this row (no line ending): expected a complete row; is the file truncated?",
+            ));
+        }
+        if let Some((pf, ps)) = self.last {
+            if (frame, sub_frame) <= (pf, ps) {
+                return Err(self.err(format!(
+                    "frame {frame}.{sub_frame} follows frame {pf}.{ps}: expected increasing frame numbers"
+                )));
+            }
+        }
+        self.last = Some((frame, sub_frame));
+        Ok(MarkerFrame {
+            frame,
+            sub_frame,
+            positions_m: positions,
+        })
+    }
+}
+
+impl<R: BufRead> Iterator for NexusReader<R> {
+    type Item = Result<MarkerFrame>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if let Some(f) = self.pending.take() {
+            return Some(Ok(f));
+        }
+        if self.done {
+            return None;
+        }
+        let row = match self.next_line() {
+            Ok(true) if !self.is_blank() => self.parse_row(),
+            Ok(_) => {
+                self.done = true;
+                return None;
+            }
+            Err(e) => Err(e),
+        };
+        if row.is_err() {
+            self.done = true;
+        }
+        Some(row)
+    }
+}
+
+/// At most `max` characters of `s`, for quoting input in messages.
+fn truncate(s: &str, max: usize) -> String {
+    match s.char_indices().nth(max) {
+        Some((i, _)) => format!("{}...", &s[..i]),
+        None => s.to_string(),
+    }
+}

@@ -1,0 +1,292 @@
+//! Tests of the Nexus CSV reader (`dhcal_core::formats::nexus_csv`): the real pyomeca export's
+//! counts, every layout variant of issue 4 item 3 on small inline files, and the errors a
+//! truncated or malformed file must give (each naming its line).
+
+use std::io::Cursor;
+use std::path::{Path, PathBuf};
+
+use dhcal_core::formats::{MarkerFrame, MarkerHeader, NexusReader};
+use dhcal_core::Error;
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+}
+
+fn read_str(text: &str) -> Result<(MarkerHeader, Vec<MarkerFrame>), Error> {
+    let r = NexusReader::from_reader("test.csv", Cursor::new(text.as_bytes().to_vec()))?;
+    let h = r.header().clone();
+    let frames = r.collect::<Result<Vec<_>, _>>()?;
+    Ok((h, frames))
+}
+
+fn input_err(text: &str) -> (String, String) {
+    match read_str(text) {
+        Err(Error::Input {
+            file,
+            location,
+            message,
+        }) => {
+            assert_eq!(file, "test.csv");
+            (location, message)
+        }
+        Err(e) => panic!("expected an input error, got {e}"),
+        Ok((_, f)) => panic!("expected an error, read {} frames", f.len()),
+    }
+}
+
+const SMALL: &str = "Trajectories\n100\n,,S:A,,,S:B,,\nFrame,Sub Frame,X,Y,Z,X,Y,Z\n,,mm,mm,mm,mm,mm,mm\n\
+1,0,1,2,3,4,5,6\n2,0,,,,7,8,9\n3,0,0,0,0,NaN,11,12\n";
+
+fn check_small(h: &MarkerHeader, f: &[MarkerFrame]) {
+    assert_eq!(h.rate_hz, 100.0);
+    assert_eq!(h.markers, vec!["S:A", "S:B"]);
+    assert_eq!(h.first_frame, 1);
+    assert_eq!(h.units_to_m, 0.001);
+    assert_eq!(f.len(), 3);
+    assert_eq!(f[0].frame, 1);
+    assert_eq!(f[0].positions_m[0], Some([0.001, 0.002, 0.003]));
+    assert_eq!(f[0].positions_m[1], Some([0.004, 0.005, 0.006]));
+    assert_eq!(f[1].positions_m[0], None);
+    assert_eq!(f[1].positions_m[1], Some([0.007, 0.008, 0.009]));
+    assert_eq!(
+        f[2].positions_m,
+        vec![None, None],
+        "all-zero and NaN samples are missing"
+    );
+}
+
+#[test]
+fn pyomeca_markers_csv_counts() {
+    let r = NexusReader::open(&fixture("pyomeca-nexus/markers.csv")).unwrap();
+    let h = r.header().clone();
+    assert_eq!(h.rate_hz, 100.0);
+    assert_eq!(h.markers.len(), 51);
+    assert_eq!(h.markers[0], "boite:gauche_ext");
+    assert_eq!(h.markers.iter().filter(|m| m.starts_with("boite:")).count(), 8);
+    assert_eq!(h.markers.iter().filter(|m| m.starts_with("Daphnee:")).count(), 43);
+    assert_eq!(h.first_frame, 1);
+    assert_eq!(h.units_to_m, 0.001);
+    let mut frames = 0;
+    let mut missing = 0;
+    for (expect, f) in (1..).zip(r) {
+        let f = f.unwrap();
+        assert_eq!(f.frame, expect);
+        assert_eq!(f.sub_frame, 0);
+        assert_eq!(f.positions_m.len(), 51);
+        missing += f.positions_m.iter().filter(|p| p.is_none()).count();
+        frames += 1;
+    }
+    assert_eq!(frames, 580);
+    assert_eq!(missing, 305);
+}
+
+#[test]
+fn pyomeca_devices_section_before_and_after_trajectories() {
+    let analogs = Path::new("/work/shared/data/external/pyomeca-nexus/analogs.csv");
+    let analogs = std::fs::read(analogs).or_else(|_| {
+        std::fs::read(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../../../shared/data/external/pyomeca-nexus/analogs.csv"),
+        )
+    });
+    let Ok(analogs) = analogs else {
+        eprintln!("SKIP: shared/data/external/pyomeca-nexus/analogs.csv not present");
+        return;
+    };
+    let markers = std::fs::read(fixture("pyomeca-nexus/markers.csv")).unwrap();
+    // A Devices-only file has no trajectories.
+    let e = NexusReader::from_reader("analogs.csv", Cursor::new(analogs.clone()))
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("without a Trajectories section"), "{e}");
+    for (first, second) in [(&analogs, &markers), (&markers, &analogs)] {
+        let mut both = first.clone();
+        both.extend_from_slice(b"\r\n");
+        both.extend_from_slice(second);
+        let r = NexusReader::from_reader("both.csv", Cursor::new(both)).unwrap();
+        assert_eq!(r.header().markers.len(), 51);
+        let frames: Vec<_> = r.collect::<Result<_, _>>().unwrap();
+        assert_eq!(frames.len(), 580);
+        let missing: usize = frames
+            .iter()
+            .map(|f| f.positions_m.iter().filter(|p| p.is_none()).count())
+            .sum();
+        assert_eq!(missing, 305);
+    }
+}
+
+#[test]
+fn plain_lf() {
+    let (h, f) = read_str(SMALL).unwrap();
+    check_small(&h, &f);
+}
+
+#[test]
+fn crlf() {
+    let (h, f) = read_str(&SMALL.replace('\n', "\r\n")).unwrap();
+    check_small(&h, &f);
+}
+
+#[test]
+fn bom_and_leading_comma_only_rows() {
+    let text = format!("\u{feff},,,,,,,\n,,,,,,,\n{SMALL}");
+    let (h, f) = read_str(&text).unwrap();
+    check_small(&h, &f);
+}
+
+#[test]
+fn padded_header_rows() {
+    let text = "Trajectories,,,,,,,,,\n100,,,,,,,,,\n,,S:A,,,S:B,,,,\nFrame,Sub Frame,X,Y,Z,X,Y,Z,,\n,,mm,mm,mm,mm,mm,mm,,\n\
+1,0,1,2,3,4,5,6,,\n2,0,,,,7,8,9,,\n3,0,0,0,0,NaN,11,12,,\n";
+    let (h, f) = read_str(text).unwrap();
+    check_small(&h, &f);
+}
+
+#[test]
+fn sections_in_any_order() {
+    let devices = "Devices\n2000\n,,Force Plate,,\nFrame,Sub Frame,Fx,Fy,Fz\n,,N,N,N\n1,0,1,2,3\n1,1,1,2,3\n";
+    let outputs = "Model Outputs\n100\n,,S:LKneeAngles,,\nFrame,Sub Frame,X,Y,Z\n,,deg,deg,deg\n1,0,1,2,3\n";
+    for text in [
+        format!("{devices}\n{SMALL}\n{outputs}"),
+        format!("{outputs}\n{devices}\n{SMALL}"),
+        format!("{SMALL}\n{devices}\n{outputs}"),
+        format!("{devices},,,,\n{SMALL},,,,,,,\n{outputs}"),
+    ] {
+        let (h, f) = read_str(&text).unwrap();
+        check_small(&h, &f);
+    }
+}
+
+#[test]
+fn blank_line_ends_the_section() {
+    let text = format!("{SMALL}\n4,0,1,1,1,1,1,1\n");
+    let (h, f) = read_str(&text).unwrap();
+    check_small(&h, &f);
+}
+
+#[test]
+fn tab_delimited_txt() {
+    let (h, f) = read_str(&SMALL.replace(',', "\t")).unwrap();
+    check_small(&h, &f);
+    let (h, f) = read_str(&SMALL.replace(',', "\t").replace('\n', "\r\n")).unwrap();
+    check_small(&h, &f);
+}
+
+#[test]
+fn other_units() {
+    let (h, f) = read_str(&SMALL.replace("mm", "m")).unwrap();
+    assert_eq!(h.units_to_m, 1.0);
+    assert_eq!(f[0].positions_m[0], Some([1.0, 2.0, 3.0]));
+    let (h, f) = read_str(&SMALL.replace("mm", "cm")).unwrap();
+    assert_eq!(h.units_to_m, 0.01);
+    assert_eq!(f[1].positions_m[1], Some([0.07, 0.08, 0.09]));
+    let (loc, msg) = input_err(&SMALL.replace("mm", "in"));
+    assert_eq!(loc, "line 5");
+    assert!(msg.contains("mm, cm or m"), "{msg}");
+}
+
+#[test]
+fn no_data_rows() {
+    let text: String = SMALL.lines().take(5).map(|l| format!("{l}\n")).collect();
+    let (h, f) = read_str(&text).unwrap();
+    assert_eq!(h.markers.len(), 2);
+    assert!(f.is_empty());
+}
+
+#[test]
+fn single_gap_cell_is_missing() {
+    let text = SMALL.replace("1,0,1,2,3,", "1,0,1,,3,");
+    let (_, f) = read_str(&text).unwrap();
+    assert_eq!(f[0].positions_m[0], None);
+}
+
+#[test]
+fn truncated_file_names_the_line() {
+    // Cut inside the last row: too few columns.
+    let cut = &SMALL[..SMALL.len() - 6];
+    let (loc, msg) = input_err(cut);
+    assert_eq!(loc, "line 8");
+    assert!(msg.contains("expected 8 columns"), "{msg}");
+    // Cut inside the last number: the row has no line ending.
+    let cut = &SMALL[..SMALL.len() - 2];
+    let (loc, msg) = input_err(cut);
+    assert_eq!(loc, "line 8");
+    assert!(msg.contains("truncated"), "{msg}");
+    // Cut inside the header.
+    let (loc, msg) = input_err("Trajectories\n100\n,,S:A,,\n");
+    assert_eq!(loc, "line 3");
+    assert!(msg.contains("Frame,Sub Frame"), "{msg}");
+}
+
+#[test]
+fn non_numeric_cell_names_line_and_column() {
+    let text = SMALL.replace("7,8,9", "7,eight,9");
+    let (loc, msg) = input_err(&text);
+    assert_eq!(loc, "line 7");
+    assert!(msg.contains("column 7 (S:B Y)"), "{msg}");
+    assert!(msg.contains("\"eight\""), "{msg}");
+    let text = SMALL.replace("2,0,,,,", "two,0,,,,");
+    let (loc, msg) = input_err(&text);
+    assert_eq!(loc, "line 7");
+    assert!(msg.contains("Frame"), "{msg}");
+}
+
+#[test]
+fn missing_units_row() {
+    let text = SMALL.replace(",,mm,mm,mm,mm,mm,mm\n", "");
+    let (loc, msg) = input_err(&text);
+    assert_eq!(loc, "line 5");
+    assert!(msg.contains("units row"), "{msg}");
+}
+
+#[test]
+fn header_errors() {
+    let (loc, msg) = input_err("");
+    assert_eq!(loc, "line 0");
+    assert!(msg.contains("Trajectories"), "{msg}");
+    let (loc, msg) = input_err("1,2,3\n");
+    assert_eq!(loc, "line 1");
+    assert!(msg.contains("section name"), "{msg}");
+    let (loc, msg) = input_err(&SMALL.replace("100\n", "fast\n"));
+    assert_eq!(loc, "line 2");
+    assert!(msg.contains("frame rate"), "{msg}");
+    let (loc, msg) = input_err(&SMALL.replace(",,S:A,,,S:B,,", ",,S:A,,,,,"));
+    assert_eq!(loc, "line 3");
+    assert!(msg.contains("marker 2 of 2"), "{msg}");
+    let (loc, msg) = input_err(&SMALL.replace("X,Y,Z\n", "X,Y\n"));
+    assert_eq!(loc, "line 4");
+    assert!(msg.contains("X,Y,Z"), "{msg}");
+    let (loc, msg) = input_err(&SMALL.replace(",,mm,mm,mm,mm,mm,mm", ",,mm,mm,mm,m,m,m"));
+    assert_eq!(loc, "line 5");
+    assert!(msg.contains("one unit"), "{msg}");
+}
+
+#[test]
+fn row_errors() {
+    let (loc, msg) = input_err(&SMALL.replace("4,5,6\n", "4,5,6,7\n"));
+    assert_eq!(loc, "line 6");
+    assert!(msg.contains("after the last marker"), "{msg}");
+    let (loc, msg) = input_err(&SMALL.replace("3,0,0,0,0", "2,0,0,0,0"));
+    assert_eq!(loc, "line 8");
+    assert!(msg.contains("increasing"), "{msg}");
+    let mut bytes = SMALL.as_bytes().to_vec();
+    let at = SMALL.find("7,8,9").unwrap();
+    bytes[at] = 0xff;
+    let e = NexusReader::from_reader("test.csv", Cursor::new(bytes))
+        .unwrap()
+        .collect::<Result<Vec<_>, _>>()
+        .unwrap_err();
+    assert!(e.to_string().contains("line 7"), "{e}");
+}
+
+#[test]
+fn iterator_stops_after_an_error() {
+    let text = SMALL.replace("7,8,9", "7,x,9");
+    let r = NexusReader::from_reader("test.csv", Cursor::new(text.into_bytes())).unwrap();
+    let items: Vec<_> = r.collect();
+    assert_eq!(items.len(), 2);
+    assert!(items[0].is_ok());
+    assert!(items[1].is_err());
+}
