@@ -290,3 +290,70 @@ fn iterator_stops_after_an_error() {
     assert!(items[0].is_ok());
     assert!(items[1].is_err());
 }
+
+/// Throughput of the reader on a generated export (`DHCAL_NEXUS_BENCH_MB`, default 200 MB).
+/// Not a timed assertion: it prints MB/s. Run with
+/// `cargo test --release -p dhcal-core --test formats_nexus -- --ignored --nocapture throughput`.
+#[test]
+#[ignore]
+fn throughput() {
+    use std::io::Write;
+    let mb: usize = std::env::var("DHCAL_NEXUS_BENCH_MB")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(200);
+    let path = std::env::temp_dir().join(format!("dhcal-nexus-bench-{}.csv", std::process::id()));
+    let n = 40;
+    {
+        let mut w = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+        write!(w, "Trajectories\r\n100\r\n,").unwrap();
+        for k in 0..n {
+            write!(w, ",S:M{k},,").unwrap();
+        }
+        write!(w, "\r\nFrame,Sub Frame").unwrap();
+        for _ in 0..n {
+            write!(w, ",X,Y,Z").unwrap();
+        }
+        write!(w, "\r\n,").unwrap();
+        for _ in 0..n {
+            write!(w, ",mm,mm,mm").unwrap();
+        }
+        write!(w, "\r\n").unwrap();
+        let mut frame = 1u64;
+        let mut written = 0usize;
+        let mut line = String::new();
+        while written < mb << 20 {
+            line.clear();
+            line.push_str(&format!("{frame},0"));
+            for k in 0..n {
+                if (frame as usize + k) % 97 == 0 {
+                    line.push_str(",,,");
+                } else {
+                    let x = (frame as f64 * 0.37 + k as f64 * 13.1).sin() * 812.345678;
+                    line.push_str(&format!(",{x:.6},{:.6},{:.6}", x * 0.5 - 11.0, 1000.0 + x));
+                }
+            }
+            line.push_str("\r\n");
+            w.write_all(line.as_bytes()).unwrap();
+            written += line.len();
+            frame += 1;
+        }
+    }
+    let bytes = std::fs::metadata(&path).unwrap().len() as f64;
+    let t = std::time::Instant::now();
+    let r = NexusReader::open(&path).unwrap();
+    let mut frames = 0usize;
+    let mut missing = 0usize;
+    for f in r {
+        let f = f.unwrap();
+        frames += 1;
+        missing += f.positions_m.iter().filter(|p| p.is_none()).count();
+    }
+    let s = t.elapsed().as_secs_f64();
+    std::fs::remove_file(&path).ok();
+    eprintln!(
+        "nexus_csv: {:.0} MB in {s:.2} s = {:.0} MB/s ({frames} frames, {missing} gaps)",
+        bytes / 1e6,
+        bytes / 1e6 / s
+    );
+}
