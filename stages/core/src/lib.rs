@@ -11,6 +11,7 @@ pub mod artefact;
 pub mod cavities;
 pub mod cli;
 pub mod error;
+pub mod formats;
 pub mod kinematics;
 pub mod mcap_io;
 pub mod observations;
