@@ -58,7 +58,10 @@ fn register(
     tolerance_m: f64,
 ) -> Result<Registration> {
     let a: Vec<Vector3<f64>> = model.iter().map(|m| Vector3::from(m.position_m)).collect();
-    let b: Vec<Vector3<f64>> = model.iter().map(|m| Vector3::from(means[&m.name].mean_m)).collect();
+    let b: Vec<Vector3<f64>> = model
+        .iter()
+        .map(|m| Vector3::from(means[&m.name].mean_m))
+        .collect();
     let (r, t) = rigid_fit(&a, &b).ok_or_else(|| {
         Error::input(
             file,
@@ -145,7 +148,11 @@ pub fn run(board_path: &Path, mocap_path: &Path, session_path: &Path, output: &P
             return Err(Error::input(
                 &mocap_file,
                 format!("frame {}", msg.frame),
-                format!("expected {} marker entries, got {}", names.len(), msg.positions_m.len()),
+                format!(
+                    "expected {} marker entries, got {}",
+                    names.len(),
+                    msg.positions_m.len()
+                ),
             ));
         }
         for (k, &c) in cols.iter().enumerate() {

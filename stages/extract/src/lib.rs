@@ -1,0 +1,431 @@
+//! dhcal-extract: static poses out of a recording, as `dhcal.observations/1`.
+//!
+//! The dwells are found in `joints.mcap` (every joint slower than a threshold for a minimum
+//! time), trimmed at both ends and averaged. They are paired in order with the recording's
+//! cavity visiting order (calibration) or its targets (verification), and every pair is checked
+//! against the nominal model: a dwell whose nominal position is farther than the tolerance from
+//! its cavity is an error naming the dwell's time and the cavity, as is a dwell too many or too
+//! few.
+//!
+//! The end-effector marker, when a `mocap.mcap` is given, is averaged over the same dwells. The
+//! encoder and Vicon clocks differ by an unknown offset, so the marker's own dwells are found
+//! too and the offset is the median difference of the paired dwell midpoints. A calibration
+//! point's measured position is its cavity (the paper's table method); a verification point's
+//! is the marker, with every frame of the dwell kept (`frames_m`) so that `dhcal-verify` can give
+//! the per-frame mean and confidence interval of the paper's Table 4.
+//!
+//! `--merge` pools observation files (ids are `<recording>/<cavity>` and so stay unique).
+
+pub mod dwell;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use dhcal_core::artefact::{self, Provenance};
+use dhcal_core::cavities::{self, Cavities};
+use dhcal_core::mcap_io::{JointMsg, MarkerMsg, Stream, StreamReader};
+use dhcal_core::session::{Session, Use};
+use dhcal_core::{Error, JointKind, Kinematics, Observation, Observations, Result};
+use nalgebra::Vector3;
+use serde_json::{json, Value};
+
+use crate::dwell::Dwell;
+
+/// The files of one extraction.
+pub struct Inputs<'a> {
+    pub session: &'a Path,
+    pub recording: &'a str,
+    pub robot: &'a Path,
+    pub joints: &'a Path,
+    pub cavities: &'a Path,
+    pub mocap: Option<&'a Path>,
+}
+
+fn round6(v: f64) -> f64 {
+    // Rounded to the nanometre / nanoradian: below any measurement, and it keeps artefacts readable.
+    (v * 1e9).round() / 1e9
+}
+
+fn mean_sd(rows: &[&[f64]]) -> (Vec<f64>, Vec<f64>) {
+    let n = rows.len() as f64;
+    let dim = rows[0].len();
+    let mean: Vec<f64> = (0..dim)
+        .map(|k| rows.iter().map(|r| r[k]).sum::<f64>() / n)
+        .collect();
+    let sd: Vec<f64> = (0..dim)
+        .map(|k| (rows.iter().map(|r| (r[k] - mean[k]).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt())
+        .collect();
+    (mean, sd)
+}
+
+/// The indices `[i0, i1]` of `times` inside a dwell trimmed by `trim` at both ends.
+fn trimmed(times: &[f64], d: &Dwell, trim: f64, shift: f64) -> (usize, usize) {
+    let (a, b) = (d.t0 + trim + shift, d.t1 - trim + shift);
+    let i0 = times.partition_point(|t| *t < a);
+    let i1 = times.partition_point(|t| *t <= b);
+    (i0, i1)
+}
+
+/// Extract one recording.
+pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
+    let mut all_inputs = vec![inp.session, inp.robot, inp.joints, inp.cavities];
+    all_inputs.extend(inp.mocap);
+    artefact::check_output_not_input(output, &all_inputs)?;
+    let session = Session::read(inp.session)?;
+    let sfile = inp.session.display().to_string();
+    let (rec_idx, rec) = session
+        .recordings
+        .iter()
+        .enumerate()
+        .find(|(_, r)| r.name == inp.recording)
+        .ok_or_else(|| Error::usage(format!("recording {:?} is not in {sfile}", inp.recording)))?;
+    let robot = artefact::read_robot(inp.robot)?;
+    let kin = Kinematics::new(&robot);
+    let cav: Cavities = artefact::read_json(inp.cavities, cavities::SCHEMA)?;
+    let cfile = inp.cavities.display().to_string();
+    let settings = &session.extract;
+
+    // Joints, all in memory: a few doubles per sample, and dwell finding needs look-ahead.
+    let jfile = inp.joints.display().to_string();
+    let reader: StreamReader<_, JointMsg> = StreamReader::open(inp.joints, Stream::Joints)?;
+    let names = reader.names("joints")?;
+    let movable: Vec<&str> = robot
+        .links
+        .iter()
+        .filter(|l| l.joint != JointKind::Fixed)
+        .map(|l| l.name.as_str())
+        .collect();
+    if names != movable {
+        return Err(Error::input(
+            &jfile,
+            "channel /joints metadata field joints",
+            format!("joints {names:?} do not match the movable links {movable:?} of the robot model"),
+        ));
+    }
+    let mut times = Vec::new();
+    let mut qs: Vec<Option<Vec<f64>>> = Vec::new();
+    for item in reader {
+        let (_, m) = item?;
+        if m.joints_rad.len() != movable.len() {
+            return Err(Error::input(
+                &jfile,
+                format!("sample at {} s", m.time_s),
+                format!("expected {} joint values", movable.len()),
+            ));
+        }
+        times.push(m.time_s);
+        qs.push(Some(m.joints_rad));
+    }
+    let rate = if times.len() > 1 {
+        (times.len() - 1) as f64 / (times[times.len() - 1] - times[0])
+    } else {
+        1.0
+    };
+    let hw = ((0.05 * rate).round() as usize).max(1);
+    let dwells = dwell::find(
+        &times,
+        &qs,
+        hw,
+        settings.max_joint_speed_rad_s,
+        settings.min_dwell_s,
+    );
+
+    // What the dwells should be, in order.
+    let expected: Vec<(String, Vector3<f64>, Option<f64>)> = match rec.use_ {
+        Use::Calibration => rec
+            .visits
+            .iter()
+            .enumerate()
+            .map(|(k, id)| {
+                let c = cav.cavities.iter().find(|c| &c.id == id).ok_or_else(|| {
+                    Error::input(
+                        &sfile,
+                        format!("field recordings[{rec_idx}].visits[{k}]"),
+                        format!("cavity {id:?} is not on the board of {cfile}"),
+                    )
+                })?;
+                Ok((id.clone(), Vector3::from(c.position_m), Some(c.sigma_m)))
+            })
+            .collect::<Result<_>>()?,
+        Use::Verification => rec
+            .targets
+            .iter()
+            .map(|t| (t.name.clone(), Vector3::from(t.position_m), None))
+            .collect(),
+    };
+    let list = |ds: &[Dwell]| {
+        ds.iter()
+            .map(|d| format!("{:.2}-{:.2}", d.t0, d.t1))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    if dwells.len() != expected.len() {
+        return Err(Error::input(
+            &jfile,
+            "dwells",
+            format!(
+                "found {} dwells (at {} s on the encoder clock) but recording {:?} visits {} {}: a dwell \
+                 is missing or extra (thresholds: {} rad/s for at least {} s)",
+                dwells.len(),
+                list(&dwells),
+                rec.name,
+                expected.len(),
+                if rec.use_ == Use::Calibration {
+                    "cavities"
+                } else {
+                    "targets"
+                },
+                settings.max_joint_speed_rad_s,
+                settings.min_dwell_s
+            ),
+        ));
+    }
+
+    // The end-effector marker, in the base frame, with the clock offset to the encoders.
+    let marker = match inp.mocap {
+        Some(p) => Some(read_marker(p, &session, &cav, &cfile, settings, &dwells)?),
+        None if rec.use_ == Use::Verification => {
+            return Err(Error::usage(
+                "a verification recording needs --mocap (the end-effector marker)",
+            ))
+        }
+        None => None,
+    };
+
+    let mut points = Vec::new();
+    for (k, (d, (id, pos, sigma))) in dwells.iter().zip(&expected).enumerate() {
+        let (i0, i1) = trimmed(&times, d, settings.trim_s, 0.0);
+        if i1 <= i0 + 1 {
+            return Err(Error::input(
+                &jfile,
+                format!("dwell {} at {:.2}-{:.2} s", k + 1, d.t0, d.t1),
+                "too short once trimmed; expected a longer dwell",
+            ));
+        }
+        let rows: Vec<&[f64]> = qs[i0..i1].iter().flatten().map(|v| v.as_slice()).collect();
+        let (q, spread) = mean_sd(&rows);
+        let nominal = kin.position(&q);
+        let off = (nominal - pos).norm();
+        if off > settings.pair_tolerance_m {
+            return Err(Error::input(
+                &jfile,
+                format!("dwell {} at {:.2}-{:.2} s (encoder clock)", k + 1, d.t0, d.t1),
+                format!(
+                    "the nominal model puts this pose {:.1} mm from {} {id:?}, more than the tolerance of {:.1} mm: \
+                     is the visiting order right?",
+                    off * 1e3,
+                    if rec.use_ == Use::Calibration { "cavity" } else { "target" },
+                    settings.pair_tolerance_m * 1e3
+                ),
+            ));
+        }
+        // Approach direction of each joint: the sign of its motion into the dwell.
+        let before = times.partition_point(|t| *t < d.t0 - 0.3).min(d.first);
+        let approach: Vec<i32> = qs[before]
+            .as_ref()
+            .map(|qb| qb.iter().zip(&q).map(|(a, b)| (b - a).signum() as i32).collect())
+            .unwrap_or_default();
+        let mut extra = BTreeMap::new();
+        extra.insert("recording".into(), json!(rec.name));
+        extra.insert("samples".into(), json!(i1 - i0));
+        extra.insert(
+            "joint_spread_rad".into(),
+            json!(spread.iter().map(|v| round6(*v)).collect::<Vec<_>>()),
+        );
+        extra.insert("dwell_s".into(), json!([round6(d.t0), round6(d.t1)]));
+        extra.insert("approach".into(), json!(approach));
+        let mut position = *pos;
+        let mut sigma_m = *sigma;
+        if let Some(mk) = &marker {
+            let (f0, f1) = trimmed(&mk.times, d, settings.trim_s, -mk.offset_s);
+            let frames: Vec<[f64; 3]> = mk.pos[f0..f1].iter().flatten().map(|p| (*p).into()).collect();
+            if frames.len() < 3 {
+                return Err(Error::input(
+                    inp.mocap.expect("mocap").display().to_string(),
+                    format!(
+                        "marker {} during dwell {} ({:.2}-{:.2} s encoder clock)",
+                        session.markers.end_effector,
+                        k + 1,
+                        d.t0,
+                        d.t1
+                    ),
+                    format!("seen in {} frames; expected at least 3", frames.len()),
+                ));
+            }
+            let rows: Vec<&[f64]> = frames.iter().map(|p| p.as_slice()).collect();
+            let (m, sd) = mean_sd(&rows);
+            let m = Vector3::new(m[0], m[1], m[2]);
+            extra.insert(
+                "marker_m".into(),
+                json!(m.iter().map(|v| round6(*v)).collect::<Vec<_>>()),
+            );
+            extra.insert("marker_frames".into(), json!(frames.len()));
+            if rec.use_ == Use::Verification {
+                position = m;
+                let s = (sd.iter().map(|v| v * v).sum::<f64>() / 3.0).sqrt() / (frames.len() as f64).sqrt();
+                sigma_m = Some(s.max(1e-9));
+                extra.insert("target_m".into(), json!(pos.iter().copied().collect::<Vec<_>>()));
+                let fr: Vec<Value> = frames.iter().map(|p| json!(p.map(round6))).collect();
+                extra.insert("frames_m".into(), Value::Array(fr));
+            }
+        }
+        points.push(Observation {
+            id: format!("{}/{id}", rec.name),
+            joints_rad: q.iter().map(|v| round6(*v)).collect(),
+            position_m: position.map(round6).into(),
+            sigma_m: sigma_m.filter(|s| *s > 0.0),
+            extra,
+        });
+    }
+
+    let mut prov = Provenance::new("dhcal-extract");
+    prov.input_file("session", inp.session)?;
+    prov.input_file("robot", inp.robot)?;
+    prov.input_file("joints", inp.joints)?;
+    prov.input_file("cavities", inp.cavities)?;
+    if let Some(m) = inp.mocap {
+        prov.input_file("mocap", m)?;
+    }
+    let mut params = serde_json::to_value(settings).map_err(|e| Error::Failed(e.to_string()))?;
+    params["recording"] = json!(rec.name);
+    params["use"] = json!(rec.use_);
+    if let Some(mk) = &marker {
+        params["clock_offset_s"] = json!(round6(mk.offset_s));
+    }
+    prov.parameters = params;
+    let mut doc = Observations::new(points);
+    doc.extra.insert(
+        "provenance".into(),
+        serde_json::to_value(&prov).expect("provenance"),
+    );
+    artefact::write_atomic(output, &artefact::to_json_bytes(&doc)?)
+}
+
+/// The end-effector marker track in the base frame and the encoder-minus-Vicon clock offset.
+struct MarkerTrack {
+    times: Vec<f64>,
+    pos: Vec<Option<Vector3<f64>>>,
+    offset_s: f64,
+}
+
+fn read_marker(
+    path: &Path,
+    session: &Session,
+    cav: &Cavities,
+    cfile: &str,
+    settings: &dhcal_core::session::ExtractSettings,
+    joint_dwells: &[Dwell],
+) -> Result<MarkerTrack> {
+    let file = path.display().to_string();
+    let base = cav.registration("base").ok_or_else(|| {
+        Error::input(
+            cfile,
+            "field registrations",
+            "no registration from the base frame",
+        )
+    })?;
+    let reader: StreamReader<_, MarkerMsg> = StreamReader::open(path, Stream::Markers)?;
+    let names = reader.names("markers")?;
+    let ee = &session.markers.end_effector;
+    let col = names.iter().position(|n| n == ee).ok_or_else(|| {
+        Error::input(
+            &file,
+            format!("marker {ee}"),
+            format!(
+                "missing: the recording has no end-effector marker {ee:?} (it has {})",
+                names.join(", ")
+            ),
+        )
+    })?;
+    let mut times = Vec::new();
+    let mut pos = Vec::new();
+    for item in reader {
+        let (_, m) = item?;
+        times.push(m.time_s);
+        pos.push(
+            m.positions_m
+                .get(col)
+                .copied()
+                .flatten()
+                .map(|p| base.inverse_apply(&Vector3::from(p))),
+        );
+    }
+    let rate = if times.len() > 1 {
+        (times.len() - 1) as f64 / (times[times.len() - 1] - times[0])
+    } else {
+        1.0
+    };
+    let values: Vec<Option<Vec<f64>>> = pos.iter().map(|p| p.map(|v| vec![v[0], v[1], v[2]])).collect();
+    let hw = ((0.25 * rate).round() as usize).max(1);
+    let md = dwell::find(
+        &times,
+        &values,
+        hw,
+        settings.max_marker_speed_m_s,
+        settings.min_dwell_s,
+    );
+    if md.len() != joint_dwells.len() {
+        return Err(Error::input(
+            &file,
+            format!("marker {ee}"),
+            format!(
+                "found {} end-effector dwells but {} joint dwells, so the Vicon and encoder clocks cannot be \
+                 aligned (threshold {} m/s for at least {} s)",
+                md.len(),
+                joint_dwells.len(),
+                settings.max_marker_speed_m_s,
+                settings.min_dwell_s
+            ),
+        ));
+    }
+    let mut diffs: Vec<f64> = joint_dwells
+        .iter()
+        .zip(&md)
+        .map(|(j, m)| j.mid() - m.mid())
+        .collect();
+    diffs.sort_by(f64::total_cmp);
+    let offset_s = diffs[diffs.len() / 2];
+    if let Some(bad) = diffs.iter().find(|d| (*d - offset_s).abs() > 0.3) {
+        return Err(Error::input(
+            &file,
+            format!("marker {ee}"),
+            format!(
+                "the end-effector dwells do not line up with the joint dwells (clock offsets {:.2} and {:.2} s)",
+                offset_s, bad
+            ),
+        ));
+    }
+    Ok(MarkerTrack { times, pos, offset_s })
+}
+
+/// Pool observation files into one (points in file order).
+pub fn merge(inputs: &[&Path], output: &Path) -> Result<()> {
+    artefact::check_output_not_input(output, inputs)?;
+    let mut points = Vec::new();
+    let mut prov = Provenance::new("dhcal-extract");
+    let mut seen = BTreeMap::new();
+    for (k, p) in inputs.iter().enumerate() {
+        let o = artefact::read_observations(p, None)?;
+        for (i, pt) in o.points.into_iter().enumerate() {
+            if seen.insert(pt.id.clone(), ()).is_some() {
+                return Err(Error::input(
+                    p,
+                    format!("field points[{i}].id"),
+                    format!(
+                        "id {:?} is already in an earlier file; expected unique ids",
+                        pt.id
+                    ),
+                ));
+            }
+            points.push(pt);
+        }
+        prov.input_file(&format!("observations[{k}]"), p)?;
+    }
+    prov.parameters = json!({ "merge": true });
+    let mut doc = Observations::new(points);
+    doc.extra.insert(
+        "provenance".into(),
+        serde_json::to_value(&prov).expect("provenance"),
+    );
+    artefact::write_atomic(output, &artefact::to_json_bytes(&doc)?)
+}

@@ -1,0 +1,276 @@
+//! dhcal-verify: how well each model predicts where the arm really is, on verification points
+//! it was not fitted to — the paper's Table 4.
+//!
+//! For every verification point (its mean joints `q` and, when `dhcal-extract` kept them, every
+//! Vicon frame `x_f` of its dwell) and every model `M`, the error of frame `f` is
+//! `|FK_M(q) - x_f|`. A point's entry is the mean over its frames with the 95% confidence
+//! half-width of that mean (Student t), the standard deviation and the largest frame error; a
+//! model's summary is the average of its point means and its improvement over the nominal model
+//! in percent. A truth model (known in simulation) gives the noise floor.
+
+use std::path::{Path, PathBuf};
+
+use dhcal_core::artefact::{self, Provenance};
+use dhcal_core::{Error, Kinematics, Result};
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+/// Schema tag of a verification document.
+pub const SCHEMA: &str = "dhcal.verification/1";
+
+/// A model to judge.
+#[derive(Debug, Clone)]
+pub struct ModelInput {
+    /// Name in the tables (`nominal`, a fit's name, `truth`).
+    pub name: String,
+    /// `nominal`, `calibrated` or `truth`.
+    pub role: String,
+    pub path: PathBuf,
+}
+
+/// Parse `NAME=FILE` (or `FILE`, named by its folder without a `fit-` prefix, else its stem).
+pub fn parse_model(arg: &str, role: &str) -> ModelInput {
+    if let Some((n, p)) = arg.split_once('=') {
+        return ModelInput {
+            name: n.to_string(),
+            role: role.to_string(),
+            path: PathBuf::from(p),
+        };
+    }
+    let path = PathBuf::from(arg);
+    let dir = path
+        .parent()
+        .and_then(|d| d.file_name())
+        .map(|d| d.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let name = match dir.strip_prefix("fit-") {
+        Some(n) => n.to_string(),
+        None => path
+            .file_stem()
+            .map(|s| s.to_string_lossy().trim_end_matches(".robot").to_string())
+            .unwrap_or_else(|| arg.to_string()),
+    };
+    ModelInput {
+        name,
+        role: role.to_string(),
+        path,
+    }
+}
+
+/// The listed model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelRef {
+    pub name: String,
+    pub role: String,
+    pub file: String,
+}
+
+/// One model's error at one point, mm.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PointError {
+    pub model: String,
+    /// Mean over the frames of the dwell, mm.
+    pub mean_mm: f64,
+    /// 95% confidence half-width of that mean, mm (null with a single frame).
+    pub ci95_mm: Option<f64>,
+    pub sd_mm: f64,
+    pub max_mm: f64,
+    /// Error of the dwell's mean position, mm.
+    pub error_of_mean_mm: f64,
+}
+
+/// One verification point.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PointResult {
+    pub id: String,
+    /// Commanded target, base frame, m (when the observations record it).
+    pub target_m: Option<[f64; 3]>,
+    /// Measured position (mean), base frame, m.
+    pub measured_m: [f64; 3],
+    pub frames: usize,
+    pub errors: Vec<PointError>,
+}
+
+/// One model over all points.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelSummary {
+    pub model: String,
+    /// Average of the point means, mm.
+    pub average_mm: f64,
+    /// Largest point mean, mm.
+    pub worst_mm: f64,
+    /// `100 (nominal - model) / nominal` of the averages, %.
+    pub improvement_percent: f64,
+}
+
+/// `dhcal.verification/1`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Verification {
+    pub schema: String,
+    pub models: Vec<ModelRef>,
+    pub points: Vec<PointResult>,
+    pub summary: Vec<ModelSummary>,
+    pub provenance: Provenance,
+}
+
+/// Two-sided 95% quantile of Student's t with `df` degrees of freedom (Cornish–Fisher
+/// expansion; exact values for df < 4).
+pub fn t975(df: usize) -> f64 {
+    match df {
+        0 => f64::NAN,
+        1 => 12.7062,
+        2 => 4.3027,
+        3 => 3.1824,
+        _ => {
+            let z: f64 = 1.959964;
+            let d = df as f64;
+            z + (z.powi(3) + z) / (4.0 * d)
+                + (5.0 * z.powi(5) + 16.0 * z.powi(3) + 3.0 * z) / (96.0 * d * d)
+                + (3.0 * z.powi(7) + 19.0 * z.powi(5) + 17.0 * z.powi(3) - 15.0 * z) / (384.0 * d.powi(3))
+        }
+    }
+}
+
+/// Run the stage.
+pub fn run(models: &[ModelInput], observations: &Path, output: &Path) -> Result<Verification> {
+    let mut ins: Vec<&Path> = models.iter().map(|m| m.path.as_path()).collect();
+    ins.push(observations);
+    artefact::check_output_not_input(output, &ins)?;
+    if models.first().map(|m| m.role.as_str()) != Some("nominal") {
+        return Err(Error::usage("--nominal is required"));
+    }
+    let mut robots = Vec::new();
+    for (i, m) in models.iter().enumerate() {
+        if models[..i].iter().any(|o| o.name == m.name) {
+            return Err(Error::usage(format!(
+                "model name {:?} given twice; use NAME=FILE",
+                m.name
+            )));
+        }
+        robots.push(artefact::read_robot(&m.path)?);
+    }
+    let dof = robots[0].dof();
+    let ofile = observations.display().to_string();
+    let obs = artefact::read_observations(observations, Some(dof))?;
+    if obs.points.is_empty() {
+        return Err(Error::input(
+            &ofile,
+            "field points",
+            "expected at least one verification point",
+        ));
+    }
+    let kins: Vec<Kinematics> = robots.iter().map(Kinematics::new).collect();
+    let mut points = Vec::new();
+    for (i, p) in obs.points.iter().enumerate() {
+        let frames: Vec<Vector3<f64>> = match p.extra.get("frames_m") {
+            Some(v) => serde_json::from_value::<Vec<[f64; 3]>>(v.clone())
+                .map_err(|e| {
+                    Error::input(
+                        &ofile,
+                        format!("field points[{i}].frames_m"),
+                        format!("expected [[x, y, z], ...] in m: {e}"),
+                    )
+                })?
+                .into_iter()
+                .map(Vector3::from)
+                .collect(),
+            None => vec![Vector3::from(p.position_m)],
+        };
+        let measured = Vector3::from(p.position_m);
+        let n = frames.len();
+        let errors = models
+            .iter()
+            .zip(&kins)
+            .map(|(m, k)| {
+                let fk = k.position(&p.joints_rad);
+                let e: Vec<f64> = frames.iter().map(|x| (fk - x).norm() * 1e3).collect();
+                let mean = e.iter().sum::<f64>() / n as f64;
+                let sd = if n > 1 {
+                    (e.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
+                } else {
+                    0.0
+                };
+                PointError {
+                    model: m.name.clone(),
+                    mean_mm: mean,
+                    ci95_mm: (n > 1).then(|| t975(n - 1) * sd / (n as f64).sqrt()),
+                    sd_mm: sd,
+                    max_mm: e.iter().copied().fold(0.0, f64::max),
+                    error_of_mean_mm: (fk - measured).norm() * 1e3,
+                }
+            })
+            .collect();
+        let target_m = p
+            .extra
+            .get("target_m")
+            .and_then(|v| serde_json::from_value(v.clone()).ok());
+        points.push(PointResult {
+            id: p.id.clone(),
+            target_m,
+            measured_m: p.position_m,
+            frames: n,
+            errors,
+        });
+    }
+    let avg = |k: usize| points.iter().map(|p| p.errors[k].mean_mm).sum::<f64>() / points.len() as f64;
+    let nominal_avg = avg(0);
+    let summary = models
+        .iter()
+        .enumerate()
+        .map(|(k, m)| ModelSummary {
+            model: m.name.clone(),
+            average_mm: avg(k),
+            worst_mm: points.iter().map(|p| p.errors[k].mean_mm).fold(0.0, f64::max),
+            improvement_percent: 100.0 * (nominal_avg - avg(k)) / nominal_avg,
+        })
+        .collect();
+    let mut prov = Provenance::new("dhcal-verify");
+    for m in models {
+        let role = if m.role == "calibrated" {
+            format!("calibrated:{}", m.name)
+        } else {
+            m.role.clone()
+        };
+        prov.input_file(&role, &m.path)?;
+    }
+    prov.input_file("observations", observations)?;
+    prov.parameters = serde_json::json!({ "confidence": 0.95, "frame_error": "|FK(q) - x_f|" });
+    let doc = Verification {
+        schema: SCHEMA.to_string(),
+        models: models
+            .iter()
+            .map(|m| ModelRef {
+                name: m.name.clone(),
+                role: m.role.clone(),
+                file: artefact::portable_name(&m.path),
+            })
+            .collect(),
+        points,
+        summary,
+        provenance: prov,
+    };
+    artefact::write_atomic(output, &artefact::to_json_bytes(&doc)?)?;
+    Ok(doc)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn student_t() {
+        assert!((t975(10) - 2.2281).abs() < 2e-3);
+        assert!((t975(30) - 2.0423).abs() < 1e-3);
+        assert!((t975(1000) - 1.9623).abs() < 1e-3);
+    }
+
+    #[test]
+    fn model_names() {
+        assert_eq!(
+            parse_model("out/demo/fit-roll/calibrated.robot.json", "calibrated").name,
+            "roll"
+        );
+        assert_eq!(parse_model("x=a.json", "calibrated").name, "x");
+        assert_eq!(parse_model("truth.robot.json", "truth").name, "truth");
+    }
+}
