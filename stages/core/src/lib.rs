@@ -12,6 +12,7 @@ pub mod cavities;
 pub mod cli;
 pub mod error;
 pub mod formats;
+pub mod identifiability;
 pub mod kinematics;
 pub mod mcap_io;
 pub mod observations;
