@@ -47,7 +47,10 @@ pub struct Held {
 /// are kept, later ones held).
 pub fn split_dependent(j: &DMatrix<f64>, tol: f64) -> Split {
     let (m, p) = j.shape();
-    let max_norm = (0..p).map(|c| j.column(c).norm()).fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+    let max_norm = (0..p)
+        .map(|c| j.column(c).norm())
+        .fold(0.0, f64::max)
+        .max(f64::MIN_POSITIVE);
     let mut q: Vec<DVector<f64>> = Vec::new();
     let mut kept = Vec::new();
     let mut held_cols = Vec::new();
@@ -132,7 +135,11 @@ pub fn svd_summary(j: &DMatrix<f64>, points: usize) -> SvdSummary {
     let svd = j.clone().svd(false, true);
     let v_t = svd.v_t.expect("requested V^T");
     let mut order: Vec<usize> = (0..svd.singular_values.len()).collect();
-    order.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]).then(a.cmp(&b)));
+    order.sort_by(|&a, &b| {
+        svd.singular_values[b]
+            .total_cmp(&svd.singular_values[a])
+            .then(a.cmp(&b))
+    });
     let mut singular_values: Vec<f64> = order.iter().map(|&i| svd.singular_values[i]).collect();
     let mut directions: Vec<Vec<f64>> = order
         .iter()
@@ -185,7 +192,14 @@ mod tests {
     #[test]
     fn greedy_split_names_the_combination() {
         // Columns: a, b, a + 2b, 0, c.
-        let j = DMatrix::from_row_slice(4, 5, &[1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 3.0, 0.0, 0.0]);
+        let j = DMatrix::from_row_slice(
+            4,
+            5,
+            &[
+                1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 3.0,
+                0.0, 0.0,
+            ],
+        );
         let s = split_dependent(&j, EXACT_TOL);
         assert_eq!(s.kept, vec![0, 1, 4]);
         assert_eq!(s.held.len(), 2);

@@ -19,6 +19,7 @@ pub mod observations;
 pub mod params;
 pub mod robot;
 pub mod session;
+pub mod verification;
 
 pub use error::{Error, Result};
 pub use kinematics::{Kinematics, PointJacobian};

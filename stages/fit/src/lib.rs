@@ -62,7 +62,12 @@ pub struct Fit {
 }
 
 /// Scaled Jacobian (3N x P) of `params` (scales `scale`) for `robot` at the observed joints.
-pub fn scaled_jacobian(robot: &Robot, params: &[ParamId], scale: &[f64], points: &[Observation]) -> DMatrix<f64> {
+pub fn scaled_jacobian(
+    robot: &Robot,
+    params: &[ParamId],
+    scale: &[f64],
+    points: &[Observation],
+) -> DMatrix<f64> {
     let k = dhcal_core::Kinematics::new(robot);
     let nl = robot.links.len();
     let mut buf = dhcal_core::PointJacobian::new(nl);
@@ -87,7 +92,9 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
     let free = problem::resolve_free(nominal, &opts.free, &opts.fix)?;
     let bounds = problem::resolve_bounds(nominal, &free, &opts.bounds)?;
     if !(opts.huber_delta_m.is_finite() && opts.huber_delta_m > 0.0) {
-        return Err(Error::usage("--huber-delta-m must be a positive number of metres"));
+        return Err(Error::usage(
+            "--huber-delta-m must be a positive number of metres",
+        ));
     }
     let mut notes = Vec::new();
 
@@ -121,7 +128,12 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
                 .collect();
         } else {
             // Everything that moves the point at all.
-            let zero: Vec<usize> = split.held.iter().filter(|h| h.zero_effect).map(|h| h.column).collect();
+            let zero: Vec<usize> = split
+                .held
+                .iter()
+                .filter(|h| h.zero_effect)
+                .map(|h| h.column)
+                .collect();
             solve_idx = (0..free.len()).filter(|i| !zero.contains(i)).collect();
             held = split
                 .held
@@ -193,7 +205,11 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
             if active.is_empty() || !movable_held || !opts.hold_unidentifiable {
                 break (problem, outcome);
             }
-            released = held.iter().filter(|h| !h.mimicked_by.is_empty()).map(|h| h.name.clone()).collect();
+            released = held
+                .iter()
+                .filter(|h| !h.mimicked_by.is_empty())
+                .map(|h| h.name.clone())
+                .collect();
             notes.push(format!(
                 "bounds active on {}: released {} along their null directions to reach the bounded optimum",
                 active.join(", "),

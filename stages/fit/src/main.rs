@@ -100,7 +100,11 @@ fn run(args: Args) -> Result<()> {
     }
     inputs.clear();
     let robot_bytes = artefact::read_input(&args.robot)?;
-    let robot_doc = artefact::decode_json(&args.robot.display().to_string(), &robot_bytes, dhcal_core::robot::SCHEMA)?;
+    let robot_doc = artefact::decode_json(
+        &args.robot.display().to_string(),
+        &robot_bytes,
+        dhcal_core::robot::SCHEMA,
+    )?;
     let robot = dhcal_core::Robot::from_doc(robot_doc, &args.robot.display().to_string())?;
     let obs_bytes = artefact::read_input(&args.observations)?;
     let obs: dhcal_core::Observations = artefact::decode_json(
@@ -149,7 +153,10 @@ fn run(args: Args) -> Result<()> {
     });
 
     let mut doc = fit.calibrated.to_doc();
-    doc.extra.insert("provenance".into(), serde_json::to_value(&prov).expect("provenance is JSON"));
+    doc.extra.insert(
+        "provenance".into(),
+        serde_json::to_value(&prov).expect("provenance is JSON"),
+    );
     let mut report = fit.report;
     report.provenance = Some(prov);
     if !args.quiet {

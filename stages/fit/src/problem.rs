@@ -54,7 +54,8 @@ pub fn default_free(robot: &Robot) -> Vec<ParamId> {
         .into_iter()
         .filter(|p| match *p {
             ParamId::Link { link, field } => {
-                field != dhcal_core::ParamField::Theta || robot.links[link].joint != dhcal_core::JointKind::Fixed
+                field != dhcal_core::ParamField::Theta
+                    || robot.links[link].joint != dhcal_core::JointKind::Fixed
             }
             _ => false,
         })
@@ -198,7 +199,9 @@ impl Problem {
     /// Residual vectors at `x`.
     pub fn residuals(&self, x: &[f64]) -> Vec<Vector3<f64>> {
         let k = Kinematics::new(&self.robot_at(x));
-        (0..self.len()).map(|j| k.position(self.q(j)) - self.targets[j]).collect()
+        (0..self.len())
+            .map(|j| k.position(self.q(j)) - self.targets[j])
+            .collect()
     }
 
     /// Objective value at `x`.
@@ -264,7 +267,11 @@ impl Problem {
 
     /// Quadratic model over the points with `|r_j| >= threshold`, and the residual and scaled
     /// 3 x P Jacobian of the others (the kink points), whose loss is still in `value`.
-    pub fn quad_model_split(&self, x: &[f64], threshold: f64) -> (QuadModel, Vec<(Vector3<f64>, nalgebra::Matrix3xX<f64>)>) {
+    pub fn quad_model_split(
+        &self,
+        x: &[f64],
+        threshold: f64,
+    ) -> (QuadModel, Vec<(Vector3<f64>, nalgebra::Matrix3xX<f64>)>) {
         let k = Kinematics::new(&self.robot_at(x));
         let p = self.params.len();
         let nl = self.nominal.links.len();
@@ -339,7 +346,9 @@ impl Problem {
 
 /// Split `0..n` into fixed-size chunks.
 pub fn chunk_ranges(n: usize) -> Vec<(usize, usize)> {
-    (0..n.div_ceil(CHUNK)).map(|c| (c * CHUNK, ((c + 1) * CHUNK).min(n))).collect()
+    (0..n.div_ceil(CHUNK))
+        .map(|c| (c * CHUNK, ((c + 1) * CHUNK).min(n)))
+        .collect()
 }
 
 /// Map `f` over `items` on up to two scoped threads, results in item order (so reductions over
@@ -358,6 +367,9 @@ pub fn par_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec
                 s.spawn(move || part.iter().map(f).collect::<Vec<R>>())
             })
             .collect();
-        handles.into_iter().flat_map(|h| h.join().expect("worker panicked")).collect()
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("worker panicked"))
+            .collect()
     })
 }

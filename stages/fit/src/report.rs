@@ -57,7 +57,9 @@ fn name_direction(
     let norm = match pivot {
         Some(i) => phys[i],
         None => {
-            let m = phys.iter().fold(0.0f64, |m, v| if v.abs() > m.abs() { *v } else { m });
+            let m = phys
+                .iter()
+                .fold(0.0f64, |m, v| if v.abs() > m.abs() { *v } else { m });
             if m == 0.0 {
                 1.0
             } else {
@@ -90,7 +92,8 @@ impl HeldParam {
         // dp_k = c_k * s_k / s_h per unit of h.
         let mut mimicked_by = BTreeMap::new();
         for (k, c) in kept.iter().zip(&h.combination) {
-            let w = c * bounds[*k] / bounds[h.column] * free[*k].display_scale() / free[h.column].display_scale();
+            let w =
+                c * bounds[*k] / bounds[h.column] * free[*k].display_scale() / free[h.column].display_scale();
             if w.abs() > 1e-6 {
                 mimicked_by.insert(free[*k].name(robot), (w * 1e9).round() / 1e9);
             }

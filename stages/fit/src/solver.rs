@@ -156,7 +156,10 @@ fn box_qp(h: &DMatrix<f64>, g: &DVector<f64>, lo: &[f64], hi: &[f64]) -> Result<
     // condition 1e8 does not), and most iterations near the optimum end here.
     if let Some(chol) = h.clone().cholesky() {
         let s = chol.solve(&(-g));
-        if s.iter().zip(lo.iter().zip(hi)).all(|(v, (l, u))| v.is_finite() && *v >= *l && *v <= *u) {
+        if s.iter()
+            .zip(lo.iter().zip(hi))
+            .all(|(v, (l, u))| v.is_finite() && *v >= *l && *v <= *u)
+        {
             return Ok(s.iter().copied().collect());
         }
     }
@@ -363,7 +366,13 @@ fn cone_step(
 }
 
 /// Value of the linearised objective `sum loss(|r_j + J_j s|)`.
-fn linear_model_value(objective: Objective, delta: f64, r: &DVector<f64>, J: &DMatrix<f64>, s: &[f64]) -> f64 {
+fn linear_model_value(
+    objective: Objective,
+    delta: f64,
+    r: &DVector<f64>,
+    J: &DMatrix<f64>,
+    s: &[f64],
+) -> f64 {
     let rs = r + J * DVector::from_column_slice(s);
     (0..r.len() / 3)
         .map(|k| objective.loss(rs.fixed_rows::<3>(3 * k).norm(), delta))
@@ -398,7 +407,8 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
     type Kinks = Vec<(nalgebra::Vector3<f64>, nalgebra::Matrix3xX<f64>)>;
     let mut model_cache: Option<(f64, DVector<f64>, DMatrix<f64>, Kinks)> = None;
     let mut cone_cache: Option<(DVector<f64>, DMatrix<f64>)> = None;
-    let cone_allowed = problem.objective != Objective::LeastSquares && problem.len() <= settings.cone_max_points;
+    let cone_allowed =
+        problem.objective != Objective::LeastSquares && problem.len() <= settings.cone_max_points;
     let mut mode = match settings.subproblem {
         Subproblem::Cone => Subproblem::Cone,
         _ => Subproblem::Quadratic,

@@ -133,6 +133,9 @@ pub struct MotionSpec {
     pub lift_m: f64,
     /// Seed configuration that picks the inverse-kinematics branch, rad.
     pub ik_reference_rad: Vec<f64>,
+    /// 1-sigma per-axis offset of the tool from a cavity's centre (the cavity's clearance), m.
+    #[serde(default)]
+    pub placement_sigma_m: f64,
 }
 
 /// Non-geometric effects of the real arm.
@@ -462,6 +465,67 @@ pub fn run(truth_path: &Path, scenario_path: &Path, out_dir: &Path) -> Result<Su
     let mut rng = Rng::new(sc.seed);
     let mut recordings = Vec::new();
     for rec in &sc.recordings {
+        for id in rec.visits.iter().flatten() {
+            if !board.cavities.iter().any(|c| &c.id == id) {
+                return Err(input_err(
+                    &sc_file,
+                    format!("recording {}: unknown cavity {id:?}", rec.name),
+                ));
+            }
+        }
+        recordings.push(Recording {
+            name: rec.name.clone(),
+            use_: rec.use_,
+            orientation: rec.orientation.clone(),
+            vicon: format!("{}/vicon.csv", rec.name),
+            encoders: format!("{}/encoders.csv", rec.name),
+            visits: match rec.use_ {
+                Use::Calibration => rec
+                    .visits
+                    .clone()
+                    .unwrap_or_else(|| board.cavities.iter().map(|c| c.id.clone()).collect()),
+                Use::Verification => Vec::new(),
+            },
+            targets: rec.targets.clone(),
+        });
+    }
+    // The session documents first: the raw recordings are then never older than session.json,
+    // which is what make checks for a generated session.
+    let prov_value = serde_json::to_value(&prov).map_err(|e| Error::Failed(e.to_string()))?;
+    let session = Session {
+        schema: SESSION_SCHEMA.into(),
+        name: sc.name.clone(),
+        robot: "robot.json".into(),
+        board: "board.json".into(),
+        markers: SessionMarkers {
+            base: sc.base_markers.clone(),
+            end_effector: sc.end_effector_marker.clone(),
+        },
+        encoders: Encoders {
+            time_column: "time_s".into(),
+            joints: sc.encoders.joints.clone(),
+        },
+        recordings,
+        fits: sc.fits.clone(),
+        extract: sc.extract.clone().unwrap_or_default(),
+        table: sc.table.clone().unwrap_or_default(),
+        provenance: Some(prov_value.clone()),
+    };
+    let board = Board {
+        provenance: Some(prov_value),
+        ..board
+    };
+    for (name, bytes) in [
+        ("session.json", artefact::to_json_bytes(&session)?),
+        ("board.json", artefact::to_json_bytes(&board)?),
+        ("robot.json", nominal_bytes.clone()),
+        ("truth.robot.json", artefact::read_input(truth_path)?),
+    ] {
+        let p = out_dir.join(name);
+        artefact::write_atomic(&p, &bytes)?;
+        files.push(p);
+    }
+    for rec in &sc.recordings {
         let (r_bb, t_bb) = rec.board_pose.rt();
         let to_base = |p: &[f64; 3]| r_bb * Vector3::from(*p) + t_bb;
         let (waypoints, lift): (Vec<Vector3<f64>>, Vector3<f64>) = match rec.use_ {
@@ -475,7 +539,9 @@ pub fn run(truth_path: &Path, scenario_path: &Path, out_dir: &Path) -> Result<Su
                     let c = board.cavities.iter().find(|c| &c.id == id).ok_or_else(|| {
                         input_err(&sc_file, format!("recording {}: unknown cavity {id:?}", rec.name))
                     })?;
-                    w.push(to_base(&c.position_m));
+                    let jitter =
+                        Vector3::new(rng.normal(), rng.normal(), rng.normal()) * sc.motion.placement_sigma_m;
+                    w.push(to_base(&c.position_m) + jitter);
                 }
                 (w, r_bb.column(2) * sc.motion.lift_m)
             }
@@ -548,57 +614,6 @@ pub fn run(truth_path: &Path, scenario_path: &Path, out_dir: &Path) -> Result<Su
         }
         enc.commit()?;
         files.push(enc_path);
-
-        recordings.push(Recording {
-            name: rec.name.clone(),
-            use_: rec.use_,
-            orientation: rec.orientation.clone(),
-            vicon: format!("{}/vicon.csv", rec.name),
-            encoders: format!("{}/encoders.csv", rec.name),
-            visits: match rec.use_ {
-                Use::Calibration => rec
-                    .visits
-                    .clone()
-                    .unwrap_or_else(|| board.cavities.iter().map(|c| c.id.clone()).collect()),
-                Use::Verification => Vec::new(),
-            },
-            targets: rec.targets.clone(),
-        });
-    }
-
-    let prov_value = serde_json::to_value(&prov).map_err(|e| Error::Failed(e.to_string()))?;
-    let session = Session {
-        schema: SESSION_SCHEMA.into(),
-        name: sc.name.clone(),
-        robot: "robot.json".into(),
-        board: "board.json".into(),
-        markers: SessionMarkers {
-            base: sc.base_markers.clone(),
-            end_effector: sc.end_effector_marker.clone(),
-        },
-        encoders: Encoders {
-            time_column: "time_s".into(),
-            joints: sc.encoders.joints.clone(),
-        },
-        recordings,
-        fits: sc.fits.clone(),
-        extract: sc.extract.clone().unwrap_or_default(),
-        table: sc.table.clone().unwrap_or_default(),
-        provenance: Some(prov_value.clone()),
-    };
-    let board = Board {
-        provenance: Some(prov_value),
-        ..board
-    };
-    for (name, bytes) in [
-        ("session.json", artefact::to_json_bytes(&session)?),
-        ("board.json", artefact::to_json_bytes(&board)?),
-        ("robot.json", nominal_bytes.clone()),
-        ("truth.robot.json", artefact::read_input(truth_path)?),
-    ] {
-        let p = out_dir.join(name);
-        artefact::write_atomic(&p, &bytes)?;
-        files.push(p);
     }
     Ok(Summary { files, frames })
 }

@@ -11,12 +11,9 @@
 use std::path::{Path, PathBuf};
 
 use dhcal_core::artefact::{self, Provenance};
+use dhcal_core::verification::{ModelRef, ModelSummary, PointError, PointResult, Verification, SCHEMA};
 use dhcal_core::{Error, Kinematics, Result};
 use nalgebra::Vector3;
-use serde::{Deserialize, Serialize};
-
-/// Schema tag of a verification document.
-pub const SCHEMA: &str = "dhcal.verification/1";
 
 /// A model to judge.
 #[derive(Debug, Clone)]
@@ -55,62 +52,6 @@ pub fn parse_model(arg: &str, role: &str) -> ModelInput {
         role: role.to_string(),
         path,
     }
-}
-
-/// The listed model.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ModelRef {
-    pub name: String,
-    pub role: String,
-    pub file: String,
-}
-
-/// One model's error at one point, mm.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PointError {
-    pub model: String,
-    /// Mean over the frames of the dwell, mm.
-    pub mean_mm: f64,
-    /// 95% confidence half-width of that mean, mm (null with a single frame).
-    pub ci95_mm: Option<f64>,
-    pub sd_mm: f64,
-    pub max_mm: f64,
-    /// Error of the dwell's mean position, mm.
-    pub error_of_mean_mm: f64,
-}
-
-/// One verification point.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PointResult {
-    pub id: String,
-    /// Commanded target, base frame, m (when the observations record it).
-    pub target_m: Option<[f64; 3]>,
-    /// Measured position (mean), base frame, m.
-    pub measured_m: [f64; 3],
-    pub frames: usize,
-    pub errors: Vec<PointError>,
-}
-
-/// One model over all points.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ModelSummary {
-    pub model: String,
-    /// Average of the point means, mm.
-    pub average_mm: f64,
-    /// Largest point mean, mm.
-    pub worst_mm: f64,
-    /// `100 (nominal - model) / nominal` of the averages, %.
-    pub improvement_percent: f64,
-}
-
-/// `dhcal.verification/1`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Verification {
-    pub schema: String,
-    pub models: Vec<ModelRef>,
-    pub points: Vec<PointResult>,
-    pub summary: Vec<ModelSummary>,
-    pub provenance: Provenance,
 }
 
 /// Two-sided 95% quantile of Student's t with `df` degrees of freedom (Cornish–Fisher

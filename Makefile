@@ -1,0 +1,54 @@
+# dhcal — `make calibrate` runs the whole method of the paper on a session; `make help` lists
+# the verbs. One pattern rule per artefact (pipelines/calibrate.mk), each with the stage binary
+# that makes it among its prerequisites, so changing a stage re-runs exactly what depends on it
+# and a second `make calibrate` does nothing. Artefacts go under $(OUT)/<session>/.
+
+.DELETE_ON_ERROR:
+.SUFFIXES:
+.SECONDEXPANSION:
+# Every artefact is kept: intermediate ones are results too (and make would rebuild them).
+.SECONDARY:
+MAKEFLAGS += --no-builtin-rules
+
+## SESSION: `demo` (the embedded demo, simulated from pipelines/demo/) or a session folder
+## holding session.json.
+SESSION ?= demo
+## OUT: where artefacts go.
+OUT ?= out
+CARGO ?= cargo
+BIN ?= target/release
+## FIT_FLAGS: extra flags for every dhcal-fit run (objective, --free, --fix, bounds).
+FIT_FLAGS ?=
+
+.DEFAULT_GOAL := help
+
+include pipelines/build.mk
+include pipelines/session.mk
+# The session's plan (recordings, fits, raw files), generated from session.json; only the
+# verbs that run the pipeline need it, so `make help` or `make build` never simulate.
+ifneq ($(filter-out help build test bench clean,$(or $(MAKECMDGOALS),help)),)
+-include $(O)/plan.mk
+endif
+include pipelines/calibrate.mk
+
+.PHONY: help build test bench calibrate clean
+
+help: ## This list.
+	@echo "dhcal make verbs:"
+	@grep -hE '^[a-z][a-z-]*:.*## ' $(MAKEFILE_LIST) | sed -E 's/^([a-z-]+):.*## /  make \1\t/' | expand -t 22
+	@echo "variables: SESSION=$(SESSION) (demo | a folder with session.json), OUT=$(OUT), FIT_FLAGS='$(FIT_FLAGS)'"
+	@echo "one artefact alone: make $(OUT)/demo/fit-all/fit.json (see pipelines/calibrate.mk)"
+
+build: ## Build every stage binary (release).
+	$(CARGO) build --release --workspace --bins
+
+test: build ## Unit tests and the end-to-end tests (which run make on small simulated sessions).
+	$(CARGO) test --workspace --release
+
+bench: build ## Benchmarks (placeholder: the 1 GB Nexus CSV ingest bench lands here).
+	@echo "bench: no benchmark wired yet (planned: ingest of a generated 1 GB Nexus CSV at >= 80 MB/s, < 100 MB RSS)"
+
+calibrate: $(O)/report.md ## Run the whole pipeline on SESSION; writes $(OUT)/<session>/report.md.
+
+clean: ## Remove $(OUT) (never cargo's target/).
+	rm -rf $(OUT)

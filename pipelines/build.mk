@@ -1,0 +1,9 @@
+# Stage binaries. Each is rebuilt when its crate or dhcal-core changes, and is a prerequisite of
+# the artefacts it makes, so a changed stage re-runs exactly the artefacts downstream of it.
+
+CORE_SRC := $(wildcard stages/core/src/*.rs stages/core/src/*/*.rs) stages/core/Cargo.toml
+stage_src = $(wildcard stages/$(1)/src/*.rs stages/$(1)/src/*/*.rs) stages/$(1)/Cargo.toml
+
+$(BIN)/dhcal-%: $$(call stage_src,$$*) $(CORE_SRC) Cargo.lock
+	$(CARGO) build --release --quiet -p dhcal-$* --bin dhcal-$*
+	@touch $@

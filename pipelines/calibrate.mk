@@ -1,0 +1,54 @@
+# The calibration pipeline, one pattern rule per artefact. Variables of the session (RECORDINGS,
+# CALIBRATION, VERIFICATION, FITS, FIT_<fit>, VICON_<rec>, ENCODERS_<rec>, ROBOT, BOARD) come
+# from $(O)/plan.mk, which dhcal-plan writes from session.json.
+#
+#   raw vicon.csv      -> <rec>/mocap.mcap            dhcal-ingest-vicon
+#   raw encoders.csv   -> <rec>/joints.mcap           dhcal-ingest-encoders
+#   mocap + board      -> <rec>/cavities.json         dhcal-table
+#   joints + cavities  -> <rec>/observations.json     dhcal-extract
+#   recordings of fit  -> fit-<fit>/calibration.observations.json   dhcal-extract --merge
+#   observations       -> fit-<fit>/calibrated.robot.json + fit.json dhcal-fit
+#   verification recs  -> verification.observations.json            dhcal-extract --merge
+#   models             -> verification.json           dhcal-verify
+#   everything         -> report.md                   dhcal-report
+
+SESSION_JSON := $(RAW)/session.json
+
+$(O)/plan.mk: $(SESSION_JSON) $(BIN)/dhcal-plan
+	@mkdir -p $(@D)
+	$(BIN)/dhcal-plan --session $< --output $@
+
+$(O)/%/mocap.mcap: $$(VICON_$$*) $(BIN)/dhcal-ingest-vicon
+	@mkdir -p $(@D)
+	$(BIN)/dhcal-ingest-vicon --input $< --output $@
+
+$(O)/%/joints.mcap: $$(ENCODERS_$$*) $(SESSION_JSON) $(BIN)/dhcal-ingest-encoders
+	@mkdir -p $(@D)
+	$(BIN)/dhcal-ingest-encoders --input $< --session $(SESSION_JSON) --output $@
+
+$(O)/%/cavities.json: $(O)/%/mocap.mcap $$(BOARD) $(SESSION_JSON) $(BIN)/dhcal-table
+	$(BIN)/dhcal-table --board $(BOARD) --mocap $< --session $(SESSION_JSON) --output $@
+
+$(O)/%/observations.json: $(O)/%/joints.mcap $(O)/%/cavities.json $(O)/%/mocap.mcap $$(ROBOT) $(SESSION_JSON) $(BIN)/dhcal-extract
+	$(BIN)/dhcal-extract --session $(SESSION_JSON) --recording $* --robot $(ROBOT) \
+	  --joints $(O)/$*/joints.mcap --cavities $(O)/$*/cavities.json --mocap $(O)/$*/mocap.mcap --output $@
+
+$(O)/fit-%/calibration.observations.json: $$(foreach r,$$(FIT_$$*),$(O)/$$(r)/observations.json) $(BIN)/dhcal-extract
+	@mkdir -p $(@D)
+	$(BIN)/dhcal-extract --merge $(filter %.json,$^) --output $@
+
+$(O)/fit-%/calibrated.robot.json $(O)/fit-%/fit.json: $(O)/fit-%/calibration.observations.json $$(ROBOT) $(BIN)/dhcal-fit
+	$(BIN)/dhcal-fit --robot $(ROBOT) --observations $< --output $(O)/fit-$*/calibrated.robot.json \
+	  --report $(O)/fit-$*/fit.json --quiet $(FIT_FLAGS)
+
+$(O)/verification.observations.json: $$(foreach r,$$(VERIFICATION),$(O)/$$(r)/observations.json) $(BIN)/dhcal-extract
+	$(BIN)/dhcal-extract --merge $(filter %.json,$^) --output $@
+
+$(O)/verification.json: $(O)/verification.observations.json $$(ROBOT) $(TRUTH) \
+    $$(foreach f,$$(FITS),$(O)/fit-$$(f)/calibrated.robot.json) $(BIN)/dhcal-verify
+	$(BIN)/dhcal-verify --nominal $(ROBOT) $(foreach f,$(FITS),--calibrated $(f)=$(O)/fit-$(f)/calibrated.robot.json) \
+	  $(if $(TRUTH),--truth $(TRUTH)) --observations $< --output $@
+
+$(O)/report.md: $(O)/verification.json $$(foreach f,$$(FITS),$(O)/fit-$$(f)/fit.json) $$(ROBOT) $(TRUTH) $(SESSION_JSON) $(BIN)/dhcal-report
+	$(BIN)/dhcal-report --session $(SESSION_JSON) --nominal $(ROBOT) --verification $< \
+	  $(foreach f,$(FITS),--fit $(O)/fit-$(f)) $(if $(TRUTH),--truth $(TRUTH)) --output $@

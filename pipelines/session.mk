@@ -1,0 +1,23 @@
+# Which session: RAW is its folder of raw recordings, O its artefact folder. The demo session is
+# simulated from pipelines/demo/ (truth = the paper's Table 5 "normal" fit, nominal = Table 2,
+# plus joint backlash), deterministically, so it need not be committed.
+
+ifeq ($(SESSION),demo)
+NAME := demo
+RAW := $(OUT)/demo/raw
+DEMO := pipelines/demo
+TRUTH := $(RAW)/truth.robot.json
+
+$(RAW)/session.json: $(DEMO)/scenario.json $(DEMO)/truth.robot.json $(DEMO)/nominal.robot.json $(BIN)/dhcal-simulate
+	$(BIN)/dhcal-simulate --truth $(DEMO)/truth.robot.json --scenario $(DEMO)/scenario.json --output-dir $(RAW)
+
+# The same run writes every other raw file, after session.json.
+$(RAW)/%: $(RAW)/session.json ;
+else
+RAW := $(patsubst %/,%,$(SESSION))
+NAME := $(notdir $(RAW))
+# A session that knows its truth (a simulated one) gets the noise floor in its tables.
+TRUTH := $(wildcard $(RAW)/truth.robot.json)
+endif
+
+O := $(OUT)/$(NAME)

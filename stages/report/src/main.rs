@@ -1,0 +1,46 @@
+//! `dhcal-report`: flags and files only; the writing is in the library.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+
+/// Write report.md: the verification table (errors in mm, the paper's Table 4), the DH
+/// parameters of every model (m and deg, Table 5) and each fit's identifiability summary.
+#[derive(Parser)]
+#[command(name = "dhcal-report", version)]
+struct Args {
+    /// session.json (`dhcal.session/1`).
+    #[arg(long, value_name = "FILE")]
+    session: PathBuf,
+    /// The nominal model (`dhcal.robot/1`).
+    #[arg(long, value_name = "FILE")]
+    nominal: PathBuf,
+    /// verification.json (`dhcal.verification/1`, mm).
+    #[arg(long, value_name = "FILE")]
+    verification: PathBuf,
+    /// A fit folder `fit-NAME/` with fit.json and calibrated.robot.json; repeatable, in table order.
+    #[arg(long, value_name = "DIR")]
+    fit: Vec<PathBuf>,
+    /// The true model, when known (simulation).
+    #[arg(long, value_name = "FILE")]
+    truth: Option<PathBuf>,
+    /// Output report.md.
+    #[arg(long, value_name = "FILE")]
+    output: PathBuf,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    dhcal_core::cli::run("dhcal-report", || {
+        let fits: Vec<dhcal_report::FitInput> = args.fit.iter().map(|d| dhcal_report::fit_dir(d)).collect();
+        let inputs = dhcal_report::Inputs {
+            session: &args.session,
+            nominal: &args.nominal,
+            verification: &args.verification,
+            fits: &fits,
+            truth: args.truth.as_deref(),
+        };
+        dhcal_report::run(&inputs, &args.output)
+    })
+}
