@@ -27,7 +27,7 @@ include pipelines/session.mk
 # The session's plan (recordings, fits, raw files), generated from session.json; only the
 # verbs that run the pipeline need it, so `make help` or `make build` never simulate.
 ifneq ($(filter-out help build test bench clean,$(or $(MAKECMDGOALS),help)),)
--include $(O)/plan.mk
+include $(O)/plan.mk
 endif
 include pipelines/calibrate.mk
 

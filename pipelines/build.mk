@@ -4,6 +4,12 @@
 CORE_SRC := $(wildcard stages/core/src/*.rs stages/core/src/*/*.rs) stages/core/Cargo.toml
 stage_src = $(wildcard stages/$(1)/src/*.rs stages/$(1)/src/*/*.rs) stages/$(1)/Cargo.toml
 
+ifdef PREBUILT
+# PREBUILT=1: use the binaries in $(BIN) as they are (the end-to-end tests run make this way,
+# inside `cargo test`, where a nested cargo build would wait on cargo's lock).
+$(BIN)/dhcal-%: ;
+else
 $(BIN)/dhcal-%: $$(call stage_src,$$*) $(CORE_SRC) Cargo.lock
 	$(CARGO) build --release --quiet -p dhcal-$* --bin dhcal-$*
 	@touch $@
+endif

@@ -1,0 +1,248 @@
+//! Helpers of the end-to-end tests: simulate a small session with `dhcal-simulate` (a variant of
+//! the embedded demo scenario), run `make calibrate` on it with the already built binaries, and
+//! validate every artefact of an output folder against its JSON Schema in `schemas/` — JSON
+//! artefacts whole, MCAP artefacts message by message. The tests themselves are in `tests/`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+/// The workspace root.
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace")
+        .to_path_buf()
+}
+
+/// The folder holding the stage binaries of the profile the tests were built with.
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test binary path");
+    // target/<profile>/deps/<test> -> target/<profile>
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target dir")
+        .to_path_buf();
+    let probe = dir.join("dhcal-simulate");
+    assert!(
+        probe.exists(),
+        "{} is missing: build the stage binaries first (`make build`, or `cargo test --workspace`)",
+        probe.display()
+    );
+    dir
+}
+
+/// A fresh scratch folder for one test.
+pub fn scratch(name: &str) -> PathBuf {
+    let d = repo_root().join("target").join("e2e").join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("scratch dir");
+    d
+}
+
+/// The demo scenario as JSON, with its nominal model path made absolute so a copy works
+/// anywhere.
+pub fn demo_scenario() -> Value {
+    let p = repo_root().join("pipelines/demo/scenario.json");
+    let mut v: Value = serde_json::from_slice(&std::fs::read(p).expect("demo scenario")).expect("json");
+    v["nominal"] = Value::String(
+        repo_root()
+            .join("pipelines/demo/nominal.robot.json")
+            .display()
+            .to_string(),
+    );
+    v
+}
+
+/// Write `scenario` into `dir` and simulate it into `dir/session`; returns that folder.
+pub fn simulate(dir: &Path, scenario: &Value) -> PathBuf {
+    let sc = dir.join("scenario.json");
+    std::fs::write(&sc, serde_json::to_vec_pretty(scenario).expect("json")).expect("write scenario");
+    let out = dir.join("session");
+    let o = Command::new(bin_dir().join("dhcal-simulate"))
+        .arg("--truth")
+        .arg(repo_root().join("pipelines/demo/truth.robot.json"))
+        .arg("--scenario")
+        .arg(&sc)
+        .arg("--output-dir")
+        .arg(&out)
+        .output()
+        .expect("run dhcal-simulate");
+    assert!(
+        o.status.success(),
+        "dhcal-simulate failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    out
+}
+
+/// A smaller, geometric-only variant of the demo (no backlash), for fast tests.
+pub fn small_geometric() -> Value {
+    let mut s = demo_scenario();
+    s["effects"] = serde_json::json!({});
+    s["board"]["circle"]["count"] = 12.into();
+    s["board"]["line"]["count"] = 6.into();
+    s["motion"]["dwell_s"] = 1.3.into();
+    s
+}
+
+/// `make <goal> SESSION=... OUT=...` at the repository root with the built binaries.
+pub fn make(goal: &str, session: &str, out: &Path) -> Output {
+    let mut c = Command::new("make");
+    c.arg("-C")
+        .arg(repo_root())
+        .arg("--no-print-directory")
+        .arg(goal)
+        .arg(format!("SESSION={session}"))
+        .arg(format!("OUT={}", out.display()))
+        .arg(format!("BIN={}", bin_dir().display()))
+        .arg("PREBUILT=1");
+    // A parent make (`make test`) must not hand its jobserver or flags to this one.
+    for v in ["MAKEFLAGS", "MFLAGS", "MAKELEVEL", "MAKEOVERRIDES"] {
+        c.env_remove(v);
+    }
+    c.output().expect("run make")
+}
+
+/// Every file below `dir`, sorted.
+pub fn files(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).expect("read_dir") {
+            let p = e.expect("entry").path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push(p);
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+fn validator(kind: &str) -> Option<jsonschema::Validator> {
+    let p = repo_root().join("schemas").join(format!("{kind}.v1.schema.json"));
+    let bytes = std::fs::read(&p).ok()?;
+    let schema: Value = serde_json::from_slice(&bytes).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    Some(jsonschema::validator_for(&schema).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
+}
+
+fn check(v: &jsonschema::Validator, doc: &Value, what: &str) {
+    let errs: Vec<String> = v
+        .iter_errors(doc)
+        .map(|e| format!("{} at {}", e, e.instance_path()))
+        .take(5)
+        .collect();
+    assert!(errs.is_empty(), "{what} does not match its schema: {errs:#?}");
+}
+
+/// Kinds whose schema another crate owns; validated when the schema exists.
+const BORROWED: [&str; 2] = ["robot", "fit"];
+
+/// Validate every `*.json` and `*.mcap` artefact below `dir`; returns the kinds seen.
+pub fn validate_artefacts(dir: &Path) -> Vec<String> {
+    let mut kinds = Vec::new();
+    for f in files(dir) {
+        let name = f.display().to_string();
+        let ext = f.extension().and_then(|e| e.to_str()).unwrap_or("");
+        match ext {
+            "json" => {
+                let text = std::fs::read_to_string(&f).expect("read");
+                assert!(
+                    text.trim_start()
+                        .trim_start_matches('{')
+                        .trim_start()
+                        .starts_with("\"schema\""),
+                    "{name}: \"schema\" is not the first field"
+                );
+                let doc: Value = serde_json::from_str(&text).expect("json");
+                let tag = doc["schema"].as_str().expect("schema tag").to_string();
+                let kind = tag
+                    .strip_prefix("dhcal.")
+                    .and_then(|k| k.strip_suffix("/1"))
+                    .expect("dhcal.<kind>/1");
+                match validator(kind) {
+                    Some(v) => check(&v, &doc, &name),
+                    None => assert!(
+                        BORROWED.contains(&kind),
+                        "{name}: no schemas/{kind}.v1.schema.json"
+                    ),
+                }
+                if !["robot", "session", "board", "scenario"].contains(&kind) {
+                    let prov = &doc["provenance"];
+                    assert!(
+                        prov["stage"].as_str().is_some_and(|s| s.starts_with("dhcal-")),
+                        "{name}: no provenance"
+                    );
+                    for (_, i) in prov["inputs"].as_object().expect("inputs") {
+                        assert!(
+                            !i["file"].as_str().unwrap_or("/").starts_with('/'),
+                            "{name}: absolute path in provenance"
+                        );
+                    }
+                }
+                kinds.push(kind.to_string());
+            }
+            "mcap" => {
+                let meta = dhcal_core::mcap_io::read_dhcal_metadata(&f).expect("dhcal metadata");
+                let tag = &meta["schema"];
+                let kind = tag
+                    .strip_prefix("dhcal.")
+                    .and_then(|k| k.strip_suffix("/1"))
+                    .expect("kind");
+                let prov: Value = serde_json::from_str(&meta["provenance"]).expect("provenance json");
+                assert!(prov["stage"].as_str().is_some(), "{name}: no provenance");
+                let v = validator(kind).unwrap_or_else(|| panic!("no schema for {kind}"));
+                let bytes = std::fs::read(&f).expect("read");
+                let mut n = 0;
+                for m in mcap::MessageStream::new(&bytes).expect("mcap") {
+                    let m = m.expect("message");
+                    assert_eq!(m.channel.message_encoding, "json", "{name}");
+                    let s = m.channel.schema.as_ref().expect("schema");
+                    assert_eq!(s.encoding, "jsonschema", "{name}");
+                    assert_eq!(&s.name, tag, "{name}");
+                    let doc: Value = serde_json::from_slice(&m.data).expect("json message");
+                    // Every message would be slow to validate and adds nothing: sample them.
+                    if n % 97 == 0 {
+                        check(&v, &doc, &format!("{name} message {n}"));
+                    }
+                    n += 1;
+                }
+                assert!(n > 0, "{name}: no messages");
+                kinds.push(kind.to_string());
+            }
+            _ => {}
+        }
+    }
+    kinds.sort();
+    kinds.dedup();
+    kinds
+}
+
+/// The `summary` of a verification.json as (model, average mm, improvement %).
+pub fn summary(verification: &Path) -> Vec<(String, f64, f64)> {
+    let v: Value = serde_json::from_slice(&std::fs::read(verification).expect("verification")).expect("json");
+    v["summary"]
+        .as_array()
+        .expect("summary")
+        .iter()
+        .map(|s| {
+            (
+                s["model"].as_str().expect("model").to_string(),
+                s["average_mm"].as_f64().expect("average"),
+                s["improvement_percent"].as_f64().expect("improvement"),
+            )
+        })
+        .collect()
+}
+
+/// The summary entry of `model`.
+pub fn model<'a>(s: &'a [(String, f64, f64)], model: &str) -> &'a (String, f64, f64) {
+    s.iter()
+        .find(|m| m.0 == model)
+        .unwrap_or_else(|| panic!("no model {model} in {s:?}"))
+}
