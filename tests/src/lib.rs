@@ -78,12 +78,10 @@ pub fn simulate(dir: &Path, scenario: &Value) -> PathBuf {
     out
 }
 
-/// A smaller, geometric-only variant of the demo (no backlash), for fast tests.
+/// A geometric-only variant of the demo (no backlash) with shorter dwells, for fast tests.
 pub fn small_geometric() -> Value {
     let mut s = demo_scenario();
     s["effects"] = serde_json::json!({});
-    s["board"]["circle"]["count"] = 12.into();
-    s["board"]["line"]["count"] = 6.into();
     s["motion"]["dwell_s"] = 1.3.into();
     s
 }

@@ -133,3 +133,37 @@ fn unknown_board_schema_version() {
         "normal/cavities.json",
     );
 }
+
+#[test]
+fn registration_residual_above_tolerance() {
+    let (dir, s) = session("bad-registration");
+    let p = s.join("session.json");
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+    // A base marker 5 mm from where the session says it is.
+    let x = v["markers"]["base"][1]["position_m"][0].as_f64().unwrap();
+    v["markers"]["base"][1]["position_m"][0] = (x + 0.005).into();
+    std::fs::write(&p, serde_json::to_vec_pretty(&v).unwrap()).unwrap();
+    expect_exit2(
+        &dir,
+        &s,
+        &["mocap.mcap", "marker Robot:B", "registration residual"],
+        "normal/cavities.json",
+    );
+}
+
+#[test]
+fn dwell_far_from_its_cavity() {
+    let (dir, s) = session("bad-visiting-order");
+    let p = s.join("session.json");
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+    // Swap two distant cavities in the visiting order.
+    let visits = v["recordings"][0]["visits"].as_array_mut().unwrap();
+    visits.swap(0, 10);
+    std::fs::write(&p, serde_json::to_vec_pretty(&v).unwrap()).unwrap();
+    expect_exit2(
+        &dir,
+        &s,
+        &["normal/joints.mcap", "dwell 1 at", "cavity \"c11\""],
+        "normal/observations.json",
+    );
+}

@@ -238,7 +238,7 @@ pub struct TableSettings {
 }
 
 fn d_res() -> f64 {
-    0.002
+    0.001
 }
 
 impl Default for TableSettings {
