@@ -108,6 +108,7 @@ impl<W: Write + Seek> StreamWriter<W> {
         let mut mcap = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .compression_threads(0)
+            .compression_level(1)
             .profile("")
             .create(w)
             .map_err(fail)?;

@@ -666,3 +666,74 @@ fn check_scenario(sc: &Scenario, file: &str, dof: usize) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn demo() -> (Scenario, Robot) {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../pipelines/demo");
+        let sc: Scenario = artefact::read_json(&root.join("scenario.json"), SCENARIO_SCHEMA).unwrap();
+        let truth = artefact::read_robot(&root.join("truth.robot.json")).unwrap();
+        (sc, truth)
+    }
+
+    #[test]
+    fn demo_board_has_the_papers_33_cavities() {
+        let (sc, _) = demo();
+        let b = board_doc(&sc.board);
+        assert_eq!(b.cavities.len(), 33);
+        assert_eq!(
+            b.cavities
+                .iter()
+                .filter(|c| c.path.as_deref() == Some("circle"))
+                .count(),
+            21
+        );
+        assert_eq!(b.cavities[0].id, "c01");
+        assert_eq!(b.cavities[32].id, "c33");
+    }
+
+    #[test]
+    fn ik_inverts_fk_on_the_truth_model() {
+        let (sc, truth) = demo();
+        let mut ik = Ik::new(&truth);
+        for t in &sc.recordings[3].targets {
+            let p = Vector3::from(t.position_m);
+            let (q, err) = ik.solve(&p, &sc.motion.ik_reference_rad);
+            assert!(err < 1e-9, "{}: {err}", t.name);
+            assert!((ik.fk(&q) - p).norm() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn play_takes_up_the_backlash_before_following() {
+        let b = 0.01;
+        // Driven side at rest at 0; the driver moves +0.004: inside the play, nothing moves.
+        assert_eq!(play(0.0, 0.004, b), 0.0);
+        // Driver at +0.02: the driven side trails by half the play.
+        assert!((play(0.0, 0.02, b) - 0.015).abs() < 1e-15);
+        // Reversing to +0.012: inside the play again, the driven side stays.
+        assert!((play(0.015, 0.012, b) - 0.015).abs() < 1e-15);
+    }
+
+    #[test]
+    fn gravity_torque_is_virtual_work() {
+        let (_, truth) = demo();
+        let kin = Kinematics::new(&truth);
+        let cols = ik::joint_columns(&truth);
+        let mut buf = PointJacobian::new(truth.links.len());
+        let q = [-0.6, -0.8, -0.3];
+        let tau = gravity_torque(&kin, &cols, &mut buf, &q, 1.0);
+        // Joint 1 turns about the vertical: gravity does no work on it.
+        assert!(tau[0].abs() < 1e-9);
+        // A small joint motion dq changes the potential energy by -tau . dq.
+        let h = 1e-6;
+        for j in 1..3 {
+            let mut qp = q;
+            qp[j] += h;
+            let dz = kin.position(&qp)[2] - kin.position(&q)[2];
+            assert!((tau[j] - (-9.81 * dz / h)).abs() < 1e-4, "joint {j}");
+        }
+    }
+}
