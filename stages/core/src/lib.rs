@@ -17,6 +17,7 @@ pub mod kinematics;
 pub mod mcap_io;
 pub mod observations;
 pub mod params;
+pub mod progress;
 pub mod robot;
 pub mod session;
 pub mod verification;

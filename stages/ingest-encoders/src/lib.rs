@@ -72,6 +72,7 @@ pub fn run(input: &Path, session_path: &Path, output: &Path) -> Result<usize> {
 
     let mut last_t = f64::NEG_INFINITY;
     let mut count = 0usize;
+    let mut progress = dhcal_core::progress::Progress::new("dhcal-ingest-encoders", "samples");
     let mut msg = JointMsg {
         time_s: 0.0,
         joints_rad: vec![0.0; cols.len()],
@@ -135,7 +136,9 @@ pub fn run(input: &Path, session_path: &Path, output: &Path) -> Result<usize> {
         msg.time_s = t;
         w.write(mcap_io::time_ns(t), &msg)?;
         count += 1;
+        progress.tick();
     }
+    progress.finish();
     if count == 0 {
         return Err(Error::input(
             &file,

@@ -31,6 +31,7 @@ pub fn run(input: &Path, output: &Path) -> Result<usize> {
     ]);
     let mut w = mcap_io::create_file(output, Stream::Markers, &meta, &prov)?;
     let mut n = 0;
+    let mut progress = dhcal_core::progress::Progress::new("dhcal-ingest-vicon", "frames");
     let mut msg = MarkerMsg {
         frame: 0,
         sub_frame: 0,
@@ -45,7 +46,9 @@ pub fn run(input: &Path, output: &Path) -> Result<usize> {
         msg.positions_m = frame.positions_m;
         w.write(mcap_io::time_ns(msg.time_s), &msg)?;
         n += 1;
+        progress.tick();
     }
+    progress.finish();
     w.finish()?.commit()?;
     Ok(n)
 }
