@@ -167,3 +167,19 @@ fn dwell_far_from_its_cavity() {
         "normal/observations.json",
     );
 }
+
+#[test]
+fn verification_without_end_effector_marker() {
+    let (dir, s) = session("bad-no-tcp");
+    let p = s.join("verify/vicon.csv");
+    let text = std::fs::read_to_string(&p)
+        .unwrap()
+        .replacen("Robot:TCP", "Robot:Other", 1);
+    std::fs::write(&p, text).unwrap();
+    expect_exit2(
+        &dir,
+        &s,
+        &["verify/mocap.mcap", "marker Robot:TCP", "missing"],
+        "verify/observations.json",
+    );
+}

@@ -104,3 +104,25 @@ fn demo_with_backlash_shows_the_papers_pattern() {
     // Backlash is not geometry: even the true geometry leaves an error well above the noise.
     assert!(model(&demo, "truth").1 > 1.0);
 }
+
+#[test]
+fn calibration_recordings_need_no_end_effector_marker() {
+    let dir = scratch("no-tcp-in-calibration");
+    let session = simulate(&dir, &small_geometric());
+    for rec in ["normal", "roll", "pitch"] {
+        let p = session.join(rec).join("vicon.csv");
+        let text = std::fs::read_to_string(&p)
+            .unwrap()
+            .replacen("Robot:TCP", "Robot:Other", 1);
+        std::fs::write(&p, text).unwrap();
+    }
+    let out = dir.join("out");
+    let o = make("calibrate", &session.display().to_string(), &out);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let obs: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("session/normal/observations.json")).unwrap())
+            .unwrap();
+    assert!(obs["points"][0].get("marker_m").is_none());
+    let s = summary(&out.join("session/verification.json"));
+    assert!(model(&s, "all").1 < model(&s, "truth").1 + 0.05);
+}

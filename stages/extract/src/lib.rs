@@ -7,7 +7,8 @@
 //! its cavity is an error naming the dwell's time and the cavity, as is a dwell too many or too
 //! few.
 //!
-//! The end-effector marker, when a `mocap.mcap` is given, is averaged over the same dwells. The
+//! The end-effector marker, when a `mocap.mcap` is given, is averaged over the same dwells (a
+//! calibration recording may lack it; a verification recording may not). The
 //! encoder and Vicon clocks differ by an unknown offset, so the marker's own dwells are found
 //! too and the offset is the median difference of the paired dwell midpoints. A calibration
 //! point's measured position is its cavity (the paper's table method); a verification point's
@@ -183,7 +184,7 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
 
     // The end-effector marker, in the base frame, with the clock offset to the encoders.
     let marker = match inp.mocap {
-        Some(p) => Some(read_marker(p, &session, &cav, &cfile, settings, &dwells)?),
+        Some(p) => read_marker(p, &session, &cav, &cfile, settings, &dwells, rec.use_)?,
         None if rec.use_ == Use::Verification => {
             return Err(Error::usage(
                 "a verification recording needs --mocap (the end-effector marker)",
@@ -315,7 +316,8 @@ fn read_marker(
     cfile: &str,
     settings: &dhcal_core::session::ExtractSettings,
     joint_dwells: &[Dwell],
-) -> Result<MarkerTrack> {
+    use_: Use,
+) -> Result<Option<MarkerTrack>> {
     let file = path.display().to_string();
     let base = cav.registration("base").ok_or_else(|| {
         Error::input(
@@ -327,6 +329,11 @@ fn read_marker(
     let reader: StreamReader<_, MarkerMsg> = StreamReader::open(path, Stream::Markers)?;
     let names = reader.names("markers")?;
     let ee = &session.markers.end_effector;
+    // A calibration recording does not need the end-effector marker (the cavities are the
+    // measurement), so one without it is fine; a verification recording cannot do without.
+    if use_ == Use::Calibration && !names.iter().any(|n| n == ee) {
+        return Ok(None);
+    }
     let col = names.iter().position(|n| n == ee).ok_or_else(|| {
         Error::input(
             &file,
@@ -349,6 +356,9 @@ fn read_marker(
                 .flatten()
                 .map(|p| base.inverse_apply(&Vector3::from(p))),
         );
+    }
+    if use_ == Use::Calibration && pos.iter().all(Option::is_none) {
+        return Ok(None);
     }
     let rate = if times.len() > 1 {
         (times.len() - 1) as f64 / (times[times.len() - 1] - times[0])
@@ -395,7 +405,7 @@ fn read_marker(
             ),
         ));
     }
-    Ok(MarkerTrack { times, pos, offset_s })
+    Ok(Some(MarkerTrack { times, pos, offset_s }))
 }
 
 /// Pool observation files into one (points in file order).
