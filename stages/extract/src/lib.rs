@@ -42,8 +42,8 @@ pub struct Inputs<'a> {
     pub mocap: Option<&'a Path>,
 }
 
-fn round6(v: f64) -> f64 {
-    // Rounded to the nanometre / nanoradian: below any measurement, and it keeps artefacts readable.
+fn round_nano(v: f64) -> f64 {
+    // To the nanometre / nanoradian: far below any measurement, and it keeps artefacts readable.
     (v * 1e9).round() / 1e9
 }
 
@@ -231,9 +231,9 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
         extra.insert("samples".into(), json!(i1 - i0));
         extra.insert(
             "joint_spread_rad".into(),
-            json!(spread.iter().map(|v| round6(*v)).collect::<Vec<_>>()),
+            json!(spread.iter().map(|v| round_nano(*v)).collect::<Vec<_>>()),
         );
-        extra.insert("dwell_s".into(), json!([round6(d.t0), round6(d.t1)]));
+        extra.insert("dwell_s".into(), json!([round_nano(d.t0), round_nano(d.t1)]));
         extra.insert("approach".into(), json!(approach));
         let mut position = *pos;
         let mut sigma_m = *sigma;
@@ -258,7 +258,7 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
             let m = Vector3::new(m[0], m[1], m[2]);
             extra.insert(
                 "marker_m".into(),
-                json!(m.iter().map(|v| round6(*v)).collect::<Vec<_>>()),
+                json!(m.iter().map(|v| round_nano(*v)).collect::<Vec<_>>()),
             );
             extra.insert("marker_frames".into(), json!(frames.len()));
             if rec.use_ == Use::Verification {
@@ -266,14 +266,14 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
                 let s = (sd.iter().map(|v| v * v).sum::<f64>() / 3.0).sqrt() / (frames.len() as f64).sqrt();
                 sigma_m = Some(s.max(1e-9));
                 extra.insert("target_m".into(), json!(pos.iter().copied().collect::<Vec<_>>()));
-                let fr: Vec<Value> = frames.iter().map(|p| json!(p.map(round6))).collect();
+                let fr: Vec<Value> = frames.iter().map(|p| json!(p.map(round_nano))).collect();
                 extra.insert("frames_m".into(), Value::Array(fr));
             }
         }
         points.push(Observation {
             id: format!("{}/{id}", rec.name),
-            joints_rad: q.iter().map(|v| round6(*v)).collect(),
-            position_m: position.map(round6).into(),
+            joints_rad: q.iter().map(|v| round_nano(*v)).collect(),
+            position_m: position.map(round_nano).into(),
             sigma_m: sigma_m.filter(|s| *s > 0.0),
             extra,
         });
@@ -291,7 +291,7 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
     params["recording"] = json!(rec.name);
     params["use"] = json!(rec.use_);
     if let Some(mk) = &marker {
-        params["clock_offset_s"] = json!(round6(mk.offset_s));
+        params["clock_offset_s"] = json!(round_nano(mk.offset_s));
     }
     prov.parameters = params;
     let mut doc = Observations::new(points);
