@@ -4,15 +4,29 @@
 //! and the artefact plumbing (schema checks, atomic writes, provenance) and error type with
 //! which every stage reports bad input the same way.
 //!
-//! The maths modules (`kinematics`, `params`) do no I/O; `artefact` and `cli` are the only
-//! places that touch files and process exit codes.
+//! It also holds what the later stages share: inverse kinematics (`ik`), the paper's Cartesian
+//! cubic trajectory (`trajectory`), encoder scales (`encoder`), the targets and setpoints
+//! documents (`setpoints`), URDF export (`urdf`) and the ISO 9283 and Table 6 figures
+//! (`iso9283`).
+//!
+//! And the session side of the pipeline: the raw-recording readers (`formats`), the MCAP
+//! artefacts (`mcap_io`), the session and board documents (`session`), the artefact types that
+//! pass between the session stages (`cavities`, `verification`), and a terminal-only progress
+//! line (`progress`).
+//!
+//! The maths modules (`kinematics`, `params`, `ik`, `trajectory`, `iso9283`, `urdf`) do no I/O;
+//! `artefact`, `mcap_io`, `formats`, `session` and `cli` are the only places that touch files,
+//! and `cli` alone process exit codes.
 
 pub mod artefact;
 pub mod cavities;
 pub mod cli;
+pub mod encoder;
 pub mod error;
 pub mod formats;
 pub mod identifiability;
+pub mod ik;
+pub mod iso9283;
 pub mod kinematics;
 pub mod mcap_io;
 pub mod observations;
@@ -20,6 +34,9 @@ pub mod params;
 pub mod progress;
 pub mod robot;
 pub mod session;
+pub mod setpoints;
+pub mod trajectory;
+pub mod urdf;
 pub mod verification;
 
 pub use error::{Error, Result};
