@@ -9,23 +9,35 @@
 //! documents (`setpoints`), URDF export (`urdf`) and the ISO 9283 and Table 6 figures
 //! (`iso9283`).
 //!
+//! And the session side of the pipeline: the raw-recording readers (`formats`), the MCAP
+//! artefacts (`mcap_io`), the session and board documents (`session`), the artefact types that
+//! pass between the session stages (`cavities`, `verification`), and a terminal-only progress
+//! line (`progress`).
+//!
 //! The maths modules (`kinematics`, `params`, `ik`, `trajectory`, `iso9283`, `urdf`) do no I/O;
-//! `artefact` and `cli` are the only places that touch files and process exit codes.
+//! `artefact`, `mcap_io`, `formats`, `session` and `cli` are the only places that touch files,
+//! and `cli` alone process exit codes.
 
 pub mod artefact;
+pub mod cavities;
 pub mod cli;
 pub mod encoder;
 pub mod error;
+pub mod formats;
 pub mod identifiability;
 pub mod ik;
 pub mod iso9283;
 pub mod kinematics;
+pub mod mcap_io;
 pub mod observations;
 pub mod params;
+pub mod progress;
 pub mod robot;
+pub mod session;
 pub mod setpoints;
 pub mod trajectory;
 pub mod urdf;
+pub mod verification;
 
 pub use error::{Error, Result};
 pub use kinematics::{Kinematics, PointJacobian};
