@@ -41,35 +41,55 @@ pub struct Held {
     pub combination: Vec<f64>,
 }
 
-/// Greedy column selection in index order with re-orthogonalised Gram–Schmidt. A column is held
-/// when its component outside the span of the columns kept so far is below `tol` times the
-/// largest column norm. Deterministic; the order encodes the preference (earlier parameters
-/// are kept, later ones held).
+/// Column selection by pivoted, re-orthogonalised Gram–Schmidt: repeatedly keep the column with
+/// the largest component outside the span of those kept so far (ties go to the lower index),
+/// until every remaining component is below `tol` times the largest column norm; the rest are
+/// held. Pivoting keeps the strong columns, so a held parameter is named by well-conditioned
+/// combinations, never through a barely independent one. Deterministic.
 pub fn split_dependent(j: &DMatrix<f64>, tol: f64) -> Split {
     let (m, p) = j.shape();
     let max_norm = (0..p)
         .map(|c| j.column(c).norm())
-        .fold(0.0, f64::max)
+        .fold(0.0f64, f64::max)
         .max(f64::MIN_POSITIVE);
+    let mut resid: Vec<DVector<f64>> = (0..p).map(|c| j.column(c).into_owned()).collect();
     let mut q: Vec<DVector<f64>> = Vec::new();
     let mut kept = Vec::new();
-    let mut held_cols = Vec::new();
-    for c in 0..p {
-        let mut v: DVector<f64> = j.column(c).into_owned();
-        for _ in 0..2 {
-            for b in &q {
-                let dot = b.dot(&v);
-                v.axpy(-dot, b, 1.0);
+    let mut remaining: Vec<usize> = (0..p).collect();
+    while m > 0 && !remaining.is_empty() {
+        // Re-orthogonalise the remaining residuals against the newest basis vector twice.
+        if let Some(b) = q.last() {
+            for &c in &remaining {
+                for _ in 0..2 {
+                    let dot = b.dot(&resid[c]);
+                    resid[c].axpy(-dot, b, 1.0);
+                }
             }
         }
-        let n = v.norm();
-        if n > tol * max_norm && m > 0 {
-            q.push(v / n);
-            kept.push(c);
-        } else {
-            held_cols.push(c);
+        let (pos, best) = remaining
+            .iter()
+            .enumerate()
+            .map(|(i, &c)| (i, resid[c].norm()))
+            .fold(
+                (0, -1.0),
+                |acc, (i, n)| if n > acc.1 * (1.0 + 1e-12) { (i, n) } else { acc },
+            );
+        if best <= tol * max_norm {
+            break;
         }
+        let c = remaining.remove(pos);
+        // Full re-orthogonalisation of the chosen column against all kept ones.
+        let mut v = resid[c].clone();
+        for b in &q {
+            let dot = b.dot(&v);
+            v.axpy(-dot, b, 1.0);
+        }
+        let n = v.norm();
+        q.push(v / n);
+        kept.push(c);
     }
+    kept.sort_unstable();
+    let held_cols = remaining;
     let held = if kept.is_empty() {
         held_cols
             .into_iter()
@@ -191,7 +211,8 @@ mod tests {
 
     #[test]
     fn greedy_split_names_the_combination() {
-        // Columns: a, b, a + 2b, 0, c.
+        // Columns: a, b, a + 2b, 0, c. Pivoting keeps the strongest: a + 2b, then a, then c;
+        // b = (a + 2b - a) / 2 is held.
         let j = DMatrix::from_row_slice(
             4,
             5,
@@ -201,12 +222,15 @@ mod tests {
             ],
         );
         let s = split_dependent(&j, EXACT_TOL);
-        assert_eq!(s.kept, vec![0, 1, 4]);
+        assert_eq!(s.kept, vec![0, 2, 4]);
         assert_eq!(s.held.len(), 2);
-        assert_eq!(s.held[0].column, 2);
+        assert_eq!(s.held[0].column, 1);
         assert!(!s.held[0].zero_effect);
         let c = &s.held[0].combination;
-        assert!((c[0] - 1.0).abs() < 1e-12 && (c[1] - 2.0).abs() < 1e-12 && c[2].abs() < 1e-12);
+        assert!(
+            (c[0] + 0.5).abs() < 1e-12 && (c[1] - 0.5).abs() < 1e-12 && c[2].abs() < 1e-12,
+            "{c:?}"
+        );
         assert!(s.held[1].zero_effect);
         let sv = svd_summary(&j, 1);
         assert_eq!(sv.rank, 3);
