@@ -126,7 +126,20 @@ fn validator(kind: &str) -> Option<jsonschema::Validator> {
     let p = repo_root().join("schemas").join(format!("{kind}.v1.schema.json"));
     let bytes = std::fs::read(&p).ok()?;
     let schema: Value = serde_json::from_slice(&bytes).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-    Some(jsonschema::validator_for(&schema).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
+    // Schemas refer to each other by $id (provenance.v1 ...): register every one of them.
+    let mut opts = jsonschema::options();
+    for entry in std::fs::read_dir(repo_root().join("schemas")).ok()?.flatten() {
+        let Ok(doc) = serde_json::from_slice::<Value>(&std::fs::read(entry.path()).ok()?) else {
+            continue;
+        };
+        if let Some(id) = doc.get("$id").and_then(Value::as_str) {
+            opts = opts.with_resource(id.to_string(), jsonschema::Resource::from_contents(doc.clone()));
+        }
+    }
+    Some(
+        opts.build(&schema)
+            .unwrap_or_else(|e| panic!("{}: {e}", p.display())),
+    )
 }
 
 fn check(v: &jsonschema::Validator, doc: &Value, what: &str) {
