@@ -14,6 +14,8 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use crate::{Observation, ParamId, Robot};
+
 /// Relative size below which a column (or singular value) counts as exactly dependent.
 pub const EXACT_TOL: f64 = 1e-7;
 
@@ -203,6 +205,46 @@ pub fn canonical_sign(v: &mut [f64]) {
     if sign < 0.0 {
         v.iter_mut().for_each(|x| *x = -*x);
     }
+}
+
+/// The R factor (P x P, upper triangular) of the column-scaled Jacobian `J S` (3N x P) of
+/// `params` for `robot` at the observed joints, by a streaming QR over blocks of points:
+/// `R = qr([R; J_block]).R`. Since `J = Q R` with orthonormal `Q`, R has the singular values,
+/// right singular vectors, column inner products and normal matrix `R^T R = J^T J` of J, in
+/// O(P^2) memory whatever N, and without squaring the condition number as `J^T J` would.
+pub fn scaled_jacobian(
+    robot: &Robot,
+    params: &[ParamId],
+    scale: &[f64],
+    points: &[Observation],
+) -> DMatrix<f64> {
+    const BLOCK: usize = 512;
+    let p = params.len();
+    let k = crate::Kinematics::new(robot);
+    let nl = robot.links.len();
+    let mut buf = crate::PointJacobian::new(nl);
+    let mut r = DMatrix::<f64>::zeros(0, p);
+    for block in points.chunks(BLOCK) {
+        let rows = r.nrows();
+        let mut stack = DMatrix::<f64>::zeros(rows + 3 * block.len(), p);
+        stack.view_mut((0, 0), (rows, p)).copy_from(&r);
+        for (b, o) in block.iter().enumerate() {
+            k.jacobian_into(&o.joints_rad, &mut buf);
+            for (c, (q, s)) in params.iter().zip(scale).enumerate() {
+                let col = buf.columns[q.index(nl)] * *s;
+                for a in 0..3 {
+                    stack[(rows + 3 * b + a, c)] = col[a];
+                }
+            }
+        }
+        if stack.nrows() <= p {
+            r = stack;
+        } else {
+            let qr = stack.qr();
+            r = qr.r();
+        }
+    }
+    r
 }
 
 #[cfg(test)]

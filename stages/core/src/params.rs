@@ -201,6 +201,106 @@ pub fn select(pattern: &str, robot: &Robot) -> Result<Vec<ParamId>> {
     Ok(hits)
 }
 
+// ---- The fit's free set and bounds, shared by dhcal-fit and dhcal-model check. ----
+
+/// Default bound for a parameter, in SI units, from its suffix.
+pub fn default_bound(p: ParamId) -> f64 {
+    match p.suffix() {
+        "d_m" | "a_m" => 0.005,
+        "theta_deg" | "alpha_deg" => 2f64.to_radians(),
+        "x_m" | "y_m" | "z_m" => 0.05,
+        _ => 5f64.to_radians(),
+    }
+}
+
+/// The paper's Table 3 set: d, a, alpha of every link, theta of every moving link.
+pub fn default_free(robot: &Robot) -> Vec<ParamId> {
+    ParamId::all(robot)
+        .into_iter()
+        .filter(|p| match *p {
+            ParamId::Link { link, field } => {
+                field != ParamField::Theta || robot.links[link].joint != crate::JointKind::Fixed
+            }
+            _ => false,
+        })
+        .collect()
+}
+
+fn is_glob(s: &str) -> bool {
+    s.contains(['*', '?'])
+}
+
+/// Resolve the free set: default, plus `free`, minus `fix`; an exact name in `free` beats a
+/// glob in `fix`. Returned in parameter-index order.
+pub fn resolve_free(robot: &Robot, free: &[String], fix: &[String]) -> Result<Vec<ParamId>> {
+    let mut set: Vec<ParamId> = default_free(robot);
+    let mut exact_free = Vec::new();
+    for pat in free {
+        for p in select(pat, robot)? {
+            if !is_glob(pat) {
+                exact_free.push(p);
+            }
+            if !set.contains(&p) {
+                set.push(p);
+            }
+        }
+    }
+    for pat in fix {
+        let hits = select(pat, robot)?;
+        set.retain(|p| !hits.contains(p) || (is_glob(pat) && exact_free.contains(p)));
+    }
+    set.sort_by_key(|p| p.index(robot.links.len()));
+    Ok(set)
+}
+
+/// Parse `--bound KEY=VALUE` flags into SI bounds per free parameter. `KEY` is a field suffix
+/// (`d_m`, `theta_deg`, `x_m`, ...; applies to every parameter with that suffix) or a parameter
+/// name or glob (`j1.d_m`, `base.*`); values are in the key's unit (deg for `_deg`). Suffix
+/// keys apply first, then names, each in the order given.
+pub fn resolve_bounds(robot: &Robot, params: &[ParamId], flags: &[String]) -> Result<Vec<f64>> {
+    let mut bounds: Vec<f64> = params.iter().map(|&p| default_bound(p)).collect();
+    let mut parsed = Vec::new();
+    for f in flags {
+        let (key, value) = f
+            .split_once('=')
+            .ok_or_else(|| Error::usage(format!("--bound {f:?}: expected KEY=VALUE, e.g. d_m=0.005")))?;
+        let v: f64 = value
+            .trim()
+            .parse()
+            .map_err(|_| Error::usage(format!("--bound {f:?}: {value:?} is not a number")))?;
+        if !(v.is_finite() && v > 0.0) {
+            return Err(Error::usage(format!(
+                "--bound {f:?}: a bound must be a positive number (fix a parameter with --fix instead)"
+            )));
+        }
+        parsed.push((key.trim().to_string(), v));
+    }
+    let all = ParamId::all(robot);
+    let suffixes: Vec<&str> = all.iter().map(|p| p.suffix()).collect();
+    for (key, v) in parsed.iter().filter(|(k, _)| !k.contains('.')) {
+        if !suffixes.contains(&key.as_str()) {
+            return Err(Error::usage(format!(
+                "--bound {key}={v}: {key:?} is neither a field (d_m, theta_deg, a_m, alpha_deg, x_m, \
+                 y_m, z_m, roll_deg, pitch_deg, yaw_deg) nor a parameter name"
+            )));
+        }
+        for (b, p) in bounds.iter_mut().zip(params) {
+            if p.suffix() == key {
+                *b = v / p.display_scale();
+            }
+        }
+    }
+    for (key, v) in parsed.iter().filter(|(k, _)| k.contains('.')) {
+        let hits = select(key, robot)?;
+        for (b, p) in bounds.iter_mut().zip(params) {
+            if hits.contains(p) {
+                *b = v / p.display_scale();
+            }
+        }
+    }
+    Ok(bounds)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -80,10 +80,10 @@ pub fn check(
     fix: &[String],
     configurations: usize,
 ) -> dhcal_core::Result<CheckOut> {
-    let params = dhcal_fit::problem::resolve_free(robot, free, fix)?;
+    let params = dhcal_core::params::resolve_free(robot, free, fix)?;
     let bounds: Vec<f64> = params
         .iter()
-        .map(|p| dhcal_fit::problem::default_bound(*p))
+        .map(|p| dhcal_core::params::default_bound(*p))
         .collect();
     // Deterministic pseudo-random configurations over the full joint range.
     let mut state = 0x2545F4914F6CDD1Du64;
@@ -113,7 +113,7 @@ pub fn check(
             extra: Default::default(),
         })
         .collect();
-    let j = dhcal_fit::scaled_jacobian(robot, &params, &bounds, &points);
+    let j = dhcal_core::identifiability::scaled_jacobian(robot, &params, &bounds, &points);
     let summary = svd_summary(&j, points.len());
     let split = split_dependent(&j, EXACT_TOL);
     let unidentifiable = split
