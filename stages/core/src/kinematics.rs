@@ -21,6 +21,8 @@ struct LinkK {
     a: f64,
     cos_alpha: f64,
     sin_alpha: f64,
+    cos_theta: f64,
+    sin_theta: f64,
 }
 
 /// A model prepared for fast evaluation. Build one per parameter vector (it is cheap).
@@ -74,6 +76,16 @@ fn mul_rx(r: &mut Matrix3<f64>, c: f64, s: f64) {
     r.set_column(2, &(c2 * c - c1 * s));
 }
 
+/// `[sin q, cos q]` of every joint value, for [`Kinematics::position_trig`].
+pub fn joint_trig(q: &[f64]) -> Vec<[f64; 2]> {
+    q.iter()
+        .map(|v| {
+            let (s, c) = v.sin_cos();
+            [s, c]
+        })
+        .collect()
+}
+
 impl Kinematics {
     /// Prepare `robot` for evaluation.
     pub fn new(robot: &Robot) -> Self {
@@ -89,6 +101,8 @@ impl Kinematics {
                     a: l.a,
                     cos_alpha: l.alpha.cos(),
                     sin_alpha: l.alpha.sin(),
+                    cos_theta: l.theta.cos(),
+                    sin_theta: l.theta.sin(),
                 })
                 .collect(),
             base_t: robot.base_xyz,
@@ -113,7 +127,20 @@ impl Kinematics {
     /// is not needed by callers, so the walk returns the final frame and stores per-link screw
     /// axes in `axes` when given.
     #[inline]
-    fn walk(&self, q: &[f64], mut axes: Option<&mut [[Vector3<f64>; 6]]>) -> (Matrix3<f64>, Vector3<f64>) {
+    fn walk(&self, q: &[f64], axes: Option<&mut [[Vector3<f64>; 6]]>) -> (Matrix3<f64>, Vector3<f64>) {
+        self.walk_trig(q, None, axes)
+    }
+
+    /// The chain walk. With `trig` (`[sin q, cos q]` per joint value, precomputed once per
+    /// configuration) a revolute joint's angle costs two multiply-adds instead of a `sin_cos`:
+    /// `sin(theta + q) = sin theta cos q + cos theta sin q`.
+    #[inline]
+    fn walk_trig(
+        &self,
+        q: &[f64],
+        trig: Option<&[[f64; 2]]>,
+        mut axes: Option<&mut [[Vector3<f64>; 6]]>,
+    ) -> (Matrix3<f64>, Vector3<f64>) {
         assert_eq!(
             q.len(),
             self.dof,
@@ -123,19 +150,29 @@ impl Kinematics {
         let mut o = self.base_t;
         let mut k = 0;
         for (i, l) in self.links.iter().enumerate() {
-            let (mut d, mut th) = (l.d, l.theta);
-            match l.joint {
+            let mut d = l.d;
+            let (s, c) = match l.joint {
                 JointKind::Revolute => {
-                    th += q[k];
+                    let sc = match trig {
+                        Some(t) => {
+                            let [sq, cq] = t[k];
+                            (
+                                l.sin_theta * cq + l.cos_theta * sq,
+                                l.cos_theta * cq - l.sin_theta * sq,
+                            )
+                        }
+                        None => (l.theta + q[k]).sin_cos(),
+                    };
                     k += 1;
+                    sc
                 }
                 JointKind::Prismatic => {
                     d += q[k];
                     k += 1;
+                    (l.sin_theta, l.cos_theta)
                 }
-                JointKind::Fixed => {}
-            }
-            let (s, c) = th.sin_cos();
+                JointKind::Fixed => (l.sin_theta, l.cos_theta),
+            };
             match self.convention {
                 Convention::Dh => {
                     let z_prev = r.column(2).into_owned();
@@ -200,13 +237,24 @@ impl Kinematics {
         out
     }
 
+    /// The measured point for `q` with its precomputed `[sin q, cos q]` (see [`joint_trig`]).
+    pub fn position_trig(&self, q: &[f64], trig: &[[f64; 2]]) -> Vector3<f64> {
+        let (r, o) = self.walk_trig(q, Some(trig), None);
+        o + r * self.tool
+    }
+
     /// The measured point and its full parameter Jacobian, into `out`.
     pub fn jacobian_into(&self, q: &[f64], out: &mut PointJacobian) {
+        self.jacobian_into_trig(q, None, out)
+    }
+
+    /// [`Kinematics::jacobian_into`] with precomputed `[sin q, cos q]`.
+    pub fn jacobian_into_trig(&self, q: &[f64], trig: Option<&[[f64; 2]]>, out: &mut PointJacobian) {
         let n = self.links.len();
         if out.axes.len() != n {
             *out = PointJacobian::new(n);
         }
-        let (r, o) = self.walk(q, Some(&mut out.axes));
+        let (r, o) = self.walk_trig(q, trig, Some(&mut out.axes));
         let p = o + r * self.tool;
         out.position = p;
         for (i, ax) in out.axes.iter().enumerate() {

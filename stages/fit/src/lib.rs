@@ -88,6 +88,7 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
     //   Eq. 4 would be missed; with it the problem stays non-degenerate.
     let joints: Vec<f64> = points.iter().flat_map(|o| o.joints_rad.iter().copied()).collect();
     let targets: Vec<Vector3<f64>> = points.iter().map(|o| Vector3::from(o.position_m)).collect();
+    let trig = dhcal_core::kinematics::joint_trig(&joints);
     let at_bound =
         |r: &Robot, i: usize| (free[i].get(r) - free[i].get(nominal)).abs() >= (1.0 - 1e-3) * bounds[i];
     let mut at = nominal.clone();
@@ -148,6 +149,7 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
             params: solve_idx.iter().map(|&i| free[i]).collect(),
             scale: solve_idx.iter().map(|&i| bounds[i]).collect(),
             joints: joints.clone(),
+            trig: trig.clone(),
             targets: targets.clone(),
             dof: nominal.dof(),
             objective: opts.objective,
@@ -173,7 +175,12 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
                 }
             }
         }
-        let outcome = solver::solve_from(&problem, &opts.settings, x0);
+        // Later rounds start next to the optimum: little damping.
+        let mut settings = opts.settings.clone();
+        if rounds > 1 {
+            settings.initial_damping = settings.initial_damping.min(1e-6);
+        }
+        let outcome = solver::solve_from(&problem, &settings, x0);
         for it in &outcome.iterations {
             let mut it = it.clone();
             it.iteration = history.len() + 1;

@@ -64,6 +64,8 @@ pub struct Problem {
     pub joints: Vec<f64>,
     /// Measured positions.
     pub targets: Vec<Vector3<f64>>,
+    /// `[sin q, cos q]` of every joint value (same layout as `joints`), computed once.
+    pub trig: Vec<[f64; 2]>,
     /// Joints per point.
     pub dof: usize,
     /// Loss.
@@ -100,11 +102,15 @@ impl Problem {
         &self.joints[j * self.dof..(j + 1) * self.dof]
     }
 
+    fn t(&self, j: usize) -> &[[f64; 2]] {
+        &self.trig[j * self.dof..(j + 1) * self.dof]
+    }
+
     /// Residual vectors at `x`.
     pub fn residuals(&self, x: &[f64]) -> Vec<Vector3<f64>> {
         let k = Kinematics::new(&self.robot_at(x));
         (0..self.len())
-            .map(|j| k.position(self.q(j)) - self.targets[j])
+            .map(|j| k.position_trig(self.q(j), self.t(j)) - self.targets[j])
             .collect()
     }
 
@@ -115,7 +121,7 @@ impl Problem {
         let partial = par_map(&chunks, |&(a, b)| {
             let mut s = 0.0;
             for j in a..b {
-                let n = (k.position(self.q(j)) - self.targets[j]).norm();
+                let n = (k.position_trig(self.q(j), self.t(j)) - self.targets[j]).norm();
                 s += self.objective.loss(n, self.delta);
             }
             s
@@ -133,7 +139,7 @@ impl Problem {
         let mut jm = DMatrix::zeros(3 * n, p);
         let mut buf = PointJacobian::new(nl);
         for j in 0..n {
-            k.jacobian_into(self.q(j), &mut buf);
+            k.jacobian_into_trig(self.q(j), Some(self.t(j)), &mut buf);
             let res = buf.position - self.targets[j];
             for a in 0..3 {
                 r[3 * j + a] = res[a];
@@ -164,9 +170,9 @@ impl Problem {
         }
         let mut n: Vec<f64> = self.residuals(x).iter().map(|r| r.norm()).collect();
         let mean = n.iter().sum::<f64>() / n.len() as f64;
-        n.sort_by(f64::total_cmp);
         let k = self.params.len().min(n.len() - 1);
-        (0.2 * mean).min(n[k])
+        let (_, kth, _) = n.select_nth_unstable_by(k, f64::total_cmp);
+        (0.2 * mean).min(*kth)
     }
 
     /// Quadratic model over the points with `|r_j| >= threshold`, and the residual and scaled
@@ -180,21 +186,23 @@ impl Problem {
         let partial = par_map(&chunks, |&(a, b)| {
             let mut buf = PointJacobian::new(nl);
             let mut value = 0.0;
-            let mut g = DVector::<f64>::zeros(p);
-            // Accumulate J^T W J through the 3 x P block of each point.
-            let mut h = DMatrix::<f64>::zeros(p, p);
-            let mut jb = nalgebra::Matrix3xX::<f64>::zeros(p);
+            let mut g = vec![0.0; p];
+            // Upper triangle of J^T W J, accumulated by hand: for 3 x P blocks this beats a
+            // general matrix product several times over.
+            let mut h = vec![0.0; p * p];
+            let mut jc = vec![Vector3::zeros(); p];
+            let mut ju = vec![0.0; p];
             let mut kinks = Vec::new();
             for j in a..b {
-                k.jacobian_into(self.q(j), &mut buf);
+                k.jacobian_into_trig(self.q(j), Some(self.t(j)), &mut buf);
                 let r = buf.position - self.targets[j];
                 for (c, (&ci, s)) in cols.iter().zip(&self.scale).enumerate() {
-                    jb.set_column(c, &(buf.columns[ci] * *s));
+                    jc[c] = buf.columns[ci] * *s;
                 }
                 let n = r.norm();
                 value += self.objective.loss(n, self.delta);
                 if n < threshold {
-                    kinks.push((r, jb.clone()));
+                    kinks.push((r, nalgebra::Matrix3xX::from_columns(&jc)));
                     continue;
                 }
                 // Weight matrix W = w0 I - w1 u u^T and gradient factor gr (dloss/dr).
@@ -213,12 +221,17 @@ impl Problem {
                         }
                     }
                 };
-                g.gemv_tr(1.0, &jb, &gr, 1.0);
-                h.gemm_tr(w0, &jb, &jb, 1.0);
-                if w1 != 0.0 {
-                    let u = r / n.max(1e-12);
-                    let ju = jb.tr_mul(&u);
-                    h.ger(-w1, &ju, &ju, 1.0);
+                let u = r / n.max(1e-12);
+                for c in 0..p {
+                    g[c] += jc[c].dot(&gr);
+                    ju[c] = jc[c].dot(&u);
+                }
+                for a in 0..p {
+                    let row = &mut h[a * p..(a + 1) * p];
+                    let (ja, wa) = (jc[a], w1 * ju[a]);
+                    for b in a..p {
+                        row[b] += w0 * ja.dot(&jc[b]) - wa * ju[b];
+                    }
                 }
             }
             (value, g, h, kinks)
@@ -229,9 +242,18 @@ impl Problem {
         let mut kinks = Vec::new();
         for (v, g, h, k) in partial {
             value += v;
-            gradient += g;
-            hessian += h;
+            for c in 0..p {
+                gradient[c] += g[c];
+                for b in c..p {
+                    hessian[(c, b)] += h[c * p + b];
+                }
+            }
             kinks.extend(k);
+        }
+        for c in 0..p {
+            for b in 0..c {
+                hessian[(c, b)] = hessian[(b, c)];
+            }
         }
         (
             QuadModel {

@@ -56,6 +56,8 @@ pub struct Settings {
     pub cone_max_points: usize,
     /// Levenberg damping of the quadratic model, relative to its largest curvature.
     pub damping: f64,
+    /// Initial Levenberg–Marquardt damping, relative to each diagonal entry.
+    pub initial_damping: f64,
 }
 
 impl Default for Settings {
@@ -68,6 +70,7 @@ impl Default for Settings {
             initial_radius: 1.0,
             cone_max_points: 2000,
             damping: 1e-10,
+            initial_damping: 1e-2,
         }
     }
 }
@@ -688,7 +691,7 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
     let mut rejected_in_a_row = 0;
     // Levenberg-Marquardt damping of the quadratic model (relative to its diagonal), updated by
     // the gain ratio as Nielsen does; the cone subproblem uses the box trust region instead.
-    let mut mu = 1e-2;
+    let mut mu = settings.initial_damping;
     let mut nu = 2.0;
     let mut undamp_resets = 0;
     let mut guess: Vec<i8> = Vec::new();
@@ -848,7 +851,13 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
         }
         if mode != Subproblem::Cone {
             if accepted {
-                mu *= (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3));
+                // A model that predicts well is trusted fast (Nielsen's rule would take a
+                // factor 3 per step, a crawl along weak directions).
+                mu *= if rho > 0.75 {
+                    0.1
+                } else {
+                    (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3))
+                };
                 mu = mu.max(1e-12);
                 nu = 2.0;
             } else {
