@@ -42,6 +42,8 @@ def main():
     ap.add_argument("--out", required=True)
     ap.add_argument("--peers", required=True)
     ap.add_argument("--fit", required=True)
+    ap.add_argument("--ingest")
+    ap.add_argument("--nexus")
     a = ap.parse_args()
     robot = os.path.join(a.peers, "paper_robot.json")
     rows = []
@@ -84,6 +86,22 @@ def main():
         rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
         e_rel = rep["e_after_m"] / r["final"]["E_sum_norms_m"] - 1
         lines.append(f"| {s} | {n} | {r['time_median_s']:.3f} | {wt:.3f} | {r['time_median_s'] / wt:.2f} | {rss:.0f} | {e_rel:.1e} |")
+    if a.ingest and a.nexus:
+        size = os.path.getsize(a.nexus)
+        out = a.nexus + ".mcap"
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        subprocess.run(["/usr/bin/time", "-f", "%M", "-o", out + ".rss", a.ingest, "--input", a.nexus,
+                        "--output", out], check=True)
+        wall = time.perf_counter() - t0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+        with open(out + ".rss") as f:
+            rss_mb = int(f.read().split()[-1]) / 1024
+        lines += ["", "Ingest of a generated Nexus CSV (dhcal-ingest-vicon, whole process, output synced to disk).", "",
+                  "| input [MB] | wall [s] | MB/s (wall) | CPU [s] | MB/s (CPU) | peak RSS [MB] |",
+                  "|---:|---:|---:|---:|---:|---:|",
+                  f"| {size / 1e6:.0f} | {wall:.2f} | {size / 1e6 / wall:.0f} | {cpu:.2f} | {size / 1e6 / cpu:.0f} | {rss_mb:.1f} |"]
     text = "\n".join(lines) + "\n"
     with open(os.path.join(a.out, "report.md"), "w") as f:
         f.write(text)

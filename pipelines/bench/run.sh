@@ -11,7 +11,7 @@ cd "$(dirname "$0")/../.."
 OUT=${OUT:-out/bench}
 PEERS=${PEERS:-../shared/peers}
 mkdir -p "$OUT"
-cargo build --release --locked -p dhcal-fit
+cargo build --release --locked -p dhcal-fit -p dhcal-ingest-vicon
 if [ ! -f "$PEERS/peer_fit.py" ]; then
   echo "bench: the scipy peer is not at $PEERS; running dhcal's own benchmarks only" >&2
   cargo bench --locked -p dhcal-core -p dhcal-fit
@@ -36,4 +36,8 @@ for s in board box; do
 done
 DHCAL_BENCH_DATA="$OUT/obs" DHCAL_BENCH_SIZES=33,1000,100000 cargo bench --locked -p dhcal-fit --bench fit
 cargo bench --locked -p dhcal-core --bench kinematics
-python3 pipelines/bench/compare.py --out "$OUT" --peers "$PEERS" --fit target/release/dhcal-fit
+# Ingest of a large generated Nexus CSV (NEXUS_MB, default 1000): throughput and peak memory.
+NEXUS_MB=${NEXUS_MB:-1000}
+[ -f "$OUT/nexus_${NEXUS_MB}.csv" ] || python3 pipelines/bench/nexus_gen.py "$OUT/nexus_${NEXUS_MB}.csv" "$NEXUS_MB"
+python3 pipelines/bench/compare.py --out "$OUT" --peers "$PEERS" --fit target/release/dhcal-fit \
+  --ingest target/release/dhcal-ingest-vicon --nexus "$OUT/nexus_${NEXUS_MB}.csv"
