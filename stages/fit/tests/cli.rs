@@ -241,3 +241,39 @@ fn refuses_to_overwrite_an_input() {
     assert_eq!(out.status.code(), Some(2));
     assert_eq!(std::fs::read_to_string(&robot).unwrap(), ROBOT);
 }
+
+#[test]
+fn schemas_reject_malformed_documents_naming_the_field() {
+    let robot = validator("robot");
+    let good: Value = serde_json::from_str(ROBOT).unwrap();
+    assert!(robot.is_valid(&good));
+    let mut bad = good.clone();
+    bad["links"][1].as_object_mut().unwrap().remove("a_m");
+    let msgs: Vec<String> = robot
+        .iter_errors(&bad)
+        .map(|e| format!("{e} at {}", e.instance_path()))
+        .collect();
+    assert!(
+        msgs.iter().any(|m| m.contains("a_m") && m.contains("/links/1")),
+        "{msgs:?}"
+    );
+    let mut bad = good.clone();
+    bad["convention"] = Value::from("craig");
+    let msgs: Vec<String> = robot
+        .iter_errors(&bad)
+        .map(|e| format!("{e} at {}", e.instance_path()))
+        .collect();
+    assert!(msgs.iter().any(|m| m.contains("/convention")), "{msgs:?}");
+    let mut bad = good;
+    bad["schema"] = Value::from("dhcal.robot/2");
+    assert!(!robot.is_valid(&bad));
+
+    let fit = validator("fit");
+    let doc = serde_json::json!({"schema": "dhcal.fit/1", "status": "finished"});
+    let msgs: Vec<String> = fit
+        .iter_errors(&doc)
+        .map(|e| format!("{e} at {}", e.instance_path()))
+        .collect();
+    assert!(msgs.iter().any(|m| m.contains("/status")), "{msgs:?}");
+    assert!(msgs.iter().any(|m| m.contains("identifiability")), "{msgs:?}");
+}
