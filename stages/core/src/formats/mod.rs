@@ -6,12 +6,14 @@
 //! ([`is_missing`]). Every malformed input is an [`Error::Input`](crate::Error::Input) naming the
 //! file and the line, record or byte where it went wrong; no reader panics on bad input.
 
+pub mod c3d;
 pub mod nexus_csv;
 
 use std::path::Path;
 
 use crate::error::{Error, Result};
 
+pub use c3d::{C3dInfo, C3dReader};
 pub use nexus_csv::NexusReader;
 
 /// What a marker recording holds, known before its first frame is read.
@@ -65,8 +67,14 @@ impl<R: std::io::BufRead> MarkerSource for NexusReader<R> {
     }
 }
 
+impl<R: std::io::Read> MarkerSource for C3dReader<R> {
+    fn header(&self) -> &MarkerHeader {
+        C3dReader::header(self)
+    }
+}
+
 /// Open a marker recording by its extension: `.csv` and `.txt` are Nexus exports (comma- or
-/// tab-delimited).
+/// tab-delimited), `.c3d` is C3D.
 pub fn open_markers(path: &Path) -> Result<Box<dyn MarkerSource>> {
     let ext = path
         .extension()
@@ -75,10 +83,11 @@ pub fn open_markers(path: &Path) -> Result<Box<dyn MarkerSource>> {
         .unwrap_or_default();
     match ext.as_str() {
         "csv" | "txt" => Ok(Box::new(NexusReader::open(path)?)),
+        "c3d" => Ok(Box::new(C3dReader::open(path)?)),
         _ => Err(Error::input(
             path,
             "file name",
-            format!("unknown marker file type {ext:?}: expected .csv or .txt (Nexus export)"),
+            format!("unknown marker file type {ext:?}: expected .csv or .txt (Nexus export) or .c3d"),
         )),
     }
 }
