@@ -8,6 +8,7 @@
 
 pub mod c3d;
 pub mod nexus_csv;
+pub mod ros2;
 
 use std::path::Path;
 

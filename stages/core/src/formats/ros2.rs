@@ -1,0 +1,654 @@
+//! ROS 2 bags in MCAP, read in pure Rust (no ROS install): a listing of what a file holds (for
+//! `--list`), a stream of rigid-body poses from `tf2_msgs/msg/TFMessage` (`/tf`, `/tf_static`),
+//! `geometry_msgs/msg/TransformStamped` and `geometry_msgs/msg/PoseStamped` topics (a
+//! vicon_bridge-style tracker publishes one of these per tracked object), and a stream of
+//! `sensor_msgs/msg/JointState` samples.
+//!
+//! The file is read front to back with the `mcap` crate's sans-I/O linear reader (its `zstd` and
+//! `lz4` features decompress chunks), so memory is bounded by the largest chunk, never by the
+//! file length, and a pipe works as well as a file. Messages are decoded from CDR (the ROS 2
+//! wire format: a 4-byte encapsulation header, little- or big-endian, then the fields aligned to
+//! their size) with the `cdr-encoding` crate into the serde structs of [`msg`], which are public
+//! so tests and the simulator can write bags of their own ([`encode_cdr`]).
+//!
+//! Errors name the file and the record (`record N`, counting the MCAP records read, those inside
+//! chunks included), with the topic and log time when a message fails to decode.
+
+use std::collections::{HashMap, VecDeque};
+use std::fs::File;
+use std::io::{BufReader, Read};
+use std::path::Path;
+
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// Largest MCAP record (or chunk) accepted: a bound on memory for a corrupt length field.
+const MAX_RECORD_BYTES: usize = 512 << 20;
+
+/// ROS 2 message types as CDR-encoded structs (field order is the wire order).
+pub mod msg {
+    use serde::{Deserialize, Serialize};
+
+    /// `builtin_interfaces/msg/Time`.
+    #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+    pub struct Time {
+        pub sec: i32,
+        pub nanosec: u32,
+    }
+
+    impl Time {
+        /// Nanoseconds since the clock's epoch.
+        pub fn ns(&self) -> i64 {
+            self.sec as i64 * 1_000_000_000 + self.nanosec as i64
+        }
+    }
+
+    /// `std_msgs/msg/Header`.
+    #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+    pub struct Header {
+        pub stamp: Time,
+        pub frame_id: String,
+    }
+
+    /// `geometry_msgs/msg/Vector3` (also `Point`: the same wire layout).
+    #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+    pub struct Vector3 {
+        pub x: f64,
+        pub y: f64,
+        pub z: f64,
+    }
+
+    /// `geometry_msgs/msg/Quaternion`.
+    #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+    pub struct Quaternion {
+        pub x: f64,
+        pub y: f64,
+        pub z: f64,
+        pub w: f64,
+    }
+
+    /// `geometry_msgs/msg/Transform`.
+    #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+    pub struct Transform {
+        pub translation: Vector3,
+        pub rotation: Quaternion,
+    }
+
+    /// `geometry_msgs/msg/TransformStamped`.
+    #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+    pub struct TransformStamped {
+        pub header: Header,
+        pub child_frame_id: String,
+        pub transform: Transform,
+    }
+
+    /// `tf2_msgs/msg/TFMessage`.
+    #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+    pub struct TFMessage {
+        pub transforms: Vec<TransformStamped>,
+    }
+
+    /// `geometry_msgs/msg/Pose`.
+    #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+    pub struct Pose {
+        pub position: Vector3,
+        pub orientation: Quaternion,
+    }
+
+    /// `geometry_msgs/msg/PoseStamped`.
+    #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+    pub struct PoseStamped {
+        pub header: Header,
+        pub pose: Pose,
+    }
+
+    /// `sensor_msgs/msg/JointState`.
+    #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+    pub struct JointState {
+        pub header: Header,
+        pub name: Vec<String>,
+        pub position: Vec<f64>,
+        pub velocity: Vec<f64>,
+        pub effort: Vec<f64>,
+    }
+}
+
+/// ROS 2 type names of the pose-bearing messages.
+pub const TF_MESSAGE: &str = "tf2_msgs/msg/TFMessage";
+/// See [`TF_MESSAGE`].
+pub const TRANSFORM_STAMPED: &str = "geometry_msgs/msg/TransformStamped";
+/// See [`TF_MESSAGE`].
+pub const POSE_STAMPED: &str = "geometry_msgs/msg/PoseStamped";
+/// ROS 2 type name of joint states.
+pub const JOINT_STATE: &str = "sensor_msgs/msg/JointState";
+
+/// Encode a message as ROS 2 CDR (little-endian encapsulation header, then the fields).
+pub fn encode_cdr<T: Serialize>(value: &T) -> Result<Vec<u8>> {
+    let body = cdr_encoding::to_vec::<T, byteorder::LittleEndian>(value)
+        .map_err(|e| Error::Failed(format!("CDR encoding failed: {e}")))?;
+    let mut out = vec![0, 1, 0, 0];
+    out.extend(body);
+    Ok(out)
+}
+
+/// Decode a ROS 2 CDR message (encapsulation header first).
+pub fn decode_cdr<'de, T: Deserialize<'de>>(bytes: &'de [u8]) -> std::result::Result<T, String> {
+    if bytes.len() < 4 {
+        return Err(format!(
+            "{} bytes: expected a CDR message (4-byte encapsulation header, then the fields)",
+            bytes.len()
+        ));
+    }
+    let body = &bytes[4..];
+    let decoded = match (bytes[0], bytes[1]) {
+        (0, 1) => cdr_encoding::from_bytes::<T, byteorder::LittleEndian>(body),
+        (0, 0) => cdr_encoding::from_bytes::<T, byteorder::BigEndian>(body),
+        (a, b) => {
+            return Err(format!(
+            "CDR encapsulation 0x{a:02x}{b:02x}: expected 0x0001 (CDR little-endian) or 0x0000 (big-endian)"
+        ))
+        }
+    };
+    decoded
+        .map(|(v, _)| v)
+        .map_err(|e| format!("CDR decoding failed: {e}"))
+}
+
+/// One topic of a bag, for `--list`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TopicInfo {
+    /// Topic name, e.g. `/tf`.
+    pub topic: String,
+    /// Message type, e.g. `tf2_msgs/msg/TFMessage` (empty for a channel without schema).
+    pub schema_name: String,
+    /// Schema encoding, e.g. `ros2msg`.
+    pub schema_encoding: String,
+    /// Message encoding, e.g. `cdr`.
+    pub message_encoding: String,
+    /// Messages on the topic.
+    pub messages: u64,
+    /// First and last log time in ns, when there are messages.
+    pub log_time_range_ns: Option<(u64, u64)>,
+}
+
+/// One rigid-body pose from a bag.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RigidPose {
+    /// The message's header stamp in ns (the sample time; sim time in simulated bags).
+    pub time_ns: i64,
+    /// The MCAP log time in ns (when the recorder received it).
+    pub log_time_ns: u64,
+    /// The topic it came on.
+    pub topic: String,
+    /// The parent frame (`header.frame_id`).
+    pub frame_id: String,
+    /// The body: `child_frame_id` of a transform, the topic name for a `PoseStamped`.
+    pub body: String,
+    /// Translation of the body in the parent frame, metres.
+    pub translation_m: [f64; 3],
+    /// Rotation of the body in the parent frame as a quaternion `[x, y, z, w]` (ROS order).
+    pub rotation_xyzw: [f64; 4],
+}
+
+/// One joint-state sample from a bag.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointSample {
+    /// The header stamp in ns.
+    pub time_ns: i64,
+    /// The MCAP log time in ns.
+    pub log_time_ns: u64,
+    /// The topic it came on.
+    pub topic: String,
+    /// Joint names, as published.
+    pub names: Vec<String>,
+    /// Joint positions (rad for revolute, m for prismatic joints), one per name.
+    pub positions: Vec<f64>,
+}
+
+#[derive(Debug, Clone)]
+struct ChannelInfo {
+    topic: String,
+    schema_name: String,
+    schema_encoding: String,
+    message_encoding: String,
+    /// Whether the caller takes this channel's messages.
+    taken: bool,
+}
+
+/// The records of an MCAP file in order, from any reader.
+struct McapStream<R: Read> {
+    file: String,
+    reader: R,
+    lr: LinearReader,
+    records: u64,
+    schemas: HashMap<u16, (String, String)>,
+    channels: HashMap<u16, ChannelInfo>,
+    done: bool,
+}
+
+/// What a record gave the caller.
+enum Step<T> {
+    Item(T),
+    Skip,
+}
+
+impl<R: Read> McapStream<R> {
+    fn new(file: &str, reader: R) -> Self {
+        McapStream {
+            file: file.to_string(),
+            reader,
+            lr: LinearReader::new_with_options(
+                LinearReaderOptions::default().with_record_length_limit(MAX_RECORD_BYTES),
+            ),
+            records: 0,
+            schemas: HashMap::new(),
+            channels: HashMap::new(),
+            done: false,
+        }
+    }
+
+    fn err(&self, message: impl Into<String>) -> Error {
+        Error::input(&self.file, format!("record {}", self.records), message)
+    }
+
+    /// Advance to the next message `on_message` turns into an item; channels and schemas are
+    /// recorded on the way. `on_channel` sees each channel first and says whether its messages
+    /// are taken (or refuses it); `on_message` sees only the taken ones.
+    fn next_with<T>(
+        &mut self,
+        mut on_channel: impl FnMut(&ChannelInfo) -> std::result::Result<bool, String>,
+        mut on_message: impl FnMut(&ChannelInfo, u64, &[u8]) -> std::result::Result<Step<T>, String>,
+    ) -> Result<Option<T>> {
+        if self.done {
+            return Ok(None);
+        }
+        loop {
+            let event = match self.lr.next_event() {
+                None => {
+                    self.done = true;
+                    return Ok(None);
+                }
+                Some(Err(e)) => {
+                    self.done = true;
+                    let records = self.records + 1;
+                    return Err(Error::input(
+                        &self.file,
+                        format!("record {records}"),
+                        format!("{e}: expected a complete MCAP file (is it truncated?)"),
+                    ));
+                }
+                Some(Ok(ev)) => ev,
+            };
+            match event {
+                LinearReadEvent::ReadRequest(need) => {
+                    let buf = self.lr.insert(need);
+                    let n = loop {
+                        match self.reader.read(buf) {
+                            Ok(n) => break n,
+                            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                            Err(e) => {
+                                self.done = true;
+                                return Err(Error::io(&self.file, e));
+                            }
+                        }
+                    };
+                    self.lr.notify_read(n);
+                }
+                LinearReadEvent::Record { opcode, data } => {
+                    self.records += 1;
+                    let rec = match mcap::parse_record(opcode, data) {
+                        Ok(r) => r,
+                        Err(e) => {
+                            self.done = true;
+                            let records = self.records;
+                            return Err(Error::input(
+                                &self.file,
+                                format!("record {records}"),
+                                format!("malformed MCAP record (opcode 0x{opcode:02x}): {e}"),
+                            ));
+                        }
+                    };
+                    match rec {
+                        mcap::records::Record::Schema { header, .. } => {
+                            self.schemas.insert(header.id, (header.name, header.encoding));
+                        }
+                        mcap::records::Record::Channel(c) => {
+                            let (schema_name, schema_encoding) =
+                                self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                            if c.schema_id != 0 && schema_name.is_empty() {
+                                self.done = true;
+                                return Err(self.err(format!(
+                                    "channel {} ({}) names schema {}, which no earlier record defines",
+                                    c.id, c.topic, c.schema_id
+                                )));
+                            }
+                            let mut info = ChannelInfo {
+                                topic: c.topic,
+                                schema_name,
+                                schema_encoding,
+                                message_encoding: c.message_encoding,
+                                taken: false,
+                            };
+                            match on_channel(&info) {
+                                Ok(take) => info.taken = take,
+                                Err(m) => {
+                                    self.done = true;
+                                    return Err(self.err(m));
+                                }
+                            }
+                            self.channels.insert(c.id, info);
+                        }
+                        mcap::records::Record::Message { header, data } => {
+                            let Some(info) = self.channels.get(&header.channel_id) else {
+                                self.done = true;
+                                return Err(self.err(format!(
+                                    "message on channel {}, which no earlier record defines",
+                                    header.channel_id
+                                )));
+                            };
+                            if !info.taken {
+                                continue;
+                            }
+                            match on_message(info, header.log_time, &data) {
+                                Ok(Step::Item(t)) => return Ok(Some(t)),
+                                Ok(Step::Skip) => {}
+                                Err(m) => {
+                                    let m = format!("{} at log time {} ns: {m}", info.topic, header.log_time);
+                                    self.done = true;
+                                    return Err(self.err(m));
+                                }
+                            }
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn open_file(path: &Path) -> Result<BufReader<File>> {
+    let f = File::open(path).map_err(|e| Error::io(path, e))?;
+    Ok(BufReader::with_capacity(1 << 18, f))
+}
+
+/// List the topics of a bag with their types and message counts, in channel order (reads the
+/// whole file; memory stays bounded).
+pub fn list_topics(path: &Path) -> Result<Vec<TopicInfo>> {
+    list_topics_from(&path.display().to_string(), open_file(path)?)
+}
+
+/// [`list_topics`] on any reader; `file_label` names it in messages.
+pub fn list_topics_from<R: Read>(file_label: &str, r: R) -> Result<Vec<TopicInfo>> {
+    let mut s = McapStream::new(file_label, r);
+    let mut order: Vec<String> = Vec::new();
+    let mut topics: HashMap<String, TopicInfo> = HashMap::new();
+    let mut on_channel = |c: &ChannelInfo| {
+        if !topics.contains_key(&c.topic) {
+            order.push(c.topic.clone());
+            topics.insert(
+                c.topic.clone(),
+                TopicInfo {
+                    topic: c.topic.clone(),
+                    schema_name: c.schema_name.clone(),
+                    schema_encoding: c.schema_encoding.clone(),
+                    message_encoding: c.message_encoding.clone(),
+                    messages: 0,
+                    log_time_range_ns: None,
+                },
+            );
+        }
+        Ok(true)
+    };
+    let mut counts: HashMap<String, (u64, u64, u64)> = HashMap::new();
+    s.next_with::<()>(&mut on_channel, |c, t, _| {
+        let e = counts.entry(c.topic.clone()).or_insert((0, u64::MAX, 0));
+        e.0 += 1;
+        e.1 = e.1.min(t);
+        e.2 = e.2.max(t);
+        Ok(Step::Skip)
+    })?;
+    Ok(order
+        .into_iter()
+        .filter_map(|t| {
+            let mut info = topics.remove(&t)?;
+            if let Some(&(n, lo, hi)) = counts.get(&t) {
+                info.messages = n;
+                info.log_time_range_ns = Some((lo, hi));
+            }
+            Some(info)
+        })
+        .collect())
+}
+
+/// Which topics a reader takes: the given ones (an error at the end if one never appears), or
+/// every topic of a supported type.
+struct Selection {
+    topics: Vec<String>,
+    types: &'static [&'static str],
+    seen: Vec<bool>,
+}
+
+impl Selection {
+    fn new(topics: &[&str], types: &'static [&'static str]) -> Self {
+        Selection {
+            topics: topics.iter().map(|s| s.to_string()).collect(),
+            types,
+            seen: vec![false; topics.len()],
+        }
+    }
+
+    /// Whether `c` is taken; an error if it was asked for and has the wrong type or encoding.
+    fn check(&mut self, c: &ChannelInfo) -> std::result::Result<bool, String> {
+        let asked = self.topics.iter().position(|t| *t == c.topic);
+        let typed = self.types.contains(&c.schema_name.as_str());
+        if let Some(i) = asked {
+            self.seen[i] = true;
+            if !typed {
+                return Err(format!(
+                    "topic {} has type {:?}: expected one of {}",
+                    c.topic,
+                    c.schema_name,
+                    self.types.join(", ")
+                ));
+            }
+        }
+        let take = typed && (self.topics.is_empty() || asked.is_some());
+        if take && c.message_encoding != "cdr" {
+            return Err(format!(
+                "topic {} has message encoding {:?}: expected cdr (a ROS 2 bag)",
+                c.topic, c.message_encoding
+            ));
+        }
+        Ok(take)
+    }
+
+    fn missing(&self) -> Option<String> {
+        let missing: Vec<&str> = self
+            .topics
+            .iter()
+            .zip(&self.seen)
+            .filter(|(_, s)| !**s)
+            .map(|(t, _)| t.as_str())
+            .collect();
+        (!missing.is_empty()).then(|| format!("topic(s) {} not in the file", missing.join(", ")))
+    }
+}
+
+/// Streaming reader of rigid-body poses; iterate it. After the first error it ends.
+pub struct PoseReader<R: Read> {
+    stream: McapStream<R>,
+    selection: Selection,
+    queue: VecDeque<RigidPose>,
+    finished: bool,
+}
+
+impl PoseReader<BufReader<File>> {
+    /// Open a bag and read the poses of `topics` (every `TFMessage`, `TransformStamped` and
+    /// `PoseStamped` topic when `topics` is empty).
+    pub fn open(path: &Path, topics: &[&str]) -> Result<Self> {
+        Ok(PoseReader::from_reader(
+            &path.display().to_string(),
+            open_file(path)?,
+            topics,
+        ))
+    }
+}
+
+impl<R: Read> PoseReader<R> {
+    /// [`PoseReader::open`] on any reader; `file_label` names it in messages.
+    pub fn from_reader(file_label: &str, r: R, topics: &[&str]) -> Self {
+        PoseReader {
+            stream: McapStream::new(file_label, r),
+            selection: Selection::new(topics, &[TF_MESSAGE, TRANSFORM_STAMPED, POSE_STAMPED]),
+            queue: VecDeque::new(),
+            finished: false,
+        }
+    }
+
+    fn fill(&mut self) -> Result<bool> {
+        let sel = &mut self.selection;
+        let queue = &mut self.queue;
+        let got = self.stream.next_with(
+            |c| sel.check(c),
+            |c, log_time, data| {
+                let pose = |h: &msg::Header, body: &str, t: &msg::Vector3, q: &msg::Quaternion| RigidPose {
+                    time_ns: h.stamp.ns(),
+                    log_time_ns: log_time,
+                    topic: c.topic.clone(),
+                    frame_id: h.frame_id.clone(),
+                    body: body.to_string(),
+                    translation_m: [t.x, t.y, t.z],
+                    rotation_xyzw: [q.x, q.y, q.z, q.w],
+                };
+                match c.schema_name.as_str() {
+                    TF_MESSAGE => {
+                        let m: msg::TFMessage = decode_cdr(data)?;
+                        for t in &m.transforms {
+                            let tr = &t.transform;
+                            queue.push_back(pose(
+                                &t.header,
+                                &t.child_frame_id,
+                                &tr.translation,
+                                &tr.rotation,
+                            ));
+                        }
+                    }
+                    TRANSFORM_STAMPED => {
+                        let t: msg::TransformStamped = decode_cdr(data)?;
+                        let tr = &t.transform;
+                        queue.push_back(pose(&t.header, &t.child_frame_id, &tr.translation, &tr.rotation));
+                    }
+                    _ => {
+                        let p: msg::PoseStamped = decode_cdr(data)?;
+                        queue.push_back(pose(&p.header, &c.topic, &p.pose.position, &p.pose.orientation));
+                    }
+                }
+                Ok(Step::Item(()))
+            },
+        )?;
+        Ok(got.is_some())
+    }
+}
+
+impl<R: Read> Iterator for PoseReader<R> {
+    type Item = Result<RigidPose>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            if let Some(p) = self.queue.pop_front() {
+                return Some(Ok(p));
+            }
+            if self.finished {
+                return None;
+            }
+            match self.fill() {
+                Ok(true) => {}
+                Ok(false) => {
+                    self.finished = true;
+                    if let Some(m) = self.selection.missing() {
+                        return Some(Err(self.stream.err(m)));
+                    }
+                }
+                Err(e) => {
+                    self.finished = true;
+                    return Some(Err(e));
+                }
+            }
+        }
+    }
+}
+
+/// Streaming reader of `sensor_msgs/msg/JointState` samples; iterate it. After the first error
+/// it ends.
+pub struct JointStateReader<R: Read> {
+    stream: McapStream<R>,
+    selection: Selection,
+    finished: bool,
+}
+
+impl JointStateReader<BufReader<File>> {
+    /// Open a bag and read the joint states of `topics` (every `JointState` topic when empty).
+    pub fn open(path: &Path, topics: &[&str]) -> Result<Self> {
+        Ok(JointStateReader::from_reader(
+            &path.display().to_string(),
+            open_file(path)?,
+            topics,
+        ))
+    }
+}
+
+impl<R: Read> JointStateReader<R> {
+    /// [`JointStateReader::open`] on any reader; `file_label` names it in messages.
+    pub fn from_reader(file_label: &str, r: R, topics: &[&str]) -> Self {
+        JointStateReader {
+            stream: McapStream::new(file_label, r),
+            selection: Selection::new(topics, &[JOINT_STATE]),
+            finished: false,
+        }
+    }
+}
+
+impl<R: Read> Iterator for JointStateReader<R> {
+    type Item = Result<JointSample>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.finished {
+            return None;
+        }
+        let sel = &mut self.selection;
+        let got = self.stream.next_with(
+            |c| sel.check(c),
+            |c, log_time, data| {
+                let m: msg::JointState = decode_cdr(data)?;
+                if m.position.len() != m.name.len() {
+                    return Err(format!(
+                        "{} joint names but {} positions: expected one position per name",
+                        m.name.len(),
+                        m.position.len()
+                    ));
+                }
+                Ok(Step::Item(JointSample {
+                    time_ns: m.header.stamp.ns(),
+                    log_time_ns: log_time,
+                    topic: c.topic.clone(),
+                    names: m.name,
+                    positions: m.position,
+                }))
+            },
+        );
+        match got {
+            Ok(Some(s)) => Some(Ok(s)),
+            Ok(None) => {
+                self.finished = true;
+                self.selection.missing().map(|m| Err(self.stream.err(m)))
+            }
+            Err(e) => {
+                self.finished = true;
+                Some(Err(e))
+            }
+        }
+    }
+}

@@ -1,0 +1,468 @@
+//! Tests of the ROS 2 MCAP readers (`dhcal_core::formats::ros2`): the nav2 TurtleBot bag of
+//! evo (GPL-3.0, so read from shared/data/external and skipped when absent, never copied),
+//! bags the test writes itself with every supported message type, a CDR message written byte
+//! by byte, and the errors for wrong topics, truncated files and inconsistent messages.
+
+use std::collections::BTreeMap;
+use std::io::Cursor;
+use std::path::{Path, PathBuf};
+
+use dhcal_core::formats::ros2::list_topics;
+use dhcal_core::formats::ros2::{
+    decode_cdr, encode_cdr, list_topics_from, msg, JointStateReader, PoseReader, RigidPose, JOINT_STATE,
+    POSE_STAMPED, TF_MESSAGE, TRANSFORM_STAMPED,
+};
+use dhcal_core::Error;
+
+fn nav2() -> Option<PathBuf> {
+    let candidates = [
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../../shared/data/external/evo-nav2-mcap/nav2_turtlebot.mcap"),
+        PathBuf::from("/work/shared/data/external/evo-nav2-mcap/nav2_turtlebot.mcap"),
+    ];
+    let found = candidates.into_iter().find(|p| p.is_file());
+    if found.is_none() {
+        eprintln!("SKIP: shared/data/external/evo-nav2-mcap/nav2_turtlebot.mcap is not present (GPL-3.0 test data, kept outside the repo)");
+    }
+    found
+}
+
+#[test]
+fn nav2_list() {
+    let Some(p) = nav2() else { return };
+    let topics = list_topics(&p).unwrap();
+    let got: Vec<(&str, &str, &str, u64)> = topics
+        .iter()
+        .map(|t| {
+            (
+                t.topic.as_str(),
+                t.schema_name.as_str(),
+                t.message_encoding.as_str(),
+                t.messages,
+            )
+        })
+        .collect();
+    assert_eq!(
+        got,
+        [
+            ("/odom", "nav_msgs/msg/Odometry", "cdr", 2639),
+            ("/tf", TF_MESSAGE, "cdr", 5422),
+            ("/tf_static", TF_MESSAGE, "cdr", 1),
+            (
+                "/amcl_pose",
+                "geometry_msgs/msg/PoseWithCovarianceStamped",
+                "cdr",
+                135
+            ),
+        ]
+    );
+    assert!(topics.iter().all(|t| t.schema_encoding == "ros2msg"));
+    let (lo, hi) = topics[1].log_time_range_ns.unwrap();
+    assert!(hi > lo);
+}
+
+#[test]
+fn nav2_tf_poses() {
+    let Some(p) = nav2() else { return };
+    let poses: Vec<RigidPose> = PoseReader::open(&p, &["/tf"])
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    assert_eq!(poses.len(), 7284);
+    let first = &poses[0];
+    assert_eq!(
+        (first.frame_id.as_str(), first.body.as_str()),
+        ("odom", "base_link")
+    );
+    assert!(
+        (first.time_ns as f64 / 1e9 - 928.8).abs() < 0.05,
+        "{}",
+        first.time_ns
+    );
+    let t = first.translation_m;
+    assert!(
+        (t[0] + 2.8019).abs() < 1e-4 && (t[1] - 1.0978).abs() < 1e-4 && t[2].abs() < 1e-9,
+        "{t:?}"
+    );
+    let q = first.rotation_xyzw;
+    assert!(q[0].abs() < 1e-9 && q[1].abs() < 1e-9, "{q:?}");
+    assert!(
+        (q[2] - 0.0846).abs() < 1e-4 && (q[3] + 0.9964).abs() < 1e-4,
+        "{q:?}"
+    );
+    assert!(poses.iter().all(|p| p.topic == "/tf"));
+    // The default selection takes every TFMessage topic: /tf and /tf_static.
+    let all: Vec<RigidPose> = PoseReader::open(&p, &[])
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    let statics = all.iter().filter(|p| p.topic == "/tf_static").count();
+    assert!(statics >= 1);
+    assert_eq!(all.len(), 7284 + statics);
+    // No JointState topic in this bag: the default selection gives nothing.
+    assert_eq!(JointStateReader::open(&p, &[]).unwrap().count(), 0);
+}
+
+#[test]
+fn nav2_wrong_or_absent_topic() {
+    let Some(p) = nav2() else { return };
+    let e = PoseReader::open(&p, &["/odom"])
+        .unwrap()
+        .find_map(|r| r.err())
+        .unwrap();
+    assert!(
+        e.to_string()
+            .contains("topic /odom has type \"nav_msgs/msg/Odometry\""),
+        "{e}"
+    );
+    let e = JointStateReader::open(&p, &["/joint_states"])
+        .unwrap()
+        .find_map(|r| r.err())
+        .unwrap();
+    assert!(e.to_string().contains("/joint_states not in the file"), "{e}");
+}
+
+fn header(sec: i32, nanosec: u32, frame: &str) -> msg::Header {
+    msg::Header {
+        stamp: msg::Time { sec, nanosec },
+        frame_id: frame.into(),
+    }
+}
+
+fn transform(parent: &str, child: &str, sec: i32, t: [f64; 3], q: [f64; 4]) -> msg::TransformStamped {
+    msg::TransformStamped {
+        header: header(sec, 500, parent),
+        child_frame_id: child.into(),
+        transform: msg::Transform {
+            translation: msg::Vector3 {
+                x: t[0],
+                y: t[1],
+                z: t[2],
+            },
+            rotation: msg::Quaternion {
+                x: q[0],
+                y: q[1],
+                z: q[2],
+                w: q[3],
+            },
+        },
+    }
+}
+
+/// A small chunked, zstd-compressed bag with one topic of each supported type and one other.
+fn write_bag(compression: Option<mcap::Compression>) -> Vec<u8> {
+    let mut out = Cursor::new(Vec::new());
+    let mut w = mcap::WriteOptions::new()
+        .compression(compression)
+        .profile("ros2")
+        .create(&mut out)
+        .unwrap();
+    let meta = BTreeMap::new();
+    let chan = |w: &mut mcap::Writer<_>, topic: &str, ty: &str| {
+        let s = w
+            .add_schema(ty, "ros2msg", b"(definition not needed by the reader)")
+            .unwrap();
+        w.add_channel(s, topic, "cdr", &meta).unwrap()
+    };
+    let tf = chan(&mut w, "/tf", TF_MESSAGE);
+    let ts = chan(&mut w, "/vicon/EE/EE", TRANSFORM_STAMPED);
+    let ps = chan(&mut w, "/table_pose", POSE_STAMPED);
+    let js = chan(&mut w, "/joint_states", JOINT_STATE);
+    let other = chan(&mut w, "/chatter", "std_msgs/msg/String");
+    let mut seq = 0;
+    let mut put = |w: &mut mcap::Writer<_>, channel_id: u16, t: u64, data: Vec<u8>| {
+        seq += 1;
+        let h = mcap::records::MessageHeader {
+            channel_id,
+            sequence: seq,
+            log_time: t,
+            publish_time: t,
+        };
+        w.write_to_known_channel(&h, &data).unwrap();
+    };
+    for i in 0..10u32 {
+        let t = 1_000_000_000 + i as u64 * 10_000_000;
+        let tfm = msg::TFMessage {
+            transforms: vec![
+                transform("world", "base", i as i32, [1.0, 2.0, 3.0], [0.0, 0.0, 0.0, 1.0]),
+                transform(
+                    "base",
+                    "tool",
+                    i as i32,
+                    [0.1 * i as f64, -0.5, 0.25],
+                    [0.0, 0.6, 0.0, 0.8],
+                ),
+            ],
+        };
+        put(&mut w, tf, t, encode_cdr(&tfm).unwrap());
+        let e = transform(
+            "vicon_world",
+            "EE",
+            i as i32,
+            [0.5, 0.25 * i as f64, 1.5],
+            [1.0, 0.0, 0.0, 0.0],
+        );
+        put(&mut w, ts, t + 1, encode_cdr(&e).unwrap());
+        let p = msg::PoseStamped {
+            header: header(i as i32, 7, "vicon_world"),
+            pose: msg::Pose {
+                position: msg::Vector3 {
+                    x: -1.0,
+                    y: -2.0,
+                    z: i as f64,
+                },
+                orientation: msg::Quaternion {
+                    x: 0.0,
+                    y: 0.0,
+                    z: 1.0,
+                    w: 0.0,
+                },
+            },
+        };
+        put(&mut w, ps, t + 2, encode_cdr(&p).unwrap());
+        let j = msg::JointState {
+            header: header(i as i32, 9, ""),
+            name: vec!["j1".into(), "j2".into(), "j3".into()],
+            position: vec![0.1 * i as f64, -0.2, 0.3],
+            velocity: vec![],
+            effort: vec![],
+        };
+        put(&mut w, js, t + 3, encode_cdr(&j).unwrap());
+        put(&mut w, other, t + 4, vec![0, 1, 0, 0, 3, 0, 0, 0, b'h', b'i', 0]);
+    }
+    w.finish().unwrap();
+    drop(w);
+    out.into_inner()
+}
+
+#[test]
+fn own_bag_every_type() {
+    for compression in [Some(mcap::Compression::Zstd), Some(mcap::Compression::Lz4), None] {
+        let bag = write_bag(compression);
+        let topics = list_topics_from("bag.mcap", Cursor::new(bag.clone())).unwrap();
+        let got: Vec<(&str, u64)> = topics.iter().map(|t| (t.topic.as_str(), t.messages)).collect();
+        assert_eq!(
+            got,
+            [
+                ("/tf", 10),
+                ("/vicon/EE/EE", 10),
+                ("/table_pose", 10),
+                ("/joint_states", 10),
+                ("/chatter", 10)
+            ]
+        );
+        let poses: Vec<RigidPose> = PoseReader::from_reader("bag.mcap", Cursor::new(bag.clone()), &[])
+            .collect::<Result<_, _>>()
+            .unwrap();
+        assert_eq!(poses.len(), 40, "two per /tf message, one per pose topic");
+        let tool: Vec<&RigidPose> = poses.iter().filter(|p| p.body == "tool").collect();
+        assert_eq!(tool.len(), 10);
+        assert_eq!(tool[3].frame_id, "base");
+        assert_eq!(tool[3].time_ns, 3_000_000_500);
+        assert_eq!(tool[3].log_time_ns, 1_030_000_000);
+        assert_eq!(tool[3].translation_m, [0.1 * 3.0, -0.5, 0.25]);
+        assert_eq!(tool[3].rotation_xyzw, [0.0, 0.6, 0.0, 0.8]);
+        let ee: Vec<&RigidPose> = poses.iter().filter(|p| p.topic == "/vicon/EE/EE").collect();
+        assert_eq!(
+            (ee[2].body.as_str(), ee[2].translation_m),
+            ("EE", [0.5, 0.5, 1.5])
+        );
+        let table: Vec<&RigidPose> = poses.iter().filter(|p| p.topic == "/table_pose").collect();
+        assert_eq!(
+            table[4].body, "/table_pose",
+            "a PoseStamped names its body by the topic"
+        );
+        assert_eq!(table[4].translation_m, [-1.0, -2.0, 4.0]);
+        assert_eq!(table[4].rotation_xyzw, [0.0, 0.0, 1.0, 0.0]);
+        assert_eq!(table[4].time_ns, 4_000_000_007);
+        // Only the topics asked for.
+        let only: Vec<RigidPose> =
+            PoseReader::from_reader("bag.mcap", Cursor::new(bag.clone()), &["/vicon/EE/EE"])
+                .collect::<Result<_, _>>()
+                .unwrap();
+        assert_eq!(only.len(), 10);
+        let joints: Vec<_> = JointStateReader::from_reader("bag.mcap", Cursor::new(bag.clone()), &[])
+            .collect::<Result<Vec<_>, _>>()
+            .unwrap();
+        assert_eq!(joints.len(), 10);
+        assert_eq!(joints[5].names, ["j1", "j2", "j3"]);
+        assert_eq!(joints[5].positions, [0.5, -0.2, 0.3]);
+        assert_eq!(joints[5].time_ns, 5_000_000_009);
+        assert_eq!(joints[5].topic, "/joint_states");
+        let e = JointStateReader::from_reader("bag.mcap", Cursor::new(bag), &["/tf"])
+            .find_map(|r| r.err())
+            .unwrap();
+        assert!(
+            e.to_string()
+                .contains("expected one of sensor_msgs/msg/JointState"),
+            "{e}"
+        );
+    }
+}
+
+#[test]
+fn cdr_joint_state_byte_by_byte() {
+    // JointState{stamp 7 s 9 ns, frame "base", names [j1, j2], positions [0.5, -1.25]}, CDR LE,
+    // alignment counted from after the 4-byte encapsulation header.
+    let mut b = vec![0u8, 1, 0, 0];
+    b.extend(7i32.to_le_bytes());
+    b.extend(9u32.to_le_bytes());
+    b.extend(5u32.to_le_bytes());
+    b.extend(b"base\0");
+    b.extend([0; 3]); // to 4-byte alignment (body offset 17 -> 20)
+    b.extend(2u32.to_le_bytes());
+    b.extend(3u32.to_le_bytes());
+    b.extend(b"j1\0");
+    b.extend([0; 1]);
+    b.extend(3u32.to_le_bytes());
+    b.extend(b"j2\0");
+    b.extend([0; 1]); // body offset 40
+    b.extend(2u32.to_le_bytes());
+    b.extend([0; 4]); // f64 to 8-byte alignment (44 -> 48)
+    b.extend(0.5f64.to_le_bytes());
+    b.extend((-1.25f64).to_le_bytes());
+    b.extend(0u32.to_le_bytes());
+    b.extend(0u32.to_le_bytes());
+    let m: msg::JointState = decode_cdr(&b).unwrap();
+    assert_eq!(m.header.stamp.ns(), 7_000_000_009);
+    assert_eq!(m.header.frame_id, "base");
+    assert_eq!(m.name, ["j1", "j2"]);
+    assert_eq!(m.position, [0.5, -1.25]);
+    assert!(m.velocity.is_empty() && m.effort.is_empty());
+    assert_eq!(encode_cdr(&m).unwrap(), b, "the encoder writes the same bytes");
+    // Big-endian encapsulation.
+    let mut be = vec![0u8, 0, 0, 0];
+    be.extend(1i32.to_be_bytes());
+    be.extend(2u32.to_be_bytes());
+    be.extend(1u32.to_be_bytes());
+    be.extend(b"\0");
+    let h: msg::Header = decode_cdr(&be).unwrap();
+    assert_eq!((h.stamp.ns(), h.frame_id.as_str()), (1_000_000_002, ""));
+    // Truncated and unknown encapsulations are errors, not panics.
+    for n in 0..b.len() {
+        assert!(decode_cdr::<msg::JointState>(&b[..n]).is_err(), "{n}");
+    }
+    assert!(decode_cdr::<msg::Header>(&[0, 9, 0, 0, 1, 2, 3, 4])
+        .unwrap_err()
+        .contains("encapsulation"));
+}
+
+#[test]
+fn truncated_or_garbage_bag_is_an_input_error() {
+    let bag = write_bag(Some(mcap::Compression::Zstd));
+    for n in [0, 5, 8, 30, bag.len() / 2, bag.len() - 9, bag.len() - 1] {
+        let r = list_topics_from("bag.mcap", Cursor::new(bag[..n].to_vec()));
+        match r {
+            Err(Error::Input { file, location, .. }) => {
+                assert_eq!(file, "bag.mcap");
+                assert!(location.starts_with("record "), "{location}");
+            }
+            other => panic!("{n} bytes: expected an input error, got {other:?}"),
+        }
+    }
+    let e = PoseReader::from_reader("x.mcap", Cursor::new(b"Trajectories\n".repeat(50)), &[])
+        .find_map(|r| r.err());
+    assert!(matches!(e, Some(Error::Input { .. })), "{e:?}");
+}
+
+#[test]
+fn joint_state_with_fewer_positions_than_names() {
+    let mut out = Cursor::new(Vec::new());
+    let mut w = mcap::WriteOptions::new().create(&mut out).unwrap();
+    let s = w.add_schema(JOINT_STATE, "ros2msg", b"").unwrap();
+    let c = w
+        .add_channel(s, "/joint_states", "cdr", &BTreeMap::new())
+        .unwrap();
+    let j = msg::JointState {
+        header: header(1, 0, ""),
+        name: vec!["a".into(), "b".into()],
+        position: vec![1.0],
+        velocity: vec![],
+        effort: vec![],
+    };
+    let h = mcap::records::MessageHeader {
+        channel_id: c,
+        sequence: 1,
+        log_time: 42,
+        publish_time: 42,
+    };
+    w.write_to_known_channel(&h, &encode_cdr(&j).unwrap()).unwrap();
+    w.finish().unwrap();
+    drop(w);
+    let e = JointStateReader::from_reader("j.mcap", Cursor::new(out.into_inner()), &[])
+        .find_map(|r| r.err())
+        .unwrap();
+    let text = e.to_string();
+    assert!(text.starts_with("j.mcap: record "), "{text}");
+    assert!(
+        text.contains("/joint_states at log time 42 ns: 2 joint names but 1 positions"),
+        "{text}"
+    );
+}
+
+/// Throughput of the pose reader on a generated zstd bag of TFMessages (`DHCAL_MCAP_BENCH_MB`
+/// of CDR payload, default 100). Not a timed assertion: it prints MB/s of file and of payload.
+/// Run with `cargo test --release -p dhcal-core --test formats_ros2 -- --ignored --nocapture throughput`.
+#[test]
+#[ignore]
+fn throughput() {
+    let mb: usize = std::env::var("DHCAL_MCAP_BENCH_MB")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(100);
+    let path = std::env::temp_dir().join(format!("dhcal-mcap-bench-{}.mcap", std::process::id()));
+    let mut payload = 0usize;
+    {
+        let f = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+        let mut w = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .create(f)
+            .unwrap();
+        let s = w.add_schema(TF_MESSAGE, "ros2msg", b"").unwrap();
+        let c = w.add_channel(s, "/tf", "cdr", &BTreeMap::new()).unwrap();
+        let mut i = 0u32;
+        while payload < mb << 20 {
+            let x = i as f64 * 1e-3;
+            let m = msg::TFMessage {
+                transforms: (0..4)
+                    .map(|k| {
+                        transform(
+                            "world",
+                            &format!("body{k}"),
+                            i as i32,
+                            [x.sin(), x.cos(), x * k as f64],
+                            [0.0, 0.0, x.sin(), x.cos()],
+                        )
+                    })
+                    .collect(),
+            };
+            let data = encode_cdr(&m).unwrap();
+            payload += data.len();
+            let h = mcap::records::MessageHeader {
+                channel_id: c,
+                sequence: i,
+                log_time: i as u64 * 1_000_000,
+                publish_time: 0,
+            };
+            w.write_to_known_channel(&h, &data).unwrap();
+            i += 1;
+        }
+        w.finish().unwrap();
+    }
+    let bytes = std::fs::metadata(&path).unwrap().len() as f64;
+    let t = std::time::Instant::now();
+    let mut n = 0usize;
+    for p in PoseReader::open(&path, &[]).unwrap() {
+        p.unwrap();
+        n += 1;
+    }
+    let secs = t.elapsed().as_secs_f64();
+    std::fs::remove_file(&path).ok();
+    eprintln!(
+        "ros2 poses: {n} poses, file {:.0} MB ({:.0} MB/s), CDR payload {:.0} MB ({:.0} MB/s), {secs:.2} s",
+        bytes / 1e6,
+        bytes / 1e6 / secs,
+        payload as f64 / 1e6,
+        payload as f64 / 1e6 / secs
+    );
+}
