@@ -143,9 +143,6 @@ impl Num {
 }
 
 impl Param {
-    fn count(&self) -> usize {
-        self.dims.iter().product()
-    }
     /// The first value as a number (integer or float parameters).
     fn number(&self, num: Num) -> Option<f64> {
         match self.kind {
@@ -360,6 +357,14 @@ impl<R: Read> C3dReader<R> {
         skip(&mut r, data_offset.saturating_sub(pos), &file, pos)?;
         let word = if float_data { 4 } else { 2 };
         let frame_bytes = (4 * n_points + analog_values) * word;
+        if frame_bytes == 0 && frames > 0 {
+            return Err(at(
+                2,
+                format!(
+                    "{frames} frames of no points and no analog values: expected points (POINT:USED > 0)"
+                ),
+            ));
+        }
         let manufacturer = {
             let s: Vec<String> = ["COMPANY", "SOFTWARE"]
                 .iter()
@@ -537,8 +542,8 @@ fn skip<R: Read>(r: &mut R, n: usize, file: &str, pos: usize) -> Result<()> {
 /// Parse the group and parameter records of the parameter section into `(GROUP, NAME) -> Param`.
 fn parse_params(bytes: &[u8], base: usize, num: Num, file: &str) -> Result<HashMap<(String, String), Param>> {
     let err = |off: usize, msg: String| Error::input(file, format!("byte {}", base + off), msg);
-    let mut groups: HashMap<i8, String> = HashMap::new();
-    let mut raw: Vec<(i8, String, Param)> = Vec::new();
+    let mut groups: HashMap<u8, String> = HashMap::new();
+    let mut raw: Vec<(u8, String, Param)> = Vec::new();
     let mut p = 4usize;
     while p + 2 <= bytes.len() {
         let name_len = (bytes[p] as i8).unsigned_abs() as usize;
@@ -559,7 +564,7 @@ fn parse_params(bytes: &[u8], base: usize, num: Num, file: &str) -> Result<HashM
         let next_rel = num.i16(&bytes[name_end..name_end + 2]);
         let body = name_end + 2;
         if id < 0 {
-            groups.insert(-id, name);
+            groups.insert(id.unsigned_abs(), name);
         } else {
             if body + 2 > bytes.len() {
                 return Err(err(
@@ -588,8 +593,18 @@ fn parse_params(bytes: &[u8], base: usize, num: Num, file: &str) -> Result<HashM
                 ));
             }
             let dims: Vec<usize> = bytes[body + 2..dims_end].iter().map(|&d| d as usize).collect();
-            let count: usize = if dims.is_empty() { 1 } else { dims.iter().product() };
-            let data_end = dims_end + count * elem;
+            // At most 255 dimensions of up to 255 each: the product can overflow.
+            let count = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
+            let data_end = count
+                .and_then(|c| c.checked_mul(elem))
+                .and_then(|n| n.checked_add(dims_end))
+                .filter(|&e| e <= bytes.len());
+            let (Some(count), Some(data_end)) = (count, data_end) else {
+                return Err(err(
+                    p,
+                    format!("parameter {name}: its dimensions {dims:?} run past the parameter section"),
+                ));
+            };
             if data_end > bytes.len() {
                 return Err(err(
                     p,
@@ -604,8 +619,7 @@ fn parse_params(bytes: &[u8], base: usize, num: Num, file: &str) -> Result<HashM
                 data: bytes[dims_end..data_end].to_vec(),
                 offset: base + p,
             };
-            debug_assert!(param.count() * elem == param.data.len());
-            raw.push((id, name, param));
+            raw.push((id.unsigned_abs(), name, param));
         }
         if next_rel == 0 {
             break;

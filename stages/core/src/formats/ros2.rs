@@ -217,14 +217,122 @@ struct ChannelInfo {
     taken: bool,
 }
 
-/// The records of an MCAP file in order, from any reader.
-struct McapStream<R: Read> {
+/// What the records read so far have defined, and how many there were.
+struct Records {
     file: String,
-    reader: R,
-    lr: LinearReader,
     records: u64,
     schemas: HashMap<u16, (String, String)>,
     channels: HashMap<u16, ChannelInfo>,
+}
+
+impl Records {
+    fn err(&self, message: impl Into<String>) -> Error {
+        Error::input(&self.file, format!("record {}", self.records), message)
+    }
+
+    /// Take in one (non-chunk) record; a message of a taken channel goes to `on_message`.
+    fn handle<T>(
+        &mut self,
+        opcode: u8,
+        data: &[u8],
+        on_channel: &mut impl FnMut(&ChannelInfo) -> std::result::Result<bool, String>,
+        on_message: &mut impl FnMut(&ChannelInfo, u64, &[u8]) -> std::result::Result<Step<T>, String>,
+    ) -> std::result::Result<Option<T>, String> {
+        self.records += 1;
+        let rec = mcap::parse_record(opcode, data)
+            .map_err(|e| format!("malformed MCAP record (opcode 0x{opcode:02x}): {e}"))?;
+        match rec {
+            mcap::records::Record::Schema { header, .. } => {
+                self.schemas.insert(header.id, (header.name, header.encoding));
+            }
+            mcap::records::Record::Channel(c) => {
+                let (schema_name, schema_encoding) =
+                    self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                if c.schema_id != 0 && !self.schemas.contains_key(&c.schema_id) {
+                    return Err(format!(
+                        "channel {} ({}) names schema {}, which no earlier record defines",
+                        c.id, c.topic, c.schema_id
+                    ));
+                }
+                let mut info = ChannelInfo {
+                    topic: c.topic,
+                    schema_name,
+                    schema_encoding,
+                    message_encoding: c.message_encoding,
+                    taken: false,
+                };
+                info.taken = on_channel(&info)?;
+                self.channels.insert(c.id, info);
+            }
+            mcap::records::Record::Message { header, data } => {
+                let Some(info) = self.channels.get(&header.channel_id) else {
+                    return Err(format!(
+                        "message on channel {}, which no earlier record defines",
+                        header.channel_id
+                    ));
+                };
+                if info.taken {
+                    return match on_message(info, header.log_time, &data) {
+                        Ok(Step::Item(t)) => Ok(Some(t)),
+                        Ok(Step::Skip) => Ok(None),
+                        Err(m) => Err(format!("{} at log time {} ns: {m}", info.topic, header.log_time)),
+                    };
+                }
+            }
+            _ => {}
+        }
+        Ok(None)
+    }
+}
+
+/// The records of a chunk, decompressed and checked against the chunk header.
+fn decode_chunk(header: &mcap::records::ChunkHeader, data: &[u8]) -> std::result::Result<Vec<u8>, String> {
+    let want = header.uncompressed_size;
+    if want > MAX_RECORD_BYTES as u64 {
+        return Err(format!(
+            "chunk of {want} bytes uncompressed: expected at most {MAX_RECORD_BYTES}"
+        ));
+    }
+    let mut out = Vec::new();
+    let read = match header.compression.as_str() {
+        "" => {
+            out.extend_from_slice(data);
+            Ok(())
+        }
+        "zstd" => zstd::stream::read::Decoder::new(data)
+            .and_then(|d| d.take(want + 1).read_to_end(&mut out).map(|_| ())),
+        "lz4" => lz4::Decoder::new(data).and_then(|d| d.take(want + 1).read_to_end(&mut out).map(|_| ())),
+        other => return Err(format!("chunk compression {other:?}: expected zstd, lz4 or none")),
+    };
+    read.map_err(|e| format!("{} chunk does not decompress: {e}", header.compression))?;
+    if out.len() as u64 != want {
+        return Err(format!(
+            "chunk holds {} bytes uncompressed, its header says {want}",
+            out.len()
+        ));
+    }
+    if header.uncompressed_crc != 0 {
+        let crc = crc32fast::hash(&out);
+        if crc != header.uncompressed_crc {
+            return Err(format!(
+                "chunk CRC 0x{crc:08x}, its header says 0x{:08x}: the chunk is corrupt",
+                header.uncompressed_crc
+            ));
+        }
+    }
+    Ok(out)
+}
+
+/// The records of an MCAP file in order, from any reader. The `mcap` crate's linear reader
+/// splits the file into records; chunks are opened here (not by the crate, whose chunk
+/// walker subtracts past zero on a record longer than its chunk), every length checked.
+struct McapStream<R: Read> {
+    reader: R,
+    lr: LinearReader,
+    st: Records,
+    /// The decompressed records of the current chunk, and the offset of the next one.
+    chunk: Vec<u8>,
+    chunk_pos: usize,
     done: bool,
 }
 
@@ -237,20 +345,31 @@ enum Step<T> {
 impl<R: Read> McapStream<R> {
     fn new(file: &str, reader: R) -> Self {
         McapStream {
-            file: file.to_string(),
             reader,
             lr: LinearReader::new_with_options(
-                LinearReaderOptions::default().with_record_length_limit(MAX_RECORD_BYTES),
+                LinearReaderOptions::default()
+                    .with_record_length_limit(MAX_RECORD_BYTES)
+                    .with_emit_chunks(true),
             ),
-            records: 0,
-            schemas: HashMap::new(),
-            channels: HashMap::new(),
+            st: Records {
+                file: file.to_string(),
+                records: 0,
+                schemas: HashMap::new(),
+                channels: HashMap::new(),
+            },
+            chunk: Vec::new(),
+            chunk_pos: 0,
             done: false,
         }
     }
 
     fn err(&self, message: impl Into<String>) -> Error {
-        Error::input(&self.file, format!("record {}", self.records), message)
+        self.st.err(message)
+    }
+
+    fn fail<T>(&mut self, message: String) -> Result<T> {
+        self.done = true;
+        Err(self.st.err(message))
     }
 
     /// Advance to the next message `on_message` turns into an item; channels and schemas are
@@ -265,6 +384,35 @@ impl<R: Read> McapStream<R> {
             return Ok(None);
         }
         loop {
+            // First the rest of the current chunk.
+            if self.chunk_pos < self.chunk.len() {
+                let rest = &self.chunk[self.chunk_pos..];
+                if rest.len() < 9 {
+                    let m = format!(
+                        "a chunk ends {} bytes into a record header: expected 9",
+                        rest.len()
+                    );
+                    return self.fail(m);
+                }
+                let opcode = rest[0];
+                let len = u64::from_le_bytes(rest[1..9].try_into().unwrap_or([0; 8]));
+                if len > (rest.len() - 9) as u64 {
+                    let m = format!(
+                        "a record of {len} bytes runs past the end of its chunk ({} bytes left)",
+                        rest.len() - 9
+                    );
+                    return self.fail(m);
+                }
+                let data = &rest[9..9 + len as usize];
+                self.chunk_pos += 9 + len as usize;
+                match self.st.handle(opcode, data, &mut on_channel, &mut on_message) {
+                    Ok(Some(t)) => return Ok(Some(t)),
+                    Ok(None) => continue,
+                    Err(m) => return self.fail(m),
+                }
+            }
+            self.chunk.clear();
+            self.chunk_pos = 0;
             let event = match self.lr.next_event() {
                 None => {
                     self.done = true;
@@ -272,9 +420,9 @@ impl<R: Read> McapStream<R> {
                 }
                 Some(Err(e)) => {
                     self.done = true;
-                    let records = self.records + 1;
+                    let records = self.st.records + 1;
                     return Err(Error::input(
-                        &self.file,
+                        &self.st.file,
                         format!("record {records}"),
                         format!("{e}: expected a complete MCAP file (is it truncated?)"),
                     ));
@@ -283,85 +431,38 @@ impl<R: Read> McapStream<R> {
             };
             match event {
                 LinearReadEvent::ReadRequest(need) => {
-                    let buf = self.lr.insert(need);
+                    // At most 1 MiB at a time: the buffer grows with the bytes that really
+                    // arrive, not with a (perhaps corrupt) record length.
+                    let buf = self.lr.insert(need.min(1 << 20));
                     let n = loop {
                         match self.reader.read(buf) {
                             Ok(n) => break n,
                             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
                             Err(e) => {
                                 self.done = true;
-                                return Err(Error::io(&self.file, e));
+                                return Err(Error::io(&self.st.file, e));
                             }
                         }
                     };
                     self.lr.notify_read(n);
                 }
-                LinearReadEvent::Record { opcode, data } => {
-                    self.records += 1;
-                    let rec = match mcap::parse_record(opcode, data) {
-                        Ok(r) => r,
-                        Err(e) => {
-                            self.done = true;
-                            let records = self.records;
-                            return Err(Error::input(
-                                &self.file,
-                                format!("record {records}"),
-                                format!("malformed MCAP record (opcode 0x{opcode:02x}): {e}"),
-                            ));
-                        }
+                LinearReadEvent::Record { opcode, data } if opcode == mcap::records::op::CHUNK => {
+                    self.st.records += 1;
+                    let decoded = match mcap::parse_record(opcode, data) {
+                        Ok(mcap::records::Record::Chunk { header, data }) => decode_chunk(&header, &data),
+                        Ok(_) => Err("expected a chunk record".to_string()),
+                        Err(e) => Err(format!("malformed MCAP chunk: {e}")),
                     };
-                    match rec {
-                        mcap::records::Record::Schema { header, .. } => {
-                            self.schemas.insert(header.id, (header.name, header.encoding));
-                        }
-                        mcap::records::Record::Channel(c) => {
-                            let (schema_name, schema_encoding) =
-                                self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
-                            if c.schema_id != 0 && schema_name.is_empty() {
-                                self.done = true;
-                                return Err(self.err(format!(
-                                    "channel {} ({}) names schema {}, which no earlier record defines",
-                                    c.id, c.topic, c.schema_id
-                                )));
-                            }
-                            let mut info = ChannelInfo {
-                                topic: c.topic,
-                                schema_name,
-                                schema_encoding,
-                                message_encoding: c.message_encoding,
-                                taken: false,
-                            };
-                            match on_channel(&info) {
-                                Ok(take) => info.taken = take,
-                                Err(m) => {
-                                    self.done = true;
-                                    return Err(self.err(m));
-                                }
-                            }
-                            self.channels.insert(c.id, info);
-                        }
-                        mcap::records::Record::Message { header, data } => {
-                            let Some(info) = self.channels.get(&header.channel_id) else {
-                                self.done = true;
-                                return Err(self.err(format!(
-                                    "message on channel {}, which no earlier record defines",
-                                    header.channel_id
-                                )));
-                            };
-                            if !info.taken {
-                                continue;
-                            }
-                            match on_message(info, header.log_time, &data) {
-                                Ok(Step::Item(t)) => return Ok(Some(t)),
-                                Ok(Step::Skip) => {}
-                                Err(m) => {
-                                    let m = format!("{} at log time {} ns: {m}", info.topic, header.log_time);
-                                    self.done = true;
-                                    return Err(self.err(m));
-                                }
-                            }
-                        }
-                        _ => {}
+                    match decoded {
+                        Ok(bytes) => self.chunk = bytes,
+                        Err(m) => return self.fail(m),
+                    }
+                }
+                LinearReadEvent::Record { opcode, data } => {
+                    match self.st.handle(opcode, data, &mut on_channel, &mut on_message) {
+                        Ok(Some(t)) => return Ok(Some(t)),
+                        Ok(None) => {}
+                        Err(m) => return self.fail(m),
                     }
                 }
             }

@@ -1,10 +1,15 @@
 //! Test support shared by the `formats_*` tests: a tiny C3D writer (every processor type, float
 //! and integer data, labels split over LABELS/LABELS2, analog values, a zero-length parameter)
-//! so the C3D reader can be tested on files whose every byte the test controls.
+//! so the C3D reader can be tested on files whose every byte the test controls; and a small
+//! ROS 2 bag writer (one topic of each supported type and one other).
 
 #![allow(dead_code)]
 
+use std::collections::BTreeMap;
+use std::io::Cursor;
+
 use dhcal_core::formats::c3d::Processor;
+use dhcal_core::formats::ros2::{encode_cdr, msg, JOINT_STATE, POSE_STAMPED, TF_MESSAGE, TRANSFORM_STAMPED};
 
 /// One point sample to write: coordinates in file units and the residual word (negative =
 /// invalid).
@@ -258,4 +263,117 @@ pub fn small_spec(processor: Processor, float: bool) -> C3dSpec {
             ],
         ],
     }
+}
+
+pub fn header(sec: i32, nanosec: u32, frame: &str) -> msg::Header {
+    msg::Header {
+        stamp: msg::Time { sec, nanosec },
+        frame_id: frame.into(),
+    }
+}
+
+pub fn transform(parent: &str, child: &str, sec: i32, t: [f64; 3], q: [f64; 4]) -> msg::TransformStamped {
+    msg::TransformStamped {
+        header: header(sec, 500, parent),
+        child_frame_id: child.into(),
+        transform: msg::Transform {
+            translation: msg::Vector3 {
+                x: t[0],
+                y: t[1],
+                z: t[2],
+            },
+            rotation: msg::Quaternion {
+                x: q[0],
+                y: q[1],
+                z: q[2],
+                w: q[3],
+            },
+        },
+    }
+}
+
+/// A small chunked, zstd-compressed bag with one topic of each supported type and one other.
+pub fn write_bag(compression: Option<mcap::Compression>) -> Vec<u8> {
+    let mut out = Cursor::new(Vec::new());
+    let mut w = mcap::WriteOptions::new()
+        .compression(compression)
+        .profile("ros2")
+        .create(&mut out)
+        .unwrap();
+    let meta = BTreeMap::new();
+    let chan = |w: &mut mcap::Writer<_>, topic: &str, ty: &str| {
+        let s = w
+            .add_schema(ty, "ros2msg", b"(definition not needed by the reader)")
+            .unwrap();
+        w.add_channel(s, topic, "cdr", &meta).unwrap()
+    };
+    let tf = chan(&mut w, "/tf", TF_MESSAGE);
+    let ts = chan(&mut w, "/vicon/EE/EE", TRANSFORM_STAMPED);
+    let ps = chan(&mut w, "/table_pose", POSE_STAMPED);
+    let js = chan(&mut w, "/joint_states", JOINT_STATE);
+    let other = chan(&mut w, "/chatter", "std_msgs/msg/String");
+    let mut seq = 0;
+    let mut put = |w: &mut mcap::Writer<_>, channel_id: u16, t: u64, data: Vec<u8>| {
+        seq += 1;
+        let h = mcap::records::MessageHeader {
+            channel_id,
+            sequence: seq,
+            log_time: t,
+            publish_time: t,
+        };
+        w.write_to_known_channel(&h, &data).unwrap();
+    };
+    for i in 0..10u32 {
+        let t = 1_000_000_000 + i as u64 * 10_000_000;
+        let tfm = msg::TFMessage {
+            transforms: vec![
+                transform("world", "base", i as i32, [1.0, 2.0, 3.0], [0.0, 0.0, 0.0, 1.0]),
+                transform(
+                    "base",
+                    "tool",
+                    i as i32,
+                    [0.1 * i as f64, -0.5, 0.25],
+                    [0.0, 0.6, 0.0, 0.8],
+                ),
+            ],
+        };
+        put(&mut w, tf, t, encode_cdr(&tfm).unwrap());
+        let e = transform(
+            "vicon_world",
+            "EE",
+            i as i32,
+            [0.5, 0.25 * i as f64, 1.5],
+            [1.0, 0.0, 0.0, 0.0],
+        );
+        put(&mut w, ts, t + 1, encode_cdr(&e).unwrap());
+        let p = msg::PoseStamped {
+            header: header(i as i32, 7, "vicon_world"),
+            pose: msg::Pose {
+                position: msg::Vector3 {
+                    x: -1.0,
+                    y: -2.0,
+                    z: i as f64,
+                },
+                orientation: msg::Quaternion {
+                    x: 0.0,
+                    y: 0.0,
+                    z: 1.0,
+                    w: 0.0,
+                },
+            },
+        };
+        put(&mut w, ps, t + 2, encode_cdr(&p).unwrap());
+        let j = msg::JointState {
+            header: header(i as i32, 9, ""),
+            name: vec!["j1".into(), "j2".into(), "j3".into()],
+            position: vec![0.1 * i as f64, -0.2, 0.3],
+            velocity: vec![],
+            effort: vec![],
+        };
+        put(&mut w, js, t + 3, encode_cdr(&j).unwrap());
+        put(&mut w, other, t + 4, vec![0, 1, 0, 0, 3, 0, 0, 0, b'h', b'i', 0]);
+    }
+    w.finish().unwrap();
+    drop(w);
+    out.into_inner()
 }
