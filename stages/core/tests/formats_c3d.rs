@@ -9,7 +9,7 @@ use std::io::Cursor;
 use std::path::{Path, PathBuf};
 
 use dhcal_core::formats::c3d::Processor;
-use dhcal_core::formats::{open_markers, C3dReader, MarkerFrame, NexusReader};
+use dhcal_core::formats::{markers_from_reader, open_markers, C3dReader, MarkerFrame, NexusReader};
 use dhcal_core::Error;
 use formats_support::{small_spec, write_c3d};
 
@@ -323,12 +323,18 @@ fn not_a_c3d_file() {
 }
 
 #[test]
-fn open_markers_dispatches_on_extension() {
+fn open_markers_dispatches_on_extension_or_content() {
     let r = open_markers(&fixture("pyomeca-nexus/markers_analogs.c3d")).unwrap();
     assert_eq!(r.header().markers.len(), 51);
     assert_eq!(r.count(), 580);
     let r = open_markers(&fixture("pyomeca-nexus/markers.csv")).unwrap();
     assert_eq!(r.count(), 580);
+    for name in ["pyomeca-nexus/markers_analogs.c3d", "pyomeca-nexus/markers.csv"] {
+        let bytes = std::fs::read(fixture(name)).unwrap();
+        let r = markers_from_reader(name, Cursor::new(bytes)).unwrap();
+        assert_eq!(r.header().markers.len(), 51, "{name}");
+        assert_eq!(r.count(), 580, "{name}");
+    }
     let e = open_markers(Path::new("x.trc")).err().unwrap();
     assert!(e.to_string().contains("unknown marker file type"), "{e}");
 }
@@ -369,4 +375,19 @@ fn throughput() {
         bytes / 1e6,
         bytes / 1e6 / secs
     );
+}
+
+#[test]
+fn regression_frames_of_zero_bytes() {
+    // Seen in review while writing the mutation tests: a header declaring frames of no points
+    // and no analog values would have yielded up to 2^32 empty frames without reading a byte.
+    let mut spec = small_spec(Processor::Intel, true);
+    spec.labels.clear();
+    spec.labels_split = 0;
+    spec.analog_per_frame = 0;
+    spec.frames = vec![vec![]; 3];
+    let e = C3dReader::from_reader("z.c3d", Cursor::new(write_c3d(&spec)))
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("no points and no analog values"), "{e}");
 }

@@ -301,3 +301,58 @@ fn regression_mcap_record_longer_than_its_chunk() {
     let e = list_topics_from("r.mcap", Cursor::new(bag)).unwrap_err();
     assert!(e.to_string().contains("runs past the end of its chunk"), "{e}");
 }
+
+/// Write the seed corpora of the cargo-fuzz targets (fuzz/seeds/<target>/): the valid inputs
+/// this file mutates. Run with
+/// `cargo test -p dhcal-core --test formats_robustness -- --ignored write_fuzz_seeds`.
+#[test]
+#[ignore]
+fn write_fuzz_seeds() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fuzz/seeds");
+    let put = |target: &str, name: &str, bytes: &[u8]| {
+        let dir = root.join(target);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join(name), bytes).unwrap();
+    };
+    put("nexus_csv", "sections.csv", CSV.as_bytes());
+    put("nexus_csv", "sections.txt", CSV.replace(',', "\t").as_bytes());
+    for p in [Processor::Intel, Processor::Dec, Processor::Mips] {
+        for float in [true, false] {
+            let name = format!("{p:?}-{}.c3d", if float { "float" } else { "int" }).to_lowercase();
+            put("c3d", &name, &write_c3d(&small_spec(p, float)));
+        }
+    }
+    put(
+        "mcap_ros2",
+        "zstd.mcap",
+        &write_bag(Some(mcap::Compression::Zstd)),
+    );
+    put("mcap_ros2", "lz4.mcap", &write_bag(Some(mcap::Compression::Lz4)));
+    put("mcap_ros2", "plain.mcap", &write_bag(None));
+    let js = msg::JointState {
+        header: formats_support::header(3, 4, "base"),
+        name: vec!["j1".into(), "j2".into()],
+        position: vec![0.5, 1.5],
+        velocity: vec![0.0],
+        effort: vec![],
+    };
+    put(
+        "cdr",
+        "joint_state.cdr",
+        &dhcal_core::formats::ros2::encode_cdr(&js).unwrap(),
+    );
+    let tf = msg::TFMessage {
+        transforms: vec![formats_support::transform(
+            "a",
+            "b",
+            1,
+            [1.0, 2.0, 3.0],
+            [0.0, 0.0, 0.0, 1.0],
+        )],
+    };
+    put(
+        "cdr",
+        "tf.cdr",
+        &dhcal_core::formats::ros2::encode_cdr(&tf).unwrap(),
+    );
+}

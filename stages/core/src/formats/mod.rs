@@ -75,8 +75,12 @@ impl<R: std::io::Read> MarkerSource for C3dReader<R> {
 }
 
 /// Open a marker recording by its extension: `.csv` and `.txt` are Nexus exports (comma- or
-/// tab-delimited), `.c3d` is C3D.
+/// tab-delimited), `.c3d` is C3D. `-` reads standard input and tells the two apart by content
+/// ([`markers_from_reader`]).
 pub fn open_markers(path: &Path) -> Result<Box<dyn MarkerSource>> {
+    if path.as_os_str() == "-" {
+        return markers_from_reader("<stdin>", std::io::BufReader::new(std::io::stdin()));
+    }
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
@@ -90,5 +94,21 @@ pub fn open_markers(path: &Path) -> Result<Box<dyn MarkerSource>> {
             "file name",
             format!("unknown marker file type {ext:?}: expected .csv or .txt (Nexus export) or .c3d"),
         )),
+    }
+}
+
+/// A marker recording from any reader, C3D or Nexus export told apart by the first two bytes
+/// (a C3D file starts with its parameter block number, a small binary number, and the key
+/// byte 0x50); `file_label` names it in messages.
+pub fn markers_from_reader<R: std::io::BufRead + 'static>(
+    file_label: &str,
+    mut r: R,
+) -> Result<Box<dyn MarkerSource>> {
+    let head = r.fill_buf().map_err(|e| Error::io(file_label, e))?;
+    let is_c3d = head.len() >= 2 && head[1] == 0x50 && (2..0x20).contains(&head[0]);
+    if is_c3d {
+        Ok(Box::new(C3dReader::from_reader(file_label, r)?))
+    } else {
+        Ok(Box::new(NexusReader::from_reader(file_label, r)?))
     }
 }
