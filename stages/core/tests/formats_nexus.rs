@@ -175,6 +175,26 @@ fn tab_delimited_txt() {
 }
 
 #[test]
+fn velocity_and_acceleration_columns_are_skipped() {
+    let text = "Trajectories\n100\n,,S:A,,,,,,,,,S:B,,\n\
+Frame,Sub Frame,X,Y,Z,X',Y',Z',X'',Y'',Z'',X,Y,Z\n,,mm,mm,mm,mm/s,mm/s,mm/s,mm/s^2,mm/s^2,mm/s^2,mm,mm,mm\n\
+1,0,1,2,3,,,,,,,4,5,6\n2,0,,,,,,,,,,7,8,9\n3,0,0,0,0,1,1,1,1,1,1,NaN,11,12\n";
+    let (h, f) = read_str(text).unwrap();
+    check_small(&h, &f);
+    let bad = text.replace(",,S:A,,,,,,,,,S:B,,", ",,S:A,,,,,,,,,,,");
+    let (loc, msg) = input_err(&bad);
+    assert_eq!(loc, "line 3");
+    assert!(
+        msg.contains("column 12: expected the name of the marker"),
+        "{msg}"
+    );
+    let bad = text.replace("X'',Y'',Z''", "X'',Q,Z''");
+    let (loc, msg) = input_err(&bad);
+    assert_eq!(loc, "line 3");
+    assert!(msg.contains("column 10: expected a derivative column"), "{msg}");
+}
+
+#[test]
 fn other_units() {
     let (h, f) = read_str(&SMALL.replace("mm", "m")).unwrap();
     assert_eq!(h.units_to_m, 1.0);
@@ -254,10 +274,10 @@ fn header_errors() {
     assert!(msg.contains("frame rate"), "{msg}");
     let (loc, msg) = input_err(&SMALL.replace(",,S:A,,,S:B,,", ",,S:A,,,,,"));
     assert_eq!(loc, "line 3");
-    assert!(msg.contains("marker 2 of 2"), "{msg}");
+    assert!(msg.contains("column 6: expected the name of the marker"), "{msg}");
     let (loc, msg) = input_err(&SMALL.replace("X,Y,Z\n", "X,Y\n"));
     assert_eq!(loc, "line 4");
-    assert!(msg.contains("X,Y,Z"), "{msg}");
+    assert!(msg.contains("column 8: expected Z under marker \"S:B\""), "{msg}");
     let (loc, msg) = input_err(&SMALL.replace(",,mm,mm,mm,mm,mm,mm", ",,mm,mm,mm,m,m,m"));
     assert_eq!(loc, "line 5");
     assert!(msg.contains("one unit"), "{msg}");
@@ -267,7 +287,7 @@ fn header_errors() {
 fn row_errors() {
     let (loc, msg) = input_err(&SMALL.replace("4,5,6\n", "4,5,6,7\n"));
     assert_eq!(loc, "line 6");
-    assert!(msg.contains("after the last marker"), "{msg}");
+    assert!(msg.contains("after the last column of the header"), "{msg}");
     let (loc, msg) = input_err(&SMALL.replace("3,0,0,0,0", "2,0,0,0,0"));
     assert_eq!(loc, "line 8");
     assert!(msg.contains("increasing"), "{msg}");
@@ -340,6 +360,7 @@ fn throughput() {
         }
     }
     let bytes = std::fs::metadata(&path).unwrap().len() as f64;
+    let cpu0 = cpu_seconds();
     let t = std::time::Instant::now();
     let r = NexusReader::open(&path).unwrap();
     let mut frames = 0usize;
@@ -350,10 +371,25 @@ fn throughput() {
         missing += f.positions_m.iter().filter(|p| p.is_none()).count();
     }
     let s = t.elapsed().as_secs_f64();
+    let cpu = cpu_seconds().zip(cpu0).map(|(b, a)| b - a);
     std::fs::remove_file(&path).ok();
     eprintln!(
-        "nexus_csv: {:.0} MB in {s:.2} s = {:.0} MB/s ({frames} frames, {missing} gaps)",
+        "nexus_csv: {:.0} MB in {s:.2} s = {:.0} MB/s wall, {} ({frames} frames, {missing} gaps)",
         bytes / 1e6,
-        bytes / 1e6 / s
+        bytes / 1e6 / s,
+        cpu.map_or("CPU time unknown".into(), |c| format!(
+            "{:.0} MB/s of CPU time",
+            bytes / 1e6 / c
+        ))
     );
+}
+
+/// User + system CPU seconds of this process (Linux /proc; None elsewhere), so a throughput
+/// figure means something on a busy machine.
+fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split(' ').collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
 }

@@ -18,9 +18,11 @@
 //! empty) rows before the first section (Nexus 2.16), header rows padded with delimiters to the
 //! full width, other sections (`Devices`, `Model Outputs`, `Joints`, ...) before or after
 //! `Trajectories` (skipped), tab instead of comma as the delimiter (found from the first row that
-//! holds either), units `mm`, `cm` or `m`. An empty cell is a gap, and a sample is missing when
-//! any of its three cells is empty or non-finite or all three are exactly zero
-//! ([`super::is_missing`]).
+//! holds either), units `mm`, `cm` or `m`, and the velocity and acceleration columns
+//! (`X',Y',Z',X'',Y'',Z''`) Nexus adds under each marker when asked to (skipped: a marker's
+//! columns run from its name to the next name, X,Y,Z first). An empty cell is a gap, and a
+//! sample is missing when any of its three cells is empty or non-finite or all three are
+//! exactly zero ([`super::is_missing`]).
 //!
 //! What it refuses, with the line number: no `Trajectories` section, a missing rate, names,
 //! `Frame,Sub Frame,X,Y,Z` or units row, a cell that is neither a number nor empty, a row with
@@ -55,6 +57,13 @@ pub struct NexusReader<R: BufRead> {
     /// File units per metre (division is exact where `units_to_m` multiplication is not:
     /// 7 mm is 0.007 m, not 0.007000000000000001).
     per_m: f64,
+    /// Per column: 0 to skip (Frame, Sub Frame, derivatives), else 1 + 3 x marker + axis.
+    role: Vec<u32>,
+    /// Columns the header defines.
+    used_cols: usize,
+    /// Coordinates of the row being parsed, and which samples have an empty cell.
+    vals: Vec<f64>,
+    gaps: Vec<bool>,
     pending: Option<MarkerFrame>,
     last: Option<(i64, i64)>,
     done: bool,
@@ -86,6 +95,10 @@ impl<R: BufRead> NexusReader<R> {
                 units_to_m: 0.001,
             },
             per_m: 1000.0,
+            role: Vec::new(),
+            used_cols: 0,
+            vals: Vec::new(),
+            gaps: Vec::new(),
             pending: None,
             last: None,
             done: false,
@@ -251,24 +264,8 @@ impl<R: BufRead> NexusReader<R> {
             )));
         }
         let used = axes.iter().rposition(|c| !c.is_empty()).map_or(0, |i| i + 1);
-        if used <= 2 || (used - 2) % 3 != 0 {
-            return Err(self.err(format!(
-                "expected X,Y,Z for every marker after Frame,Sub Frame, found {} coordinate columns",
-                used.saturating_sub(2)
-            )));
-        }
-        let n = (used - 2) / 3;
-        for (k, chunk) in axes[2..used].chunks(3).enumerate() {
-            for (j, want) in ["X", "Y", "Z"].iter().enumerate() {
-                if !chunk[j].eq_ignore_ascii_case(want) {
-                    return Err(self.err(format!(
-                        "column {}: expected {want} (marker {} of {n}), found {:?}",
-                        2 + 3 * k + j + 1,
-                        k + 1,
-                        truncate(&chunk[j], 20)
-                    )));
-                }
-            }
+        if used <= 2 {
+            return Err(self.err("expected X,Y,Z columns for the markers after Frame,Sub Frame, found none"));
         }
         let names_err = |msg: String| Error::input(&self.file, format!("line {names_line}"), msg);
         if names.first().is_some_and(|c| !c.is_empty()) || names.get(1).is_some_and(|c| !c.is_empty()) {
@@ -277,34 +274,70 @@ impl<R: BufRead> NexusReader<R> {
                     .into(),
             ));
         }
-        let mut markers = Vec::with_capacity(n);
-        for k in 0..n {
-            let col = 2 + 3 * k;
-            let name = names.get(col).map(String::as_str).unwrap_or("");
-            if name.is_empty() {
-                return Err(names_err(format!(
-                    "column {}: expected the name of marker {} of {n} (above its X column)",
-                    col + 1,
-                    k + 1
-                )));
-            }
-            for c in [col + 1, col + 2] {
-                if names.get(c).is_some_and(|s| !s.is_empty()) {
-                    return Err(names_err(format!(
-                        "column {}: expected an empty cell (the Y/Z column of marker {name:?}), found {:?}",
-                        c + 1,
-                        truncate(&names[c], 30)
-                    )));
-                }
-            }
-            markers.push(name.to_string());
-        }
         if let Some(c) = names.iter().skip(used).position(|s| !s.is_empty()) {
             return Err(names_err(format!(
                 "column {}: a marker name with no X,Y,Z columns under it",
                 used + c + 1
             )));
         }
+        // Each marker's columns run from its name to the next name: X, Y, Z, then optionally
+        // derivatives (X', Y', Z', X'', ...) when Nexus exported velocities and accelerations.
+        let starts: Vec<usize> = (2..used)
+            .filter(|&c| names.get(c).is_some_and(|s| !s.is_empty()))
+            .collect();
+        if starts.first() != Some(&2) {
+            return Err(names_err(
+                "column 3: expected the name of the first marker (above its X column)".into(),
+            ));
+        }
+        let axis = |c: usize| axes.get(c).map(String::as_str).unwrap_or("");
+        let mut markers = Vec::with_capacity(starts.len());
+        let mut role = vec![0u32; used];
+        for (k, &start) in starts.iter().enumerate() {
+            let end = starts.get(k + 1).copied().unwrap_or(used);
+            let name = names[start].as_str();
+            for (j, want) in ["X", "Y", "Z"].iter().enumerate() {
+                let c = start + j;
+                if c >= end || !axis(c).eq_ignore_ascii_case(want) {
+                    let at_line = self.line_no;
+                    return Err(Error::input(
+                        &self.file,
+                        format!("line {at_line}"),
+                        format!(
+                            "column {}: expected {want} under marker {name:?}, found {:?}",
+                            c + 1,
+                            truncate(axis(c), 20)
+                        ),
+                    ));
+                }
+                role[c] = (3 * k + j + 1) as u32;
+            }
+            for c in start + 3..end {
+                let a = axis(c);
+                let derivative = a.len() >= 2
+                    && matches!(a.as_bytes()[0], b'X' | b'Y' | b'Z' | b'x' | b'y' | b'z')
+                    && a[1..].bytes().all(|b| b == b'\'');
+                if !derivative {
+                    let message = if ["X", "Y", "Z"].iter().any(|w| a.eq_ignore_ascii_case(w)) {
+                        format!(
+                            "column {}: expected the name of the marker whose {a} column this is (marker {} has X,Y,Z already)",
+                            c + 1,
+                            k + 1
+                        )
+                    } else {
+                        format!(
+                            "column {}: expected a derivative column (X', Y'', ...) of marker {name:?} or another marker's name, found {:?}",
+                            c + 1,
+                            truncate(a, 20)
+                        )
+                    };
+                    return Err(names_err(message));
+                }
+            }
+            markers.push(name.to_string());
+        }
+        self.role = role;
+        self.used_cols = used;
         self.header.markers = markers;
 
         // Units row.
@@ -318,7 +351,7 @@ impl<R: BufRead> NexusReader<R> {
             ));
         }
         let mut unit: Option<&str> = None;
-        for col in 2..used {
+        for col in (2..used).filter(|&c| self.role[c] != 0) {
             let u = units.get(col).map(String::as_str).unwrap_or("");
             match unit {
                 None => unit = Some(u),
@@ -366,10 +399,10 @@ impl<R: BufRead> NexusReader<R> {
             *col += 1;
             cells.next()
         };
-        let want_cols = 2 + 3 * n;
+        let want_cols = self.used_cols;
         let short = |found: usize| {
             format!(
-                "expected {want_cols} columns (Frame, Sub Frame and X,Y,Z of {n} markers), found {found}: \
+                "expected {want_cols} columns (Frame, Sub Frame and the X,Y,Z columns of {n} markers), found {found}: \
                  is the file truncated?"
             )
         };
@@ -390,46 +423,56 @@ impl<R: BufRead> NexusReader<R> {
                 truncate(sub_cell, 30)
             )));
         };
-        let per_m = self.per_m;
-        let mut positions = Vec::with_capacity(n);
-        for k in 0..n {
-            let mut xyz = [0.0f64; 3];
-            let mut gap = false;
-            for (j, v) in xyz.iter_mut().enumerate() {
-                let Some(cell) = next_cell(&mut col) else {
-                    return Err(self.err(short(col - 1)));
-                };
-                let cell = cell.trim_ascii();
-                if cell.is_empty() {
-                    gap = true;
-                    continue;
-                }
-                match cell.parse::<f64>() {
-                    Ok(x) => *v = x,
-                    Err(_) => {
-                        return Err(self.err(format!(
-                            "column {col} ({} {}): expected a number or an empty cell, found {:?}",
-                            self.header.markers[k],
-                            ["X", "Y", "Z"][j],
-                            truncate(cell, 30)
-                        )))
-                    }
-                }
-            }
-            positions.push(if gap || is_missing(xyz) {
-                None
-            } else {
-                Some([xyz[0] / per_m, xyz[1] / per_m, xyz[2] / per_m])
-            });
-        }
+        self.vals.clear();
+        self.vals.resize(3 * n, 0.0);
+        self.gaps.clear();
+        self.gaps.resize(n, false);
         while let Some(cell) = next_cell(&mut col) {
-            if !cell.trim_ascii().is_empty() {
-                return Err(self.err(format!(
-                    "column {col}: unexpected value {:?} after the last marker's Z column (column {want_cols})",
-                    truncate(cell, 30)
-                )));
+            let cell = cell.trim_ascii();
+            if col > want_cols {
+                if !cell.is_empty() {
+                    return Err(self.err(format!(
+                        "column {col}: unexpected value {:?} after the last column of the header (column {want_cols})",
+                        truncate(cell, 30)
+                    )));
+                }
+                continue;
+            }
+            let r = self.role[col - 1];
+            if r == 0 {
+                continue;
+            }
+            let i = (r - 1) as usize;
+            if cell.is_empty() {
+                self.gaps[i / 3] = true;
+                continue;
+            }
+            match cell.parse::<f64>() {
+                Ok(x) => self.vals[i] = x,
+                Err(_) => {
+                    return Err(self.err(format!(
+                        "column {col} ({} {}): expected a number or an empty cell, found {:?}",
+                        self.header.markers[i / 3],
+                        ["X", "Y", "Z"][i % 3],
+                        truncate(cell, 30)
+                    )))
+                }
             }
         }
+        if col - 1 < want_cols {
+            return Err(self.err(short(col - 1)));
+        }
+        let per_m = self.per_m;
+        let positions = (0..n)
+            .map(|k| {
+                let xyz = [self.vals[3 * k], self.vals[3 * k + 1], self.vals[3 * k + 2]];
+                if self.gaps[k] || is_missing(xyz) {
+                    None
+                } else {
+                    Some([xyz[0] / per_m, xyz[1] / per_m, xyz[2] / per_m])
+                }
+            })
+            .collect();
         if !self.terminated {
             return Err(self.err(
                 "the file ends inside this row (no line ending): expected a complete row; is the file truncated?",
