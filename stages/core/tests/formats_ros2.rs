@@ -99,7 +99,12 @@ fn nav2_tf_poses() {
         .collect::<Result<_, _>>()
         .unwrap();
     let statics = all.iter().filter(|p| p.topic == "/tf_static").count();
-    assert!(statics >= 1);
+    // One /tf_static message holding 29 transforms (as this reader decodes it).
+    assert_eq!(statics, 29);
+    eprintln!(
+        "nav2: {} /tf and {statics} /tf_static transforms",
+        all.len() - statics
+    );
     assert_eq!(all.len(), 7284 + statics);
     // No JointState topic in this bag: the default selection gives nothing.
     assert_eq!(JointStateReader::open(&p, &[]).unwrap().count(), 0);
