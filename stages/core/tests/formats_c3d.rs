@@ -360,6 +360,7 @@ fn throughput() {
     std::fs::write(&path, write_c3d(&spec)).unwrap();
     drop(spec);
     let bytes = std::fs::metadata(&path).unwrap().len() as f64;
+    let cpu0 = formats_support::cpu_seconds();
     let t = std::time::Instant::now();
     let r = C3dReader::open(&path).unwrap();
     let (mut frames, mut missing) = (0usize, 0usize);
@@ -369,11 +370,16 @@ fn throughput() {
         missing += f.positions_m.iter().filter(|p| p.is_none()).count();
     }
     let secs = t.elapsed().as_secs_f64();
+    let cpu = formats_support::cpu_seconds().zip(cpu0).map(|(b, a)| b - a);
     std::fs::remove_file(&path).ok();
     eprintln!(
-        "c3d: {:.0} MB in {secs:.2} s = {:.0} MB/s ({frames} frames, {missing} gaps)",
+        "c3d: {:.0} MB in {secs:.2} s = {:.0} MB/s wall, {} ({frames} frames, {missing} gaps)",
         bytes / 1e6,
-        bytes / 1e6 / secs
+        bytes / 1e6 / secs,
+        cpu.map_or("CPU time unknown".into(), |c| format!(
+            "{:.0} MB/s of CPU time",
+            bytes / 1e6 / c
+        ))
     );
 }
 

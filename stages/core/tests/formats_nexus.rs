@@ -2,11 +2,14 @@
 //! counts, every layout variant of issue 4 item 3 on small inline files, and the errors a
 //! truncated or malformed file must give (each naming its line).
 
+mod formats_support;
+
 use std::io::Cursor;
 use std::path::{Path, PathBuf};
 
 use dhcal_core::formats::{MarkerFrame, MarkerHeader, NexusReader};
 use dhcal_core::Error;
+use formats_support::cpu_seconds;
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -382,14 +385,4 @@ fn throughput() {
             bytes / 1e6 / c
         ))
     );
-}
-
-/// User + system CPU seconds of this process (Linux /proc; None elsewhere), so a throughput
-/// figure means something on a busy machine.
-fn cpu_seconds() -> Option<f64> {
-    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
-    let rest = &stat[stat.rfind(')')? + 2..];
-    let f: Vec<&str> = rest.split(' ').collect();
-    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
-    Some(ticks / 100.0)
 }

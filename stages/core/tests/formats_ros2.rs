@@ -344,6 +344,7 @@ fn throughput() {
         w.finish().unwrap();
     }
     let bytes = std::fs::metadata(&path).unwrap().len() as f64;
+    let cpu0 = formats_support::cpu_seconds();
     let t = std::time::Instant::now();
     let mut n = 0usize;
     for p in PoseReader::open(&path, &[]).unwrap() {
@@ -351,12 +352,14 @@ fn throughput() {
         n += 1;
     }
     let secs = t.elapsed().as_secs_f64();
+    let cpu = formats_support::cpu_seconds().zip(cpu0).map(|(b, a)| b - a);
     std::fs::remove_file(&path).ok();
     eprintln!(
-        "ros2 poses: {n} poses, file {:.0} MB ({:.0} MB/s), CDR payload {:.0} MB ({:.0} MB/s), {secs:.2} s",
+        "ros2 poses: {n} poses, file {:.0} MB ({:.0} MB/s), CDR payload {:.0} MB ({:.0} MB/s wall, {}), {secs:.2} s",
         bytes / 1e6,
         bytes / 1e6 / secs,
         payload as f64 / 1e6,
-        payload as f64 / 1e6 / secs
+        payload as f64 / 1e6 / secs,
+        cpu.map_or("CPU time unknown".into(), |c| format!("{:.0} MB/s of CPU time", payload as f64 / 1e6 / c))
     );
 }

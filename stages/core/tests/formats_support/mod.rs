@@ -377,3 +377,13 @@ pub fn write_bag(compression: Option<mcap::Compression>) -> Vec<u8> {
     drop(w);
     out.into_inner()
 }
+
+/// User + system CPU seconds of this process (Linux /proc; None elsewhere), so a throughput
+/// figure means something on a busy machine.
+pub fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split(' ').collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
