@@ -327,8 +327,17 @@ fn open_markers_dispatches_on_extension_or_content() {
     let r = open_markers(&fixture("pyomeca-nexus/markers_analogs.c3d")).unwrap();
     assert_eq!(r.header().markers.len(), 51);
     assert_eq!(r.count(), 580);
-    let r = open_markers(&fixture("pyomeca-nexus/markers.csv")).unwrap();
-    assert_eq!(r.count(), 580);
+    let mut r = open_markers(&fixture("pyomeca-nexus/markers.csv")).unwrap();
+    assert!(r.bytes_read() > 0);
+    assert_eq!(r.by_ref().count(), 580);
+    assert_eq!(r.bytes_read(), 703077, "the whole CSV was read");
+    let mut r = open_markers(&fixture("pyomeca-nexus/markers_analogs.c3d")).unwrap();
+    assert_eq!(r.by_ref().count(), 580);
+    assert_eq!(
+        r.bytes_read(),
+        14336 + 580 * (51 * 16 + 760 * 4),
+        "header, parameters and 580 frames"
+    );
     for name in ["pyomeca-nexus/markers_analogs.c3d", "pyomeca-nexus/markers.csv"] {
         let bytes = std::fs::read(fixture(name)).unwrap();
         let r = markers_from_reader(name, Cursor::new(bytes)).unwrap();

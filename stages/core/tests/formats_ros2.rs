@@ -145,9 +145,9 @@ fn own_bag_every_type() {
                 ("/chatter", 10)
             ]
         );
-        let poses: Vec<RigidPose> = PoseReader::from_reader("bag.mcap", Cursor::new(bag.clone()), &[])
-            .collect::<Result<_, _>>()
-            .unwrap();
+        let mut reader = PoseReader::from_reader("bag.mcap", Cursor::new(bag.clone()), &[]);
+        let poses: Vec<RigidPose> = reader.by_ref().collect::<Result<_, _>>().unwrap();
+        assert_eq!(reader.bytes_read(), bag.len() as u64, "the whole bag was read");
         assert_eq!(poses.len(), 40, "two per /tf message, one per pose topic");
         let tool: Vec<&RigidPose> = poses.iter().filter(|p| p.body == "tool").collect();
         assert_eq!(tool.len(), 10);

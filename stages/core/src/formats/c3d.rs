@@ -417,6 +417,11 @@ impl<R: Read> C3dReader<R> {
         &self.info
     }
 
+    /// Bytes read from the input so far (for a progress bar against the file size).
+    pub fn bytes_read(&self) -> u64 {
+        self.pos
+    }
+
     /// The residual of each marker in the frame last returned, in metres (`None` where the
     /// residual word is negative: an invalid sample).
     pub fn residuals_m(&self) -> &[Option<f64>] {

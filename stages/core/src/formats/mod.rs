@@ -3,7 +3,7 @@
 //! ([`MarkerHeader`]) parsed when the file is opened, then a streaming iterator of
 //! [`MarkerFrame`]s whose memory does not grow with the length of the recording. Positions are
 //! always in metres, and a missing sample is `None` under one rule for every format
-//! ([`is_missing`]). Every malformed input is an [`Error::Input`](crate::Error::Input) naming the
+//! ([`is_missing`]). Every malformed input is an [`Error::Input`] naming the
 //! file and the line, record or byte where it went wrong; no reader panics on bad input.
 
 pub mod c3d;
@@ -60,17 +60,25 @@ pub fn is_missing(xyz: [f64; 3]) -> bool {
 pub trait MarkerSource: Iterator<Item = Result<MarkerFrame>> {
     /// The recording's header.
     fn header(&self) -> &MarkerHeader;
+    /// Bytes read from the input so far (for a progress bar against the file size).
+    fn bytes_read(&self) -> u64;
 }
 
 impl<R: std::io::BufRead> MarkerSource for NexusReader<R> {
     fn header(&self) -> &MarkerHeader {
         NexusReader::header(self)
     }
+    fn bytes_read(&self) -> u64 {
+        NexusReader::bytes_read(self)
+    }
 }
 
 impl<R: std::io::Read> MarkerSource for C3dReader<R> {
     fn header(&self) -> &MarkerHeader {
         C3dReader::header(self)
+    }
+    fn bytes_read(&self) -> u64 {
+        C3dReader::bytes_read(self)
     }
 }
 

@@ -52,6 +52,8 @@ pub struct NexusReader<R: BufRead> {
     buf: Vec<u8>,
     /// Whether the line in `buf` ended with a line feed.
     terminated: bool,
+    /// Bytes consumed from the reader so far.
+    bytes: u64,
     delim: Option<u8>,
     header: MarkerHeader,
     /// File units per metre (division is exact where `units_to_m` multiplication is not:
@@ -87,6 +89,7 @@ impl<R: BufRead> NexusReader<R> {
             line_no: 0,
             buf: Vec::with_capacity(4096),
             terminated: true,
+            bytes: 0,
             delim: None,
             header: MarkerHeader {
                 rate_hz: 0.0,
@@ -121,6 +124,11 @@ impl<R: BufRead> NexusReader<R> {
         &self.header
     }
 
+    /// Bytes read from the input so far (for a progress bar against the file size).
+    pub fn bytes_read(&self) -> u64 {
+        self.bytes
+    }
+
     /// The input's name as given to the reader.
     pub fn file_label(&self) -> &str {
         &self.file
@@ -140,6 +148,7 @@ impl<R: BufRead> NexusReader<R> {
         if n == 0 {
             return Ok(false);
         }
+        self.bytes += n as u64;
         self.line_no += 1;
         self.terminated = self.buf.last() == Some(&b'\n');
         if self.terminated {

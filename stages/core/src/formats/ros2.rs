@@ -333,6 +333,8 @@ struct McapStream<R: Read> {
     /// The decompressed records of the current chunk, and the offset of the next one.
     chunk: Vec<u8>,
     chunk_pos: usize,
+    /// Bytes read from the input so far.
+    bytes: u64,
     done: bool,
 }
 
@@ -359,6 +361,7 @@ impl<R: Read> McapStream<R> {
             },
             chunk: Vec::new(),
             chunk_pos: 0,
+            bytes: 0,
             done: false,
         }
     }
@@ -444,6 +447,7 @@ impl<R: Read> McapStream<R> {
                             }
                         }
                     };
+                    self.bytes += n as u64;
                     self.lr.notify_read(n);
                 }
                 LinearReadEvent::Record { opcode, data } if opcode == mcap::records::op::CHUNK => {
@@ -609,6 +613,11 @@ impl<R: Read> PoseReader<R> {
         }
     }
 
+    /// Bytes read from the input so far (for a progress bar against the file size).
+    pub fn bytes_read(&self) -> u64 {
+        self.stream.bytes
+    }
+
     fn fill(&mut self) -> Result<bool> {
         let sel = &mut self.selection;
         let queue = &mut self.queue;
@@ -709,6 +718,13 @@ impl<R: Read> JointStateReader<R> {
             selection: Selection::new(topics, &[JOINT_STATE]),
             finished: false,
         }
+    }
+}
+
+impl<R: Read> JointStateReader<R> {
+    /// Bytes read from the input so far (for a progress bar against the file size).
+    pub fn bytes_read(&self) -> u64 {
+        self.stream.bytes
     }
 }
 
