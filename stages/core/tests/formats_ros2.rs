@@ -111,9 +111,68 @@ fn nav2_tf_poses() {
 }
 
 #[test]
+fn nav2_odometry_and_amcl_pose() {
+    let Some(p) = nav2() else { return };
+    let poses: Vec<RigidPose> = PoseReader::open(&p, &["/odom", "/amcl_pose"])
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    let odom: Vec<&RigidPose> = poses.iter().filter(|p| p.topic == "/odom").collect();
+    let amcl: Vec<&RigidPose> = poses.iter().filter(|p| p.topic == "/amcl_pose").collect();
+    assert_eq!((odom.len(), amcl.len()), (2639, 135));
+    assert_eq!(
+        (odom[0].frame_id.as_str(), odom[0].body.as_str()),
+        ("odom", "base_link")
+    );
+    // The odometry and the odom -> base_link transforms on /tf come from the same plugin:
+    // where their stamps are equal their poses must be too (a check of the covariance layout).
+    let tf: Vec<RigidPose> = PoseReader::open(&p, &["/tf"])
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    let by_stamp: std::collections::HashMap<i64, &RigidPose> = tf
+        .iter()
+        .filter(|t| t.body == "base_link")
+        .map(|t| (t.time_ns, t))
+        .collect();
+    let mut matched = 0;
+    for o in &odom {
+        if let Some(t) = by_stamp.get(&o.time_ns) {
+            assert_eq!(
+                (o.translation_m, o.rotation_xyzw),
+                (t.translation_m, t.rotation_xyzw)
+            );
+            matched += 1;
+        }
+    }
+    eprintln!(
+        "nav2: {matched} of {} /odom poses match a /tf transform of the same stamp",
+        odom.len()
+    );
+    assert_eq!(matched, 2639);
+    assert_eq!(
+        (amcl[0].frame_id.as_str(), amcl[0].body.as_str()),
+        ("map", "/amcl_pose")
+    );
+    for p in &poses {
+        let n: f64 = p.rotation_xyzw.iter().map(|q| q * q).sum();
+        assert!(
+            (n - 1.0).abs() < 1e-6,
+            "{} at {}: |q|^2 = {n}",
+            p.topic,
+            p.time_ns
+        );
+        assert!(
+            p.translation_m.iter().all(|v| v.is_finite() && v.abs() < 100.0),
+            "{p:?}"
+        );
+    }
+}
+
+#[test]
 fn nav2_wrong_or_absent_topic() {
     let Some(p) = nav2() else { return };
-    let e = PoseReader::open(&p, &["/odom"])
+    let e = JointStateReader::open(&p, &["/odom"])
         .unwrap()
         .find_map(|r| r.err())
         .unwrap();

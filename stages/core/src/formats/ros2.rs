@@ -1,7 +1,9 @@
 //! ROS 2 bags in MCAP, read in pure Rust (no ROS install): a listing of what a file holds (for
 //! `--list`), a stream of rigid-body poses from `tf2_msgs/msg/TFMessage` (`/tf`, `/tf_static`),
 //! `geometry_msgs/msg/TransformStamped` and `geometry_msgs/msg/PoseStamped` topics (a
-//! vicon_bridge-style tracker publishes one of these per tracked object), and a stream of
+//! vicon_bridge-style tracker publishes one of these per tracked object; also
+//! `PoseWithCovarianceStamped` and `nav_msgs/msg/Odometry`, whose covariances and twist are
+//! dropped), and a stream of
 //! `sensor_msgs/msg/JointState` samples.
 //!
 //! The file is read front to back with the `mcap` crate's sans-I/O linear reader (its `zstd` and
@@ -104,6 +106,47 @@ pub mod msg {
         pub pose: Pose,
     }
 
+    /// A row-major 6x6 covariance (`float64[36]`: a fixed array, no length on the wire; serde
+    /// arrays stop at 32 elements, so it is two halves).
+    pub type Covariance = ([f64; 18], [f64; 18]);
+
+    /// `geometry_msgs/msg/PoseWithCovariance`.
+    #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+    pub struct PoseWithCovariance {
+        pub pose: Pose,
+        pub covariance: Covariance,
+    }
+
+    /// `geometry_msgs/msg/PoseWithCovarianceStamped`.
+    #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+    pub struct PoseWithCovarianceStamped {
+        pub header: Header,
+        pub pose: PoseWithCovariance,
+    }
+
+    /// `geometry_msgs/msg/Twist`.
+    #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+    pub struct Twist {
+        pub linear: Vector3,
+        pub angular: Vector3,
+    }
+
+    /// `geometry_msgs/msg/TwistWithCovariance`.
+    #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+    pub struct TwistWithCovariance {
+        pub twist: Twist,
+        pub covariance: Covariance,
+    }
+
+    /// `nav_msgs/msg/Odometry`.
+    #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+    pub struct Odometry {
+        pub header: Header,
+        pub child_frame_id: String,
+        pub pose: PoseWithCovariance,
+        pub twist: TwistWithCovariance,
+    }
+
     /// `sensor_msgs/msg/JointState`.
     #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
     pub struct JointState {
@@ -121,6 +164,21 @@ pub const TF_MESSAGE: &str = "tf2_msgs/msg/TFMessage";
 pub const TRANSFORM_STAMPED: &str = "geometry_msgs/msg/TransformStamped";
 /// See [`TF_MESSAGE`].
 pub const POSE_STAMPED: &str = "geometry_msgs/msg/PoseStamped";
+/// See [`TF_MESSAGE`].
+pub const POSE_WITH_COVARIANCE_STAMPED: &str = "geometry_msgs/msg/PoseWithCovarianceStamped";
+/// See [`TF_MESSAGE`].
+pub const ODOMETRY: &str = "nav_msgs/msg/Odometry";
+/// The types [`PoseReader`] takes when no topic is named: the rigid-body pose streams of a
+/// tracker and tf (odometry and localisation estimates are left out unless named).
+pub const DEFAULT_POSE_TYPES: &[&str] = &[TF_MESSAGE, TRANSFORM_STAMPED, POSE_STAMPED];
+/// Every type [`PoseReader`] reads.
+pub const POSE_TYPES: &[&str] = &[
+    TF_MESSAGE,
+    TRANSFORM_STAMPED,
+    POSE_STAMPED,
+    POSE_WITH_COVARIANCE_STAMPED,
+    ODOMETRY,
+];
 /// ROS 2 type name of joint states.
 pub const JOINT_STATE: &str = "sensor_msgs/msg/JointState";
 
@@ -184,7 +242,8 @@ pub struct RigidPose {
     pub topic: String,
     /// The parent frame (`header.frame_id`).
     pub frame_id: String,
-    /// The body: `child_frame_id` of a transform, the topic name for a `PoseStamped`.
+    /// The body: `child_frame_id` of a transform or an odometry message, the topic name for a
+    /// `PoseStamped` or `PoseWithCovarianceStamped`.
     pub body: String,
     /// Translation of the body in the parent frame, metres.
     pub translation_m: [f64; 3],
@@ -532,15 +591,19 @@ pub fn list_topics_from<R: Read>(file_label: &str, r: R) -> Result<Vec<TopicInfo
 /// every topic of a supported type.
 struct Selection {
     topics: Vec<String>,
+    /// Types a named topic may have.
     types: &'static [&'static str],
+    /// Types taken when no topic is named.
+    default_types: &'static [&'static str],
     seen: Vec<bool>,
 }
 
 impl Selection {
-    fn new(topics: &[&str], types: &'static [&'static str]) -> Self {
+    fn new(topics: &[&str], types: &'static [&'static str], default_types: &'static [&'static str]) -> Self {
         Selection {
             topics: topics.iter().map(|s| s.to_string()).collect(),
             types,
+            default_types,
             seen: vec![false; topics.len()],
         }
     }
@@ -560,7 +623,11 @@ impl Selection {
                 ));
             }
         }
-        let take = typed && (self.topics.is_empty() || asked.is_some());
+        let take = if self.topics.is_empty() {
+            self.default_types.contains(&c.schema_name.as_str())
+        } else {
+            typed && asked.is_some()
+        };
         if take && c.message_encoding != "cdr" {
             return Err(format!(
                 "topic {} has message encoding {:?}: expected cdr (a ROS 2 bag)",
@@ -592,7 +659,8 @@ pub struct PoseReader<R: Read> {
 
 impl PoseReader<BufReader<File>> {
     /// Open a bag and read the poses of `topics` (every `TFMessage`, `TransformStamped` and
-    /// `PoseStamped` topic when `topics` is empty).
+    /// `PoseStamped` topic when `topics` is empty; name `PoseWithCovarianceStamped` and
+    /// `Odometry` topics to read those too).
     pub fn open(path: &Path, topics: &[&str]) -> Result<Self> {
         Ok(PoseReader::from_reader(
             &path.display().to_string(),
@@ -607,7 +675,7 @@ impl<R: Read> PoseReader<R> {
     pub fn from_reader(file_label: &str, r: R, topics: &[&str]) -> Self {
         PoseReader {
             stream: McapStream::new(file_label, r),
-            selection: Selection::new(topics, &[TF_MESSAGE, TRANSFORM_STAMPED, POSE_STAMPED]),
+            selection: Selection::new(topics, POSE_TYPES, DEFAULT_POSE_TYPES),
             queue: VecDeque::new(),
             finished: false,
         }
@@ -650,6 +718,16 @@ impl<R: Read> PoseReader<R> {
                         let t: msg::TransformStamped = decode_cdr(data)?;
                         let tr = &t.transform;
                         queue.push_back(pose(&t.header, &t.child_frame_id, &tr.translation, &tr.rotation));
+                    }
+                    POSE_WITH_COVARIANCE_STAMPED => {
+                        let p: msg::PoseWithCovarianceStamped = decode_cdr(data)?;
+                        let q = &p.pose.pose;
+                        queue.push_back(pose(&p.header, &c.topic, &q.position, &q.orientation));
+                    }
+                    ODOMETRY => {
+                        let o: msg::Odometry = decode_cdr(data)?;
+                        let q = &o.pose.pose;
+                        queue.push_back(pose(&o.header, &o.child_frame_id, &q.position, &q.orientation));
                     }
                     _ => {
                         let p: msg::PoseStamped = decode_cdr(data)?;
@@ -715,7 +793,7 @@ impl<R: Read> JointStateReader<R> {
     pub fn from_reader(file_label: &str, r: R, topics: &[&str]) -> Self {
         JointStateReader {
             stream: McapStream::new(file_label, r),
-            selection: Selection::new(topics, &[JOINT_STATE]),
+            selection: Selection::new(topics, &[JOINT_STATE], &[JOINT_STATE]),
             finished: false,
         }
     }
