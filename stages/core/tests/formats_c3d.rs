@@ -406,3 +406,26 @@ fn regression_frames_of_zero_bytes() {
         .unwrap();
     assert!(e.to_string().contains("no points and no analog values"), "{e}");
 }
+
+#[test]
+fn more_than_65535_frames() {
+    for long in [
+        formats_support::LongFrames::Trial,
+        formats_support::LongFrames::LongFramesFloat,
+    ] {
+        let mut spec = small_spec(Processor::Intel, true);
+        spec.long = long;
+        spec.first_frame = 1;
+        let base = spec.frames.clone();
+        spec.frames = (0..70_000).map(|i| base[i % 4].clone()).collect();
+        let bytes = write_c3d(&spec);
+        let (r, f, _) = read_bytes(bytes.clone()).unwrap();
+        assert_eq!(r.info().frames, 70_000);
+        assert_eq!(f.len(), 70_000);
+        assert_eq!(f[69_999].frame, 70_000);
+        assert_eq!(f[69_999].positions_m[2], Some([-0.0055, 0.007, 0.6015]));
+        // Cut a frame short: an error, not a silent 65535-frame recording.
+        let e = read_bytes(bytes[..bytes.len() - 1].to_vec()).err().unwrap();
+        assert!(e.to_string().contains("inside frame 70000"), "{e}");
+    }
+}

@@ -15,8 +15,8 @@
 //! MIPS/SGI (86: big-endian); floating-point data (negative `POINT:SCALE`) and integer data
 //! (16-bit words multiplied by `POINT:SCALE`); `POINT:LABELS` continued by `LABELS2`,
 //! `LABELS3`, ...; `POINT:RATE`, `POINT:UNITS` (mm, cm, m); the header's first frame, and
-//! `TRIAL:ACTUAL_START_FIELD`/`ACTUAL_END_FIELD` or `POINT:FRAMES` when a recording has more than
-//! 65535 frames; zero-length parameters. A sample is missing when its residual word is negative,
+//! `TRIAL:ACTUAL_START_FIELD`/`ACTUAL_END_FIELD` or `POINT:LONG_FRAMES` when a recording has
+//! more than 65535 frames; zero-length parameters. A sample is missing when its residual word is negative,
 //! a coordinate is non-finite, or all three coordinates are exactly zero.
 //!
 //! Errors name the byte offset (`byte N`) in the file where the header, a parameter or a frame
@@ -316,19 +316,29 @@ impl<R: Read> C3dReader<R> {
                 (w.len() >= 2).then(|| w[0] as u64 | (w[1] as u64) << 16)
             })
         };
+        // The header's 16-bit frame numbers saturate at 65535; longer recordings say their
+        // length in TRIAL:ACTUAL_START_FIELD/END_FIELD (Vicon: two 16-bit words each, low
+        // first) or POINT:LONG_FRAMES (a float).
+        let header_count = (last_frame >= first_frame).then(|| last_frame - first_frame + 1);
+        let long_frames = get("POINT", "LONG_FRAMES")
+            .and_then(|p| p.number(num))
+            .filter(|v| v.is_finite() && *v >= 0.0 && *v < 1e12)
+            .map(|v| v as u64);
         let (first_frame, frames) = match (trial("ACTUAL_START_FIELD"), trial("ACTUAL_END_FIELD")) {
-            (Some(s), Some(e)) if e >= s && (last_frame < first_frame || e > 65535) => (s, e - s + 1),
-            _ if last_frame >= first_frame => (first_frame, last_frame - first_frame + 1),
-            _ => match get("POINT", "FRAMES").and_then(|p| p.count_u16(num)) {
-                Some(n) => (first_frame, n),
-                None => {
-                    return Err(at(
-                        8,
-                        format!(
-                        "last frame {last_frame} before first frame {first_frame}: expected first <= last"
-                    ),
-                    ))
-                }
+            (Some(s), Some(e)) if e >= s && (header_count.is_none() || e > 65535) => (s, e - s + 1),
+            _ => match (header_count, long_frames) {
+                (Some(n), Some(l)) if l > n => (first_frame, l),
+                (Some(n), _) => (first_frame, n),
+                (None, Some(l)) => (first_frame, l),
+                (None, None) => match get("POINT", "FRAMES").and_then(|p| p.count_u16(num)) {
+                    Some(n) => (first_frame, n),
+                    None => {
+                        return Err(at(
+                            8,
+                            format!("last frame {last_frame} before first frame {first_frame}: expected first <= last"),
+                        ))
+                    }
+                },
             },
         };
 

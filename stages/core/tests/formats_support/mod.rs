@@ -33,6 +33,15 @@ pub struct C3dSpec {
     /// Analog values after the points of each frame.
     pub analog_per_frame: u16,
     pub frames: Vec<Vec<Sample>>,
+    /// More than 65535 frames: say so in TRIAL:ACTUAL_*_FIELD (Vicon) or POINT:LONG_FRAMES.
+    pub long: LongFrames,
+}
+
+/// How a file of more than 65535 frames says its length.
+#[derive(Clone, Copy, PartialEq)]
+pub enum LongFrames {
+    Trial,
+    LongFramesFloat,
 }
 
 fn u16b(p: Processor, v: u16) -> [u8; 2] {
@@ -153,6 +162,35 @@ pub fn write_c3d(spec: &C3dSpec) -> Vec<u8> {
             body: Some((4, vec![2, 0], Vec::new())),
         },
     ];
+    let nf = spec.frames.len() as u32;
+    if spec.long == LongFrames::Trial {
+        let words = |v: u32| {
+            let mut d = u16b(p, v as u16).to_vec();
+            d.extend(u16b(p, (v >> 16) as u16));
+            (2i8, vec![2u8], d)
+        };
+        recs.push(Rec {
+            group_id: -4,
+            name: "TRIAL",
+            body: None,
+        });
+        recs.push(Rec {
+            group_id: 4,
+            name: "ACTUAL_START_FIELD",
+            body: Some(words(spec.first_frame as u32)),
+        });
+        recs.push(Rec {
+            group_id: 4,
+            name: "ACTUAL_END_FIELD",
+            body: Some(words(spec.first_frame as u32 + nf - 1)),
+        });
+    } else if nf > 65535 {
+        recs.push(Rec {
+            group_id: 1,
+            name: "LONG_FRAMES",
+            body: Some(flt(nf as f32)),
+        });
+    }
     if !l2.is_empty() {
         recs.push(Rec {
             group_id: 1,
@@ -191,7 +229,9 @@ pub fn write_c3d(spec: &C3dSpec) -> Vec<u8> {
     head[2..4].copy_from_slice(&u16b(p, n as u16));
     head[4..6].copy_from_slice(&u16b(p, spec.analog_per_frame));
     head[6..8].copy_from_slice(&u16b(p, spec.first_frame));
-    let last_frame = (spec.first_frame as usize + spec.frames.len()).saturating_sub(1) as u16;
+    let last_frame = (spec.first_frame as usize + spec.frames.len())
+        .saturating_sub(1)
+        .min(65535) as u16;
     head[8..10].copy_from_slice(&u16b(p, last_frame));
     head[12..16].copy_from_slice(&f32b(p, spec.scale));
     head[16..18].copy_from_slice(&u16b(p, 4));
@@ -240,6 +280,7 @@ pub fn small_spec(processor: Processor, float: bool) -> C3dSpec {
         labels_split: 2,
         units: "mm".into(),
         analog_per_frame: 5,
+        long: LongFrames::LongFramesFloat,
         frames: vec![
             vec![
                 s(100.5, -20.5, 3.0, 0x0210),
