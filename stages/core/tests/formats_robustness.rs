@@ -356,3 +356,41 @@ fn write_fuzz_seeds() {
         &dhcal_core::formats::ros2::encode_cdr(&tf).unwrap(),
     );
 }
+
+fn fuzz_fixture(name: &str) -> Vec<u8> {
+    std::fs::read(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures/fuzz")
+            .join(name),
+    )
+    .unwrap()
+}
+
+#[test]
+fn regression_fuzz_c3d_point_used_as_huge_float() {
+    // Found by cargo-fuzz (c3d target, out of memory): POINT:USED stored as a float of ~1e9
+    // made the reader name a billion unlabelled points.
+    let bytes = fuzz_fixture("c3d-oom-point-used-float.c3d");
+    let e = C3dReader::from_reader("oom.c3d", Cursor::new(bytes))
+        .err()
+        .unwrap();
+    check_error(&e, "oom.c3d");
+    assert!(e.to_string().contains("POINT:USED"), "{e}");
+}
+
+#[test]
+fn regression_fuzz_mcap_string_length_4gb() {
+    // Found by cargo-fuzz (mcap_ros2 target, out of memory): a header record's string claimed
+    // 4 GB, and the mcap crate's record parser reserves that before reading. Records are now
+    // parsed here, lengths checked against the record, and the header record is not needed.
+    let bytes = fuzz_fixture("mcap-oom-string-length.mcap");
+    match list_topics_from("oom.mcap", Cursor::new(bytes.clone())) {
+        Ok(_) => {}
+        Err(e) => check_error(&e, "oom.mcap"),
+    }
+    for p in PoseReader::from_reader("oom.mcap", Cursor::new(bytes), &[]) {
+        if let Err(e) = p {
+            check_error(&e, "oom.mcap");
+        }
+    }
+}

@@ -257,6 +257,13 @@ impl<R: Read> C3dReader<R> {
             Some(n) => n as usize,
             None => num.u16(&head[2..4]) as usize,
         };
+        if n_points > 65535 {
+            let off = get("POINT", "USED").map_or(2, |p| p.offset);
+            return Err(at(
+                off,
+                format!("POINT:USED is {n_points}: expected at most 65535 points"),
+            ));
+        }
         let scale = get("POINT", "SCALE")
             .and_then(|p| p.number(num))
             .unwrap_or(num.f32(&head[12..16]) as f64);

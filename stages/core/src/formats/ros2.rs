@@ -298,54 +298,159 @@ impl Records {
         on_message: &mut impl FnMut(&ChannelInfo, u64, &[u8]) -> std::result::Result<Step<T>, String>,
     ) -> std::result::Result<Option<T>, String> {
         self.records += 1;
-        let rec = mcap::parse_record(opcode, data)
-            .map_err(|e| format!("malformed MCAP record (opcode 0x{opcode:02x}): {e}"))?;
-        match rec {
-            mcap::records::Record::Schema { header, .. } => {
-                self.schemas.insert(header.id, (header.name, header.encoding));
+        match opcode {
+            OP_SCHEMA => {
+                let mut f = Fields::new(data, "schema");
+                let id = f.u16()?;
+                let name = f.string()?;
+                let encoding = f.string()?;
+                self.schemas.insert(id, (name, encoding));
             }
-            mcap::records::Record::Channel(c) => {
-                let (schema_name, schema_encoding) =
-                    self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
-                if c.schema_id != 0 && !self.schemas.contains_key(&c.schema_id) {
-                    return Err(format!(
-                        "channel {} ({}) names schema {}, which no earlier record defines",
-                        c.id, c.topic, c.schema_id
-                    ));
-                }
+            OP_CHANNEL => {
+                let mut f = Fields::new(data, "channel");
+                let id = f.u16()?;
+                let schema_id = f.u16()?;
+                let topic = f.string()?;
+                let message_encoding = f.string()?;
+                let (schema_name, schema_encoding) = match self.schemas.get(&schema_id) {
+                    Some(s) => s.clone(),
+                    None if schema_id == 0 => Default::default(),
+                    None => {
+                        return Err(format!(
+                            "channel {id} ({topic}) names schema {schema_id}, which no earlier record defines"
+                        ))
+                    }
+                };
                 let mut info = ChannelInfo {
-                    topic: c.topic,
+                    topic,
                     schema_name,
                     schema_encoding,
-                    message_encoding: c.message_encoding,
+                    message_encoding,
                     taken: false,
                 };
                 info.taken = on_channel(&info)?;
-                self.channels.insert(c.id, info);
+                self.channels.insert(id, info);
             }
-            mcap::records::Record::Message { header, data } => {
-                let Some(info) = self.channels.get(&header.channel_id) else {
+            OP_MESSAGE => {
+                let mut f = Fields::new(data, "message");
+                let channel_id = f.u16()?;
+                let _sequence = f.u32()?;
+                let log_time = f.u64()?;
+                let _publish_time = f.u64()?;
+                let body = f.rest();
+                let Some(info) = self.channels.get(&channel_id) else {
                     return Err(format!(
-                        "message on channel {}, which no earlier record defines",
-                        header.channel_id
+                        "message on channel {channel_id}, which no earlier record defines"
                     ));
                 };
                 if info.taken {
-                    return match on_message(info, header.log_time, &data) {
+                    return match on_message(info, log_time, body) {
                         Ok(Step::Item(t)) => Ok(Some(t)),
                         Ok(Step::Skip) => Ok(None),
-                        Err(m) => Err(format!("{} at log time {} ns: {m}", info.topic, header.log_time)),
+                        Err(m) => Err(format!("{} at log time {log_time} ns: {m}", info.topic)),
                     };
                 }
             }
+            // Header, footer, indexes, statistics, metadata, attachments: not needed here.
             _ => {}
         }
         Ok(None)
     }
 }
 
+/// MCAP opcodes this reader looks inside.
+const OP_SCHEMA: u8 = 0x03;
+const OP_CHANNEL: u8 = 0x04;
+const OP_MESSAGE: u8 = 0x05;
+const OP_CHUNK: u8 = 0x06;
+
+/// Little-endian fields of one MCAP record, every length checked against the record (the
+/// `mcap` crate's record parser reserves a string's declared length before reading it, so a
+/// corrupt length of 4 GB in a 100-byte record would abort the process).
+struct Fields<'a> {
+    data: &'a [u8],
+    pos: usize,
+    what: &'static str,
+}
+
+impl<'a> Fields<'a> {
+    fn new(data: &'a [u8], what: &'static str) -> Self {
+        Fields { data, pos: 0, what }
+    }
+
+    fn take(&mut self, n: u64) -> std::result::Result<&'a [u8], String> {
+        let left = (self.data.len() - self.pos) as u64;
+        if n > left {
+            return Err(format!(
+                "{} record: a field of {n} bytes at byte {} runs past the record's {} bytes",
+                self.what,
+                self.pos,
+                self.data.len()
+            ));
+        }
+        let out = &self.data[self.pos..self.pos + n as usize];
+        self.pos += n as usize;
+        Ok(out)
+    }
+
+    fn u16(&mut self) -> std::result::Result<u16, String> {
+        let b = self.take(2)?;
+        Ok(u16::from_le_bytes([b[0], b[1]]))
+    }
+
+    fn u32(&mut self) -> std::result::Result<u32, String> {
+        let b = self.take(4)?;
+        Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+
+    fn u64(&mut self) -> std::result::Result<u64, String> {
+        let b = self.take(8)?;
+        let mut a = [0u8; 8];
+        a.copy_from_slice(b);
+        Ok(u64::from_le_bytes(a))
+    }
+
+    fn string(&mut self) -> std::result::Result<String, String> {
+        let n = self.u32()?;
+        let b = self.take(n as u64)?;
+        String::from_utf8(b.to_vec()).map_err(|_| format!("{} record: a string that is not UTF-8", self.what))
+    }
+
+    fn rest(&mut self) -> &'a [u8] {
+        let out = &self.data[self.pos..];
+        self.pos = self.data.len();
+        out
+    }
+}
+
+/// A chunk record's header fields and its (compressed) records.
+struct ChunkFields<'a> {
+    uncompressed_size: u64,
+    uncompressed_crc: u32,
+    compression: String,
+    records: &'a [u8],
+}
+
+fn chunk_fields(data: &[u8]) -> std::result::Result<ChunkFields<'_>, String> {
+    let mut f = Fields::new(data, "chunk");
+    let _start = f.u64()?;
+    let _end = f.u64()?;
+    let uncompressed_size = f.u64()?;
+    let uncompressed_crc = f.u32()?;
+    let compression = f.string()?;
+    let len = f.u64()?;
+    let records = f.take(len)?;
+    Ok(ChunkFields {
+        uncompressed_size,
+        uncompressed_crc,
+        compression,
+        records,
+    })
+}
+
 /// The records of a chunk, decompressed and checked against the chunk header.
-fn decode_chunk(header: &mcap::records::ChunkHeader, data: &[u8]) -> std::result::Result<Vec<u8>, String> {
+fn decode_chunk(header: &ChunkFields<'_>) -> std::result::Result<Vec<u8>, String> {
+    let data = header.records;
     let want = header.uncompressed_size;
     if want > MAX_RECORD_BYTES as u64 {
         return Err(format!(
@@ -383,8 +488,9 @@ fn decode_chunk(header: &mcap::records::ChunkHeader, data: &[u8]) -> std::result
 }
 
 /// The records of an MCAP file in order, from any reader. The `mcap` crate's linear reader
-/// splits the file into records; chunks are opened here (not by the crate, whose chunk
-/// walker subtracts past zero on a record longer than its chunk), every length checked.
+/// splits the file into records (magic, opcode, length); the records and chunks are opened
+/// here, every length checked (the crate's chunk walker subtracts past zero on a record longer
+/// than its chunk, and its record parser allocates a string's declared length up front).
 struct McapStream<R: Read> {
     reader: R,
     lr: LinearReader,
@@ -509,13 +615,9 @@ impl<R: Read> McapStream<R> {
                     self.bytes += n as u64;
                     self.lr.notify_read(n);
                 }
-                LinearReadEvent::Record { opcode, data } if opcode == mcap::records::op::CHUNK => {
+                LinearReadEvent::Record { opcode, data } if opcode == OP_CHUNK => {
                     self.st.records += 1;
-                    let decoded = match mcap::parse_record(opcode, data) {
-                        Ok(mcap::records::Record::Chunk { header, data }) => decode_chunk(&header, &data),
-                        Ok(_) => Err("expected a chunk record".to_string()),
-                        Err(e) => Err(format!("malformed MCAP chunk: {e}")),
-                    };
+                    let decoded = chunk_fields(data).and_then(|c| decode_chunk(&c));
                     match decoded {
                         Ok(bytes) => self.chunk = bytes,
                         Err(m) => return self.fail(m),
