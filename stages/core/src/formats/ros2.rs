@@ -899,9 +899,7 @@ impl<R: Read> JointStateReader<R> {
             finished: false,
         }
     }
-}
 
-impl<R: Read> JointStateReader<R> {
     /// Bytes read from the input so far (for a progress bar against the file size).
     pub fn bytes_read(&self) -> u64 {
         self.stream.bytes
