@@ -22,7 +22,7 @@ $(O)/%/mocap.mcap: $$(VICON_$$*) $(BIN)/dhcal-ingest-vicon
 	@mkdir -p $(@D)
 	$(BIN)/dhcal-ingest-vicon --input $< --output $@
 
-$(O)/%/joints.mcap: $$(ENCODERS_$$*) $(SESSION_JSON) $(BIN)/dhcal-ingest-encoders
+$(O)/%/joints.mcap: $$(ENCODERS_$$*) $(SESSION_JSON) $$(ROBOT) $(BIN)/dhcal-ingest-encoders
 	@mkdir -p $(@D)
 	$(BIN)/dhcal-ingest-encoders --input $< --session $(SESSION_JSON) --output $@
 

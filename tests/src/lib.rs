@@ -122,11 +122,30 @@ pub fn files(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
+fn read_schema(p: &Path) -> Value {
+    let bytes = std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    serde_json::from_slice(&bytes).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// The validator of `kind`, with every schema of `schemas/` registered under its `$id` so that
+/// references between them (`provenance.v1.schema.json`) resolve offline.
 fn validator(kind: &str) -> Option<jsonschema::Validator> {
-    let p = repo_root().join("schemas").join(format!("{kind}.v1.schema.json"));
-    let bytes = std::fs::read(&p).ok()?;
-    let schema: Value = serde_json::from_slice(&bytes).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-    Some(jsonschema::validator_for(&schema).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
+    let dir = repo_root().join("schemas");
+    let p = dir.join(format!("{kind}.v1.schema.json"));
+    if !p.exists() {
+        return None;
+    }
+    let mut opts = jsonschema::options();
+    for f in files(&dir) {
+        let s = read_schema(&f);
+        if let Some(id) = s["$id"].as_str() {
+            opts = opts.with_resource(id.to_string(), jsonschema::Resource::from_contents(s.clone()));
+        }
+    }
+    Some(
+        opts.build(&read_schema(&p))
+            .unwrap_or_else(|e| panic!("{}: {e}", p.display())),
+    )
 }
 
 fn check(v: &jsonschema::Validator, doc: &Value, what: &str) {

@@ -183,3 +183,23 @@ fn verification_without_end_effector_marker() {
         "verify/observations.json",
     );
 }
+
+#[test]
+fn misspelt_encoder_field() {
+    let (dir, s) = session("bad-encoder-field");
+    let p = s.join("session.json");
+    let text = std::fs::read_to_string(&p)
+        .unwrap()
+        .replacen("\"zero_counts\"", "\"zero_count\"", 1);
+    std::fs::write(&p, text).unwrap();
+    expect_exit2(
+        &dir,
+        &s,
+        &[
+            "session.json",
+            "field encoders.joints[0].zero_count",
+            "unknown field",
+        ],
+        "plan.mk",
+    );
+}

@@ -4,11 +4,12 @@
 //! frame). Both are read with the field path in every error, then checked for the cross
 //! references serde cannot see (unknown recording in a fit, duplicate names, ...).
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::encoder::Encoder;
 use crate::error::{Error, Result};
 
 /// Schema tag of a session document.
@@ -66,60 +67,21 @@ pub struct SessionMarkers {
     pub end_effector: String,
 }
 
-/// How one joint's encoder counts become a joint value:
-/// `q = sign * (counts - zero_count) * 2 pi / (counts_per_rev * gear_ratio)` (rad), or for a
-/// prismatic joint `q = sign * (counts - zero_count) * metres_per_count`.
+/// One joint's encoder in the session: which log column holds its counts, and its scale (the
+/// fields of [`crate::encoder::Encoder`], shared with `dhcal.encoders/1` and a link's `encoder`:
+/// `counts_per_rev`, `gear_ratio`, `zero_counts`, `sign`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct EncoderConfig {
     /// Link name of the joint (in `robot`).
     pub joint: String,
     /// CSV column holding this joint's counts.
     pub column: String,
-    /// Encoder counts per motor revolution.
-    pub counts_per_rev: f64,
-    /// Motor revolutions per joint revolution.
-    #[serde(default = "one")]
-    pub gear_ratio: f64,
-    /// Count at joint value zero.
-    #[serde(default)]
-    pub zero_count: f64,
-    /// +1 or -1.
-    #[serde(default = "one_i")]
-    pub sign: i32,
-    /// For a prismatic joint: metres per count (replaces the angular formula).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub metres_per_count: Option<f64>,
-}
-
-fn one() -> f64 {
-    1.0
-}
-fn one_i() -> i32 {
-    1
-}
-
-impl EncoderConfig {
-    /// Joint value for `counts` (rad, or m when `metres_per_count` is set).
-    pub fn value(&self, counts: f64) -> f64 {
-        let s = f64::from(self.sign);
-        match self.metres_per_count {
-            Some(m) => s * (counts - self.zero_count) * m,
-            None => {
-                s * (counts - self.zero_count) * std::f64::consts::TAU
-                    / (self.counts_per_rev * self.gear_ratio)
-            }
-        }
-    }
-
-    /// Counts for joint value `q` (inverse of [`EncoderConfig::value`]), unrounded.
-    pub fn counts(&self, q: f64) -> f64 {
-        let s = f64::from(self.sign);
-        match self.metres_per_count {
-            Some(m) => self.zero_count + s * q / m,
-            None => self.zero_count + s * q * self.counts_per_rev * self.gear_ratio / std::f64::consts::TAU,
-        }
-    }
+    /// The scale from counts to the joint value.
+    #[serde(flatten)]
+    pub encoder: Encoder,
+    /// Anything else: refused by [`Session::check`] (a misspelt `zero_counts` must not read as 0).
+    #[serde(flatten, skip_serializing)]
+    pub unknown: BTreeMap<String, serde_json::Value>,
 }
 
 /// The encoder log's layout.
@@ -363,18 +325,12 @@ impl Session {
             ));
         }
         for (i, e) in self.encoders.joints.iter().enumerate() {
-            if e.sign != 1 && e.sign != -1 {
+            e.encoder.validate(file, &format!("encoders.joints[{i}]"))?;
+            if let Some(k) = e.unknown.keys().next() {
                 return Err(Error::input(
                     file,
-                    format!("field encoders.joints[{i}].sign"),
-                    "expected 1 or -1",
-                ));
-            }
-            if !(e.counts_per_rev > 0.0 && e.gear_ratio != 0.0) {
-                return Err(Error::input(
-                    file,
-                    format!("field encoders.joints[{i}]"),
-                    "expected counts_per_rev > 0 and a non-zero gear_ratio",
+                    format!("field encoders.joints[{i}].{k}"),
+                    "unknown field; expected joint, column, counts_per_rev, gear_ratio, zero_counts, sign",
                 ));
             }
         }

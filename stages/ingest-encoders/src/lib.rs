@@ -24,6 +24,36 @@ pub fn run(input: &Path, session_path: &Path, output: &Path) -> Result<usize> {
     dhcal_core::artefact::check_output_not_input(output, &[input, session_path])?;
     let session = Session::read(session_path)?;
     let enc = &session.encoders;
+    // The joint kinds (revolute or prismatic) decide the scale; the model names them.
+    let robot_path = Session::resolve(session_path, &session.robot);
+    let robot = dhcal_core::artefact::read_robot(&robot_path)?;
+    let movable: Vec<&dhcal_core::Link> = robot
+        .links
+        .iter()
+        .filter(|l| l.joint != dhcal_core::JointKind::Fixed)
+        .collect();
+    let names_ok =
+        enc.joints.len() == movable.len() && enc.joints.iter().zip(&movable).all(|(e, l)| e.joint == l.name);
+    if !names_ok {
+        return Err(Error::input(
+            session_path,
+            "field encoders.joints",
+            format!(
+                "expected one entry per movable link of {} in link order ({}), got {}",
+                robot_path.display(),
+                movable
+                    .iter()
+                    .map(|l| l.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                enc.joints
+                    .iter()
+                    .map(|e| e.joint.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        ));
+    }
     let file = input.display().to_string();
     let f = File::open(input).map_err(|e| Error::io(input, e))?;
     let mut rd = BufReader::with_capacity(1 << 16, f);
@@ -59,6 +89,7 @@ pub fn run(input: &Path, session_path: &Path, output: &Path) -> Result<usize> {
     let mut prov = Provenance::new("dhcal-ingest-encoders");
     prov.input_file("encoders", input)?;
     prov.input_file("session", session_path)?;
+    prov.input_file("robot", &robot_path)?;
     prov.parameters = serde_json::json!({ "encoders": enc });
     let names: Vec<&str> = enc.joints.iter().map(|j| j.joint.as_str()).collect();
     let meta = BTreeMap::from([
@@ -128,7 +159,7 @@ pub fn run(input: &Path, session_path: &Path, output: &Path) -> Result<usize> {
                     format!("expected integer encoder counts, got {:?}", cells[c]),
                 )
             })?;
-            msg.joints_rad[k] = cfg.value(v as f64);
+            msg.joints_rad[k] = cfg.encoder.joint_value(v as f64, movable[k].joint);
             if let Some(cs) = msg.counts.as_mut() {
                 cs[k] = v;
             }

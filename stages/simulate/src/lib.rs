@@ -600,6 +600,12 @@ pub fn run(truth_path: &Path, scenario_path: &Path, out_dir: &Path) -> Result<Su
         let step = (MASTER_RATE_HZ / sc.encoders.rate_hz) as usize;
         let enc_path = rec_dir.join("encoders.csv");
         let cols: Vec<String> = sc.encoders.joints.iter().map(|j| j.column.clone()).collect();
+        let kinds: Vec<dhcal_core::JointKind> = truth
+            .links
+            .iter()
+            .map(|l| l.joint)
+            .filter(|k| *k != dhcal_core::JointKind::Fixed)
+            .collect();
         let mut enc = writers::EncoderWriter::create(&enc_path, "time_s", &cols)?;
         for k in (0..motion.motor.len()).step_by(step) {
             let t = k as f64 / f64::from(MASTER_RATE_HZ) + sc.encoders.clock_offset_s;
@@ -608,7 +614,8 @@ pub fn run(truth_path: &Path, scenario_path: &Path, out_dir: &Path) -> Result<Su
                 .joints
                 .iter()
                 .zip(&motion.motor[k])
-                .map(|(cfg, q)| cfg.counts(*q).round() as i64)
+                .zip(&kinds)
+                .map(|((cfg, q), kind)| cfg.encoder.counts(*q, *kind).round() as i64)
                 .collect();
             enc.sample(t, &counts)?;
         }
