@@ -15,7 +15,6 @@
 //! resulting link angles. Moves follow the paper's Cartesian cubic (Eq. 3) with zero end
 //! velocities, lifting out of one cavity and into the next.
 
-pub mod ik;
 pub mod rng;
 mod writers;
 
@@ -23,16 +22,16 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use dhcal_core::artefact::{self, Provenance};
+use dhcal_core::ik::{IkSettings, IkSolver};
 use dhcal_core::robot::rpy_matrix;
 use dhcal_core::session::{
     Board, Cavity, EncoderConfig, Encoders, ExtractSettings, FitSpec, NamedPoint, Recording, Session,
     SessionMarkers, TableSettings, Use, BOARD_SCHEMA, SESSION_SCHEMA,
 };
-use dhcal_core::{Error, Kinematics, PointJacobian, Result, Robot};
+use dhcal_core::{Error, Kinematics, Result, Robot};
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::ik::Ik;
 use crate::rng::Rng;
 
 /// Schema tag of a scenario.
@@ -306,13 +305,13 @@ fn play(prev: f64, x: f64, b: f64) -> f64 {
 }
 
 /// Gravity torque on each joint from a payload at the tool point, N m (`J^T F`).
-fn gravity_torque(kin: &Kinematics, cols: &[usize], buf: &mut PointJacobian, q: &[f64], kg: f64) -> Vec<f64> {
+fn gravity_torque(kin: &Kinematics, q: &[f64], kg: f64) -> Vec<f64> {
     if kg == 0.0 {
         return vec![0.0; q.len()];
     }
-    kin.jacobian_into(q, buf);
+    let (_, jac) = kin.joint_jacobian(q);
     let f = Vector3::new(0.0, 0.0, -9.81 * kg);
-    cols.iter().map(|&c| buf.columns[c].dot(&f)).collect()
+    (jac.transpose() * f).iter().copied().collect()
 }
 
 fn effect(v: &[f64], k: usize) -> f64 {
@@ -358,10 +357,15 @@ fn simulate_motion(
     // Calibration: the truth model's IK gives the link angles; verification: the nominal
     // model's IK gives the commanded motor angles.
     let solver_model = if use_ == Use::Calibration { truth } else { nominal };
-    let mut ik = Ik::new(solver_model);
+    // Each solve starts from the previous solution, which keeps the path on one branch.
+    let ik = IkSolver::new(
+        solver_model,
+        IkSettings {
+            tolerance_m: 1e-10,
+            ..IkSettings::default()
+        },
+    );
     let kin_truth = Kinematics::new(truth);
-    let cols = ik::joint_columns(truth);
-    let mut buf = PointJacobian::new(truth.links.len());
     let dof = truth.dof();
     if m.ik_reference_rad.len() != dof {
         return Err(input_err(
@@ -378,7 +382,8 @@ fn simulate_motion(
     for k in 0..n {
         let t = k as f64 / f64::from(MASTER_RATE_HZ);
         let p = path.at(t, &mut hint);
-        let (sol, err) = ik.solve(&p, &q);
+        let sol = ik.solve_from(&p, &q);
+        let err = sol.error_m;
         if err > 1e-6 {
             return Err(Error::Failed(format!(
                 "{file}: the {} model cannot reach ({:.4}, {:.4}, {:.4}) m at t = {t:.3} s (error {:.2} mm)",
@@ -393,11 +398,11 @@ fn simulate_motion(
                 err * 1e3
             )));
         }
-        q = sol;
+        q = sol.joints;
         match use_ {
             Use::Calibration => {
                 // Links are placed; the motors follow through compliance and play.
-                let tau = gravity_torque(&kin_truth, &cols, &mut buf, &q, e.payload_kg);
+                let tau = gravity_torque(&kin_truth, &q, e.payload_kg);
                 let unloaded: Vec<f64> = (0..dof)
                     .map(|j| q[j] - effect(&e.compliance_rad_per_nm, j) * tau[j])
                     .collect();
@@ -422,7 +427,7 @@ fn simulate_motion(
                 prev_driven = Some(rigid.clone());
                 let mut link = rigid.clone();
                 for _ in 0..3 {
-                    let tau = gravity_torque(&kin_truth, &cols, &mut buf, &link, e.payload_kg);
+                    let tau = gravity_torque(&kin_truth, &link, e.payload_kg);
                     link = (0..dof)
                         .map(|j| rigid[j] + effect(&e.compliance_rad_per_nm, j) * tau[j])
                         .collect();
@@ -702,14 +707,14 @@ mod tests {
     }
 
     #[test]
-    fn ik_inverts_fk_on_the_truth_model() {
+    fn the_truth_model_reaches_every_verification_target() {
         let (sc, truth) = demo();
-        let mut ik = Ik::new(&truth);
+        let ik = IkSolver::new(&truth, IkSettings::default());
         for t in &sc.recordings[3].targets {
             let p = Vector3::from(t.position_m);
-            let (q, err) = ik.solve(&p, &sc.motion.ik_reference_rad);
-            assert!(err < 1e-9, "{}: {err}", t.name);
-            assert!((ik.fk(&q) - p).norm() < 1e-9);
+            let sol = ik.solve_from(&p, &sc.motion.ik_reference_rad);
+            assert!(sol.error_m < 1e-9, "{}: {}", t.name, sol.error_m);
+            assert!((Kinematics::new(&truth).position(&sol.joints) - p).norm() < 1e-9);
         }
     }
 
@@ -728,10 +733,8 @@ mod tests {
     fn gravity_torque_is_virtual_work() {
         let (_, truth) = demo();
         let kin = Kinematics::new(&truth);
-        let cols = ik::joint_columns(&truth);
-        let mut buf = PointJacobian::new(truth.links.len());
         let q = [-0.6, -0.8, -0.3];
-        let tau = gravity_torque(&kin, &cols, &mut buf, &q, 1.0);
+        let tau = gravity_torque(&kin, &q, 1.0);
         // Joint 1 turns about the vertical: gravity does no work on it.
         assert!(tau[0].abs() < 1e-9);
         // A small joint motion dq changes the potential energy by -tau . dq.
