@@ -45,8 +45,9 @@ build: ## Build every stage binary (release).
 test: build ## Unit tests and the end-to-end tests (which run make on small simulated sessions).
 	$(CARGO) test --workspace --release
 
-bench: build ## Benchmarks (placeholder: the 1 GB Nexus CSV ingest bench lands here).
-	@echo "bench: no benchmark wired yet (planned: ingest of a generated 1 GB Nexus CSV at >= 80 MB/s, < 100 MB RSS)"
+bench: build ## Benchmarks: 1 GB Nexus CSV ingest (MB/s, peak RSS), then the fit against the scipy peer.
+	bash pipelines/bench/ingest.sh
+	bash pipelines/bench/run.sh
 
 calibrate: $(O)/report.md ## Run the whole pipeline on SESSION; writes $(OUT)/<session>/report.md.
 
