@@ -14,7 +14,8 @@ $(RAW)/session.json: $(DEMO)/scenario.json $(DEMO)/truth.robot.json $(DEMO)/nomi
 # The same run writes every other raw file, after session.json.
 $(RAW)/%: $(RAW)/session.json ;
 else
-RAW := $(patsubst %/,%,$(SESSION))
+# SESSION may name the folder or its session.json.
+RAW := $(patsubst %/,%,$(if $(filter %.json,$(SESSION)),$(dir $(SESSION)),$(SESSION)))
 NAME := $(notdir $(RAW))
 # A session that knows its truth (a simulated one) gets the noise floor in its tables.
 TRUTH := $(wildcard $(RAW)/truth.robot.json)

@@ -457,7 +457,11 @@ pub fn run(truth_path: &Path, scenario_path: &Path, out_dir: &Path) -> Result<Su
     check_scenario(&sc, &sc_file, truth.dof())?;
     std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
 
-    let board = board_doc(&sc.board);
+    // The tool's placement scatter in a cavity is the cavity's uncertainty as the board states it.
+    let board = Board {
+        cavity_sigma_m: sc.motion.placement_sigma_m,
+        ..board_doc(&sc.board)
+    };
     let mut prov = Provenance::new("dhcal-simulate");
     prov.input_file("truth", truth_path)?;
     prov.input_file("scenario", scenario_path)?;
