@@ -22,6 +22,11 @@ use dhcal_core::{Error, Result};
 /// of samples written.
 pub fn run(input: &Path, session_path: &Path, output: &Path) -> Result<usize> {
     dhcal_core::artefact::check_output_not_input(output, &[input, session_path])?;
+    if input.as_os_str() == "-" {
+        return Err(Error::usage(
+            "--input must be a file: its sha256 goes into the provenance before the samples are read",
+        ));
+    }
     let session = Session::read(session_path)?;
     let enc = &session.encoders;
     // The joint kinds (revolute or prismatic) decide the scale; the model names them.

@@ -1,5 +1,5 @@
-//! dhcal-ingest-vicon: a Vicon marker recording (a Nexus CSV Trajectories export, read by
-//! `dhcal_core::formats`) becomes `mocap.mcap`: one `/mocap/markers` message per frame with
+//! dhcal-ingest-vicon: a Vicon marker recording (a Nexus CSV Trajectories export or a C3D file,
+//! read by `dhcal_core::formats`) becomes `mocap.mcap`: one `/mocap/markers` message per frame with
 //! every marker in it (`null` for a gap), positions in metres in the Vicon frame, `log_time` =
 //! frame time in ns counted from the first frame. The marker names, rate and first frame go into
 //! the channel metadata. Frame by frame in, frame by frame out: memory stays flat.
@@ -15,7 +15,21 @@ use dhcal_core::Result;
 /// Ingest `input` into `output`; returns the number of frames written.
 pub fn run(input: &Path, output: &Path) -> Result<usize> {
     artefact::check_output_not_input(output, &[input])?;
+    if input.as_os_str() == "-" {
+        return Err(dhcal_core::Error::usage(
+            "--input must be a file: its sha256 goes into the provenance before the frames are read",
+        ));
+    }
     let mut src = formats::open_markers(input)?;
+    let format = match input
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .as_deref()
+    {
+        Some("c3d") => "c3d",
+        _ => "nexus-csv",
+    };
     let header = src.header().clone();
     let mut prov = Provenance::new("dhcal-ingest-vicon");
     prov.input_file("vicon", input)?;
@@ -27,7 +41,7 @@ pub fn run(input: &Path, output: &Path) -> Result<usize> {
         ),
         ("rate_hz".to_string(), header.rate_hz.to_string()),
         ("first_frame".to_string(), header.first_frame.to_string()),
-        ("source_format".to_string(), "nexus-csv".to_string()),
+        ("source_format".to_string(), format.to_string()),
     ]);
     let mut w = mcap_io::create_file(output, Stream::Markers, &meta, &prov)?;
     let mut n = 0;

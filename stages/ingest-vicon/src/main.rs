@@ -5,12 +5,12 @@ use std::process::ExitCode;
 
 use clap::Parser;
 
-/// Convert a Vicon Nexus CSV Trajectories export (mm, cm or m) into mocap.mcap
+/// Convert a Vicon recording (Nexus CSV Trajectories export in mm, cm or m, or C3D) into mocap.mcap
 /// (`/mocap/markers`, positions in m, log_time = frame time in ns from the first frame).
 #[derive(Parser)]
 #[command(name = "dhcal-ingest-vicon", version)]
 struct Args {
-    /// The Vicon recording: a Nexus CSV (or tab-delimited .txt) export.
+    /// The Vicon recording: a Nexus CSV (or tab-delimited .txt) export, or a .c3d file.
     #[arg(long, value_name = "FILE")]
     input: PathBuf,
     /// Output mocap.mcap.
