@@ -19,31 +19,33 @@ impl Dwell {
     }
 }
 
-/// Find the dwells of `values` (one vector per sample, `None` for a gap) sampled at `times`
-/// (s, increasing). `half_window` samples on each side measure the speed; `max_speed` is in
-/// value units per second (the largest component counts); a dwell lasts at least `min_s`.
+/// Find the dwells of a signal of `dim` components sampled at `times` (s, increasing):
+/// `values` holds `dim` numbers per sample, flat, and `present[i]` says whether sample `i` was
+/// measured (a gap's values are ignored). `half_window` samples on each side measure the speed;
+/// `max_speed` is in value units per second (the largest component counts); a dwell lasts at
+/// least `min_s`. Flat arrays keep the memory at two doubles per value.
 // Window arithmetic over prefix sums reads best with explicit indices.
-#[allow(clippy::needless_range_loop)]
+#[allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 pub fn find(
     times: &[f64],
-    values: &[Option<Vec<f64>>],
+    values: &[f64],
+    present: &[bool],
+    dim: usize,
     half_window: usize,
     max_speed: f64,
     min_s: f64,
 ) -> Vec<Dwell> {
     let n = times.len();
-    let dim = values.iter().flatten().map(|v| v.len()).next().unwrap_or(0);
+    assert_eq!(values.len(), n * dim, "values must hold dim numbers per sample");
+    assert_eq!(present.len(), n, "present must hold one flag per sample");
     // Prefix sums over present samples, per component, and prefix counts.
-    let mut sum = vec![vec![0.0; dim]; n + 1];
+    let mut sum = vec![0.0; (n + 1) * dim];
     let mut cnt = vec![0usize; n + 1];
     for i in 0..n {
-        cnt[i + 1] = cnt[i];
-        sum[i + 1] = sum[i].clone();
-        if let Some(v) = &values[i] {
-            cnt[i + 1] += 1;
-            for (s, x) in sum[i + 1].iter_mut().zip(v) {
-                *s += x;
-            }
+        cnt[i + 1] = cnt[i] + usize::from(present[i]);
+        for k in 0..dim {
+            let x = if present[i] { values[i * dim + k] } else { 0.0 };
+            sum[(i + 1) * dim + k] = sum[i * dim + k] + x;
         }
     }
     let h = half_window.max(1);
@@ -57,8 +59,8 @@ pub fn find(
         let dt = 0.5 * (times[c - 1] + times[b]) - 0.5 * (times[b - 1] + times[a]);
         let mut speed = 0.0f64;
         for k in 0..dim {
-            let m1 = (sum[b][k] - sum[a][k]) / na as f64;
-            let m2 = (sum[c][k] - sum[b][k]) / nb as f64;
+            let m1 = (sum[b * dim + k] - sum[a * dim + k]) / na as f64;
+            let m2 = (sum[c * dim + k] - sum[b * dim + k]) / nb as f64;
             speed = speed.max((m2 - m1).abs() / dt.max(1e-12));
         }
         static_[i] = Some(speed < max_speed);
@@ -104,20 +106,20 @@ mod tests {
     #[test]
     fn finds_two_dwells() {
         let times: Vec<f64> = (0..600).map(|i| i as f64 * 0.01).collect();
-        let values: Vec<Option<Vec<f64>>> = times
+        let values: Vec<f64> = times
             .iter()
             .map(|&t| {
-                let x = if t < 2.0 {
+                if t < 2.0 {
                     0.0
                 } else if t < 3.0 {
                     t - 2.0
                 } else {
                     1.0
-                };
-                Some(vec![x])
+                }
             })
             .collect();
-        let d = find(&times, &values, 5, 0.05, 1.0);
+        let present = vec![true; times.len()];
+        let d = find(&times, &values, &present, 1, 5, 0.05, 1.0);
         assert_eq!(d.len(), 2);
         assert!(d[0].t1 < 2.0 && d[0].t1 > 1.9);
         assert!(d[1].t0 > 3.0 && d[1].t0 < 3.1);

@@ -104,7 +104,9 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
         ));
     }
     let mut times = Vec::new();
-    let mut qs: Vec<Option<Vec<f64>>> = Vec::new();
+    // Flat: `dof` joint values per sample.
+    let dof = movable.len();
+    let mut qs: Vec<f64> = Vec::new();
     for item in reader {
         let (_, m) = item?;
         if m.joints_rad.len() != movable.len() {
@@ -115,7 +117,7 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
             ));
         }
         times.push(m.time_s);
-        qs.push(Some(m.joints_rad));
+        qs.extend_from_slice(&m.joints_rad);
     }
     let rate = if times.len() > 1 {
         (times.len() - 1) as f64 / (times[times.len() - 1] - times[0])
@@ -123,9 +125,12 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
         1.0
     };
     let hw = ((0.05 * rate).round() as usize).max(1);
+    let all_present = vec![true; times.len()];
     let dwells = dwell::find(
         &times,
         &qs,
+        &all_present,
+        dof,
         hw,
         settings.max_joint_speed_rad_s,
         settings.min_dwell_s,
@@ -203,7 +208,7 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
                 "too short once trimmed; expected a longer dwell",
             ));
         }
-        let rows: Vec<&[f64]> = qs[i0..i1].iter().flatten().map(|v| v.as_slice()).collect();
+        let rows: Vec<&[f64]> = qs[i0 * dof..i1 * dof].chunks(dof).collect();
         let (q, spread) = mean_sd(&rows);
         let nominal = kin.position(&q);
         let off = (nominal - pos).norm();
@@ -222,10 +227,8 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
         }
         // Approach direction of each joint: the sign of its motion into the dwell.
         let before = times.partition_point(|t| *t < d.t0 - 0.3).min(d.first);
-        let approach: Vec<i32> = qs[before]
-            .as_ref()
-            .map(|qb| qb.iter().zip(&q).map(|(a, b)| (b - a).signum() as i32).collect())
-            .unwrap_or_default();
+        let qb = &qs[before * dof..(before + 1) * dof];
+        let approach: Vec<i32> = qb.iter().zip(&q).map(|(a, b)| (b - a).signum() as i32).collect();
         let mut extra = BTreeMap::new();
         extra.insert("recording".into(), json!(rec.name));
         extra.insert("samples".into(), json!(i1 - i0));
@@ -365,11 +368,17 @@ fn read_marker(
     } else {
         1.0
     };
-    let values: Vec<Option<Vec<f64>>> = pos.iter().map(|p| p.map(|v| vec![v[0], v[1], v[2]])).collect();
+    let values: Vec<f64> = pos
+        .iter()
+        .flat_map(|p| p.map(|v| [v[0], v[1], v[2]]).unwrap_or([0.0; 3]))
+        .collect();
+    let present: Vec<bool> = pos.iter().map(Option::is_some).collect();
     let hw = ((0.25 * rate).round() as usize).max(1);
     let md = dwell::find(
         &times,
         &values,
+        &present,
+        3,
         hw,
         settings.max_marker_speed_m_s,
         settings.min_dwell_s,
