@@ -3,15 +3,18 @@
 //! ([`MarkerHeader`]) parsed when the file is opened, then a streaming iterator of
 //! [`MarkerFrame`]s whose memory does not grow with the length of the recording. Positions are
 //! always in metres, and a missing sample is `None` under one rule for every format
-//! ([`is_missing`]). Every malformed input is an [`Error::Input`](crate::Error::Input) naming the
+//! ([`is_missing`]). Every malformed input is an [`Error::Input`] naming the
 //! file and the line, record or byte where it went wrong; no reader panics on bad input.
 
+pub mod c3d;
 pub mod nexus_csv;
+pub mod ros2;
 
 use std::path::Path;
 
 use crate::error::{Error, Result};
 
+pub use c3d::{C3dInfo, C3dReader};
 pub use nexus_csv::NexusReader;
 
 /// What a marker recording holds, known before its first frame is read.
@@ -57,17 +60,35 @@ pub fn is_missing(xyz: [f64; 3]) -> bool {
 pub trait MarkerSource: Iterator<Item = Result<MarkerFrame>> {
     /// The recording's header.
     fn header(&self) -> &MarkerHeader;
+    /// Bytes read from the input so far (for a progress bar against the file size).
+    fn bytes_read(&self) -> u64;
 }
 
 impl<R: std::io::BufRead> MarkerSource for NexusReader<R> {
     fn header(&self) -> &MarkerHeader {
         NexusReader::header(self)
     }
+    fn bytes_read(&self) -> u64 {
+        NexusReader::bytes_read(self)
+    }
+}
+
+impl<R: std::io::Read> MarkerSource for C3dReader<R> {
+    fn header(&self) -> &MarkerHeader {
+        C3dReader::header(self)
+    }
+    fn bytes_read(&self) -> u64 {
+        C3dReader::bytes_read(self)
+    }
 }
 
 /// Open a marker recording by its extension: `.csv` and `.txt` are Nexus exports (comma- or
-/// tab-delimited).
+/// tab-delimited), `.c3d` is C3D. `-` reads standard input and tells the two apart by content
+/// ([`markers_from_reader`]).
 pub fn open_markers(path: &Path) -> Result<Box<dyn MarkerSource>> {
+    if path.as_os_str() == "-" {
+        return markers_from_reader("<stdin>", std::io::BufReader::new(std::io::stdin()));
+    }
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
@@ -75,10 +96,27 @@ pub fn open_markers(path: &Path) -> Result<Box<dyn MarkerSource>> {
         .unwrap_or_default();
     match ext.as_str() {
         "csv" | "txt" => Ok(Box::new(NexusReader::open(path)?)),
+        "c3d" => Ok(Box::new(C3dReader::open(path)?)),
         _ => Err(Error::input(
             path,
             "file name",
-            format!("unknown marker file type {ext:?}: expected .csv or .txt (Nexus export)"),
+            format!("unknown marker file type {ext:?}: expected .csv or .txt (Nexus export) or .c3d"),
         )),
+    }
+}
+
+/// A marker recording from any reader, C3D or Nexus export told apart by the first two bytes
+/// (a C3D file starts with its parameter block number, a small binary number, and the key
+/// byte 0x50); `file_label` names it in messages.
+pub fn markers_from_reader<R: std::io::BufRead + 'static>(
+    file_label: &str,
+    mut r: R,
+) -> Result<Box<dyn MarkerSource>> {
+    let head = r.fill_buf().map_err(|e| Error::io(file_label, e))?;
+    let is_c3d = head.len() >= 2 && head[1] == 0x50 && (2..0x20).contains(&head[0]);
+    if is_c3d {
+        Ok(Box::new(C3dReader::from_reader(file_label, r)?))
+    } else {
+        Ok(Box::new(NexusReader::from_reader(file_label, r)?))
     }
 }
