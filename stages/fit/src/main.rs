@@ -71,8 +71,8 @@ struct Args {
     /// Convex subproblem of each SCP iteration.
     #[arg(long, value_enum, default_value = "auto")]
     subproblem: SubproblemArg,
-    /// Maximum SCP iterations.
-    #[arg(long, default_value_t = 200)]
+    /// Maximum SCP iterations (per identifiability round).
+    #[arg(long, default_value_t = 1000)]
     max_iterations: usize,
     /// Stop when the predicted decrease is below this fraction of the objective.
     #[arg(long, default_value_t = 1e-13)]

@@ -64,7 +64,7 @@ impl Default for Settings {
     fn default() -> Self {
         Settings {
             subproblem: Subproblem::Auto,
-            max_iterations: 200,
+            max_iterations: 1000,
             ftol: 1e-13,
             xtol: 1e-13,
             initial_radius: 1.0,
@@ -544,6 +544,12 @@ fn cone_step(
         .collect())
 }
 
+/// The hybrid subproblem's objective `g^T s + 1/2 s^T H s + sum_k |r_k + J_k s|`.
+fn exact_model(h: &DMatrix<f64>, g: &DVector<f64>, kinks: &[Kink], s: &[f64]) -> f64 {
+    let sv = DVector::from_column_slice(s);
+    g.dot(&sv) + 0.5 * sv.dot(&(h * &sv)) + kinks.iter().map(|(r, jk)| (r + jk * &sv).norm()).sum::<f64>()
+}
+
 /// Which side of the box each variable of `s` sits on: -1 lower, +1 upper, 0 inside.
 fn sides(s: &[f64], lo: &[f64], hi: &[f64]) -> Vec<i8> {
     s.iter()
@@ -617,10 +623,13 @@ fn qp_step(
                 }
             }
             match kkt_attempt(&h2, &g2, &zero, cand, lo, hi) {
-                Ok(s) => {
+                // The smooth stand-ins for kinks that left zero are approximations: keep the
+                // step only if the exact subproblem objective agrees that it decreases.
+                Ok(s) if exact_model(h, g, kinks, &s) <= exact_model(h, g, kinks, &vec![0.0; p]) => {
                     *guess = cand.clone();
                     return Ok(s);
                 }
+                Ok(_) => break,
                 Err(out) if !out.is_empty() => {
                     let idx: Vec<usize> = (0..kinks.len()).filter(|&k| at_zero[k]).collect();
                     for o in out {
@@ -695,6 +704,9 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
     let mut nu = 2.0;
     let mut undamp_resets = 0;
     let mut guess: Vec<i8> = Vec::new();
+    let mut history: Vec<f64> = vec![f];
+    let mut last_step: Option<Vec<f64>> = None;
+    let mut negative_in_a_row = 0;
     for it in 1..=settings.max_iterations {
         if f <= 1e-13 * f0 {
             status = Status::Converged;
@@ -786,10 +798,22 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
         }
         // A clearly negative prediction means the subproblem solve was inaccurate (s = 0 is
         // feasible and better); damp harder and try again rather than call this optimal.
-        if mode != Subproblem::Cone && predicted < -1e-14 * f.abs() && step_norm > 0.0 && mu < 1e12 {
-            mu = (mu * nu).max(1e-6);
-            nu *= 2.0;
-            continue;
+        if mode != Subproblem::Cone && predicted < -1e-14 * f.abs() && step_norm > 0.0 {
+            negative_in_a_row += 1;
+            // Repeatedly wrong: finish with the exact cone subproblem where affordable.
+            if negative_in_a_row >= 3 && settings.subproblem == Subproblem::Auto && cone_allowed {
+                mode = Subproblem::Cone;
+                cone_cache = None;
+                radius = step_norm.max(1e-3);
+                continue;
+            }
+            if mu < 1e12 {
+                mu = (mu * nu).max(1e-6);
+                nu *= 2.0;
+                continue;
+            }
+        } else {
+            negative_in_a_row = 0;
         }
         let enough = predicted > settings.ftol * f.abs().max(f64::MIN_POSITIVE);
         let small = !enough || step_norm == 0.0;
@@ -877,6 +901,50 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
             f = f_trial;
             model_cache = None;
             cone_cache = None;
+            // Pattern move: when two accepted steps in a row point the same way, the iterate is
+            // creeping along a curved valley the local model cannot see; try doubling the step
+            // along it while the objective keeps falling (one evaluation per try).
+            if let Some(prev) = &last_step {
+                let dot: f64 = prev.iter().zip(&step).map(|(a, b)| a * b).sum();
+                let na: f64 = prev.iter().map(|a| a * a).sum::<f64>().sqrt();
+                let nb: f64 = step.iter().map(|a| a * a).sum::<f64>().sqrt();
+                if na > 0.0 && nb > 0.0 && dot / (na * nb) > 0.95 {
+                    let mut scale = 1.0;
+                    loop {
+                        scale *= 2.0;
+                        let probe: Vec<f64> = x
+                            .iter()
+                            .zip(&step)
+                            .map(|(xi, si)| (xi + scale * si).clamp(-1.0, 1.0))
+                            .collect();
+                        let fp = problem.value(&probe);
+                        if fp < f && scale < 1e6 {
+                            x = probe;
+                            f = fp;
+                        } else {
+                            break;
+                        }
+                    }
+                }
+            }
+            last_step = Some(step.clone());
+            history.push(f);
+            // A flat valley (a weak direction ending on a bound, or kinks) after 100 steps: the objective is
+            // settled to 1e-8 of itself over ten accepted steps, even if the parameters along
+            // the valley still creep. The weak directions in fit.json say which they are.
+            // Only a long run counts as a crawl: a healthy solve converges well within 100 steps.
+            if history.len() > 100 {
+                let past = history[history.len() - 11];
+                if past - f <= 1e-8 * f.abs() {
+                    status = Status::Converged;
+                    message = format!(
+                        "objective settled: it fell by {:.1e} (relative) over the last 10 steps; \
+                         the parameters may still move along a weak direction",
+                        (past - f) / f.abs().max(f64::MIN_POSITIVE)
+                    );
+                    break;
+                }
+            }
             if rho > 0.4 && step_norm > 0.9 * radius {
                 radius = (2.0 * radius).min(2.0);
             }
