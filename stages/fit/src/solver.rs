@@ -154,19 +154,21 @@ fn solved(status: SolverStatus, x: &[f64]) -> bool {
     ) && x.iter().all(|v| v.is_finite())
 }
 
+/// The unconstrained minimiser `-H^-1 g` when it lies inside the box, where it *is* the box QP's
+/// solution: a Cholesky solve gives it to full precision (an interior-point method on a matrix
+/// with condition 1e8 does not), and most iterations near the optimum end here.
+fn newton_inside(h: &DMatrix<f64>, g: &DVector<f64>, lo: &[f64], hi: &[f64]) -> Option<Vec<f64>> {
+    let s = h.clone().cholesky()?.solve(&(-g));
+    s.iter()
+        .zip(lo.iter().zip(hi))
+        .all(|(v, (l, u))| v.is_finite() && *v >= *l && *v <= *u)
+        .then(|| s.iter().copied().collect())
+}
+
 /// Box QP `min g^T s + 1/2 s^T H s`, `lo <= s <= hi`.
 fn box_qp(h: &DMatrix<f64>, g: &DVector<f64>, lo: &[f64], hi: &[f64]) -> Result<Vec<f64>, String> {
-    // When the unconstrained minimiser lies inside the box it *is* the QP's solution; a
-    // Cholesky solve gives it to full precision (an interior-point method on a matrix with
-    // condition 1e8 does not), and most iterations near the optimum end here.
-    if let Some(chol) = h.clone().cholesky() {
-        let s = chol.solve(&(-g));
-        if s.iter()
-            .zip(lo.iter().zip(hi))
-            .all(|(v, (l, u))| v.is_finite() && *v >= *l && *v <= *u)
-        {
-            return Ok(s.iter().copied().collect());
-        }
+    if let Some(s) = newton_inside(h, g, lo, hi) {
+        return Ok(s);
     }
     // First on the unit-size problem, then, if that fails, on the curvature-normalised one.
     box_qp_ipm(h, g, lo, hi, true).or_else(|_| box_qp_ipm(h, g, lo, hi, false))
@@ -243,25 +245,9 @@ fn polish(
     hi: &[f64],
     s: Vec<f64>,
 ) -> Vec<f64> {
-    let p = g.len();
     let sv = DVector::from_column_slice(&s);
-    let width: Vec<f64> = lo
-        .iter()
-        .zip(hi)
-        .map(|(l, u)| (u - l).max(f64::MIN_POSITIVE))
-        .collect();
-    // -1 at lower bound, +1 at upper, 0 free.
-    let side: Vec<i8> = (0..p)
-        .map(|i| {
-            if s[i] - lo[i] <= 1e-4 * width[i] {
-                -1
-            } else if hi[i] - s[i] <= 1e-4 * width[i] {
-                1
-            } else {
-                0
-            }
-        })
-        .collect();
+    // -1 at lower bound, +1 at upper, 0 free. An interior-point answer sits up to ~1e-4 of the box width inside a bound it should touch.
+    let side = sides(&s, lo, hi, 1e-4);
     // A kink point that the IPM did not bring (nearly) to zero has a smooth loss at the
     // solution that this linear polish cannot represent.
     if kinks
@@ -551,14 +537,14 @@ fn exact_model(h: &DMatrix<f64>, g: &DVector<f64>, kinks: &[Kink], s: &[f64]) ->
 }
 
 /// Which side of the box each variable of `s` sits on: -1 lower, +1 upper, 0 inside.
-fn sides(s: &[f64], lo: &[f64], hi: &[f64]) -> Vec<i8> {
+fn sides(s: &[f64], lo: &[f64], hi: &[f64], tol: f64) -> Vec<i8> {
     s.iter()
         .zip(lo.iter().zip(hi))
         .map(|(v, (l, u))| {
             let w = (u - l).max(f64::MIN_POSITIVE);
-            if v - l <= 1e-9 * w {
+            if v - l <= tol * w {
                 -1
-            } else if u - v <= 1e-9 * w {
+            } else if u - v <= tol * w {
                 1
             } else {
                 0
@@ -591,15 +577,9 @@ fn qp_step(
     };
     for cand in candidates {
         if cand.iter().all(|&v| v == 0) && kinks.is_empty() {
-            if let Some(chol) = h.clone().cholesky() {
-                let s = chol.solve(&(-g));
-                if s.iter()
-                    .zip(lo.iter().zip(hi))
-                    .all(|(v, (l, u))| v.is_finite() && *v >= *l && *v <= *u)
-                {
-                    *guess = none.clone();
-                    return Ok(s.iter().copied().collect());
-                }
+            if let Some(s) = newton_inside(h, g, lo, hi) {
+                *guess = none.clone();
+                return Ok(s);
             }
             continue;
         }
@@ -645,7 +625,7 @@ fn qp_step(
     } else {
         hybrid_step(h, g, kinks, lo, hi)?
     };
-    *guess = sides(&s, lo, hi);
+    *guess = sides(&s, lo, hi, 1e-9);
     Ok(s)
 }
 
