@@ -3,6 +3,12 @@
 //! every marker in it (`null` for a gap), positions in metres in the Vicon frame, `log_time` =
 //! frame time in ns counted from the first frame. The marker names, rate and first frame go into
 //! the channel metadata. Frame by frame in, frame by frame out: memory stays flat.
+//!
+//! A ROS 2 bag (`.mcap`: `tf2_msgs/msg/TFMessage` on `/tf`, `geometry_msgs/msg/TransformStamped`
+//! or `PoseStamped` topics, as vicon_bridge-style drivers publish tracked objects) ingests the
+//! same way with [`run_ros2`]: each tracked body's origin is a "marker" named after the body
+//! (its `child_frame_id`, or the topic of a `PoseStamped`), and poses sharing a header stamp form
+//! one frame. The bag is read twice, once for the body names and rate, once to write.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -11,6 +17,125 @@ use dhcal_core::artefact::{self, Provenance};
 use dhcal_core::formats;
 use dhcal_core::mcap_io::{self, MarkerMsg, Stream};
 use dhcal_core::Result;
+
+/// Whether `input` is a ROS 2 bag (by extension).
+pub fn is_mcap(input: &Path) -> bool {
+    input
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
+}
+
+/// `--list`: the topics of a bag, one line each (topic, type, encoding, messages).
+pub fn list(input: &Path) -> Result<String> {
+    let mut out = String::new();
+    for t in formats::ros2::list_topics(input)? {
+        out.push_str(&format!(
+            "{}\t{}\t{}\t{} messages\n",
+            t.topic,
+            if t.schema_name.is_empty() {
+                "-"
+            } else {
+                &t.schema_name
+            },
+            t.message_encoding,
+            t.messages
+        ));
+    }
+    Ok(out)
+}
+
+/// Ingest the rigid-body poses of a ROS 2 bag (topics `topics`, or every pose-like topic when
+/// empty; bodies matching `bodies` globs, or all) into `output`; returns the frames written.
+pub fn run_ros2(input: &Path, output: &Path, topics: &[String], bodies: &[String]) -> Result<usize> {
+    artefact::check_output_not_input(output, &[input])?;
+    let topics: Vec<&str> = topics.iter().map(String::as_str).collect();
+    let keep = |b: &str| bodies.is_empty() || bodies.iter().any(|p| dhcal_core::params::glob_match(p, b));
+    // Pass 1: body names, first/last stamp and the number of distinct stamps (for the rate).
+    let mut names = std::collections::BTreeSet::new();
+    let (mut first, mut last, mut stamps) = (None::<i64>, 0i64, 0u64);
+    let mut prev = None;
+    for pose in formats::ros2::PoseReader::open(input, &topics)? {
+        let pose = pose?;
+        if !keep(&pose.body) {
+            continue;
+        }
+        names.insert(pose.body.clone());
+        first.get_or_insert(pose.time_ns);
+        last = pose.time_ns;
+        if prev != Some(pose.time_ns) {
+            stamps += 1;
+            prev = Some(pose.time_ns);
+        }
+    }
+    let Some(first) = first else {
+        return Err(dhcal_core::Error::input(
+            input,
+            "topics",
+            format!(
+                "no rigid-body pose on {} (see --list for what the bag holds)",
+                if topics.is_empty() {
+                    "any pose topic".to_string()
+                } else {
+                    topics.join(", ")
+                }
+            ),
+        ));
+    };
+    let markers: Vec<String> = names.into_iter().collect();
+    let span_s = (last - first) as f64 * 1e-9;
+    let rate_hz = if stamps > 1 && span_s > 0.0 {
+        (stamps - 1) as f64 / span_s
+    } else {
+        0.0
+    };
+    let mut prov = Provenance::new("dhcal-ingest-vicon");
+    prov.input_file("vicon", input)?;
+    prov.parameters = serde_json::json!({"topics": topics, "bodies": bodies});
+    let meta = BTreeMap::from([
+        (
+            "markers".to_string(),
+            serde_json::to_string(&markers).expect("names"),
+        ),
+        ("rate_hz".to_string(), rate_hz.to_string()),
+        ("first_frame".to_string(), "0".to_string()),
+        ("source_format".to_string(), "ros2-mcap".to_string()),
+    ]);
+    let mut w = mcap_io::create_file(output, Stream::Markers, &meta, &prov)?;
+    // Pass 2: poses sharing a stamp form one frame; a body absent from a frame is a gap.
+    let mut msg = MarkerMsg {
+        frame: 0,
+        sub_frame: 0,
+        time_s: 0.0,
+        positions_m: vec![None; markers.len()],
+    };
+    let mut current: Option<i64> = None;
+    let mut n = 0usize;
+    let mut progress = dhcal_core::progress::Progress::new("dhcal-ingest-vicon", "frames");
+    for pose in formats::ros2::PoseReader::open(input, &topics)? {
+        let pose = pose?;
+        let Ok(k) = markers.binary_search(&pose.body) else {
+            continue;
+        };
+        if current.is_some_and(|t| t != pose.time_ns) {
+            w.write(mcap_io::time_ns(msg.time_s), &msg)?;
+            n += 1;
+            progress.tick();
+            msg.frame += 1;
+            msg.positions_m.iter_mut().for_each(|p| *p = None);
+        }
+        current = Some(pose.time_ns);
+        msg.time_s = (pose.time_ns - first) as f64 * 1e-9;
+        msg.positions_m[k] = Some(pose.translation_m);
+    }
+    if current.is_some() {
+        w.write(mcap_io::time_ns(msg.time_s), &msg)?;
+        n += 1;
+    }
+    progress.finish();
+    w.finish()?.commit()?;
+    Ok(n)
+}
 
 /// Ingest `input` into `output`; returns the number of frames written.
 pub fn run(input: &Path, output: &Path) -> Result<usize> {
