@@ -18,15 +18,9 @@ use dhcal_core::mcap_io::{self, JointMsg, Stream};
 use dhcal_core::session::Session;
 use dhcal_core::{Error, Result};
 
-/// Ingest `input` with the encoder configuration of `session` into `output`. Returns the number
-/// of samples written.
-pub fn run(input: &Path, session_path: &Path, output: &Path) -> Result<usize> {
-    dhcal_core::artefact::check_output_not_input(output, &[input, session_path])?;
-    if input.as_os_str() == "-" {
-        return Err(Error::usage(
-            "--input must be a file: its sha256 goes into the provenance before the samples are read",
-        ));
-    }
+/// Read the session and check its encoder entries against the model's movable links (one per
+/// link, in link order); returns the session, the model's path and the joint kinds.
+fn load(session_path: &Path) -> Result<(Session, std::path::PathBuf, Vec<dhcal_core::JointKind>)> {
     let session = Session::read(session_path)?;
     let enc = &session.encoders;
     // The joint kinds (revolute or prismatic) decide the scale; the model names them.
@@ -59,6 +53,90 @@ pub fn run(input: &Path, session_path: &Path, output: &Path) -> Result<usize> {
             ),
         ));
     }
+    let kinds = movable.iter().map(|l| l.joint).collect();
+    Ok((session, robot_path, kinds))
+}
+
+/// Ingest the `sensor_msgs/msg/JointState` samples of a ROS 2 bag (topics `topics`, or every
+/// JointState topic when empty) into `output`. Each session joint is found among the message's
+/// names by its `column` (or, failing that, its link name); the values are taken as published
+/// (rad, m for prismatic joints): a ROS driver has already applied its encoder scale. Samples
+/// that lack one of the joints are refused with the record number.
+pub fn run_ros2(input: &Path, session_path: &Path, output: &Path, topics: &[String]) -> Result<usize> {
+    dhcal_core::artefact::check_output_not_input(output, &[input, session_path])?;
+    let (session, robot_path, _) = load(session_path)?;
+    let enc = &session.encoders;
+    let topics: Vec<&str> = topics.iter().map(String::as_str).collect();
+    let mut prov = Provenance::new("dhcal-ingest-encoders");
+    prov.input_file("encoders", input)?;
+    prov.input_file("session", session_path)?;
+    prov.input_file("robot", &robot_path)?;
+    prov.parameters = serde_json::json!({ "topics": topics });
+    let names: Vec<&str> = enc.joints.iter().map(|j| j.joint.as_str()).collect();
+    let meta = BTreeMap::from([
+        (
+            "joints".to_string(),
+            serde_json::to_string(&names).expect("names"),
+        ),
+        ("source_format".to_string(), "ros2-joint-state".to_string()),
+    ]);
+    let mut w = mcap_io::create_file(output, Stream::Joints, &meta, &prov)?;
+    let mut msg = JointMsg {
+        time_s: 0.0,
+        joints_rad: vec![0.0; enc.joints.len()],
+        counts: None,
+    };
+    let mut first = None;
+    let mut count = 0usize;
+    for (record, sample) in dhcal_core::formats::ros2::JointStateReader::open(input, &topics)?.enumerate() {
+        let sample = sample?;
+        for (k, j) in enc.joints.iter().enumerate() {
+            let pos = sample
+                .names
+                .iter()
+                .position(|n| *n == j.column)
+                .or_else(|| sample.names.iter().position(|n| *n == j.joint));
+            let Some(i) = pos.filter(|&i| i < sample.positions.len()) else {
+                return Err(Error::input(
+                    input,
+                    format!("record {} (topic {})", record + 1, sample.topic),
+                    format!(
+                        "joint {:?} (name {:?}) is not in this JointState, which names {}",
+                        j.joint,
+                        j.column,
+                        sample.names.join(", ")
+                    ),
+                ));
+            };
+            msg.joints_rad[k] = sample.positions[i];
+        }
+        let t0 = *first.get_or_insert(sample.time_ns);
+        msg.time_s = (sample.time_ns - t0) as f64 * 1e-9;
+        w.write(mcap_io::time_ns(msg.time_s), &msg)?;
+        count += 1;
+    }
+    if count == 0 {
+        return Err(Error::input(
+            input,
+            "topics",
+            "no sensor_msgs/msg/JointState sample in this bag",
+        ));
+    }
+    w.finish()?.commit()?;
+    Ok(count)
+}
+
+/// Ingest `input` with the encoder configuration of `session` into `output`. Returns the number
+/// of samples written.
+pub fn run(input: &Path, session_path: &Path, output: &Path) -> Result<usize> {
+    dhcal_core::artefact::check_output_not_input(output, &[input, session_path])?;
+    if input.as_os_str() == "-" {
+        return Err(Error::usage(
+            "--input must be a file: its sha256 goes into the provenance before the samples are read",
+        ));
+    }
+    let (session, robot_path, kinds) = load(session_path)?;
+    let enc = &session.encoders;
     let file = input.display().to_string();
     let f = File::open(input).map_err(|e| Error::io(input, e))?;
     let mut rd = BufReader::with_capacity(1 << 16, f);
@@ -164,7 +242,7 @@ pub fn run(input: &Path, session_path: &Path, output: &Path) -> Result<usize> {
                     format!("expected integer encoder counts, got {:?}", cells[c]),
                 )
             })?;
-            msg.joints_rad[k] = cfg.encoder.joint_value(v as f64, movable[k].joint);
+            msg.joints_rad[k] = cfg.encoder.joint_value(v as f64, kinds[k]);
             if let Some(cs) = msg.counts.as_mut() {
                 cs[k] = v;
             }
