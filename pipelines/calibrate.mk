@@ -10,7 +10,7 @@
 #   observations       -> fit-<fit>/calibrated.robot.json + fit.json dhcal-fit
 #   verification recs  -> verification.observations.json            dhcal-extract --merge
 #   models             -> verification.json           dhcal-verify
-#   everything         -> report.md                   dhcal-report
+#   everything         -> report.md + report.html     dhcal-report
 
 SESSION_JSON := $(RAW)/session.json
 
@@ -49,6 +49,11 @@ $(O)/verification.json: $(O)/verification.observations.json $$(ROBOT) $(TRUTH) \
 	$(BIN)/dhcal-verify --nominal $(ROBOT) $(foreach f,$(FITS),--calibrated $(f)=$(O)/fit-$(f)/calibrated.robot.json) \
 	  $(if $(TRUTH),--truth $(TRUTH)) --observations $< --output $@
 
-$(O)/report.md: $(O)/verification.json $$(foreach f,$$(FITS),$(O)/fit-$$(f)/fit.json) $$(ROBOT) $(TRUTH) $(SESSION_JSON) $(BIN)/dhcal-report
+# Both pages come from one run: a grouped target (&:), so make runs the recipe once for both.
+$(O)/report.md $(O)/report.html &: $(O)/verification.json $$(foreach f,$$(FITS),$(O)/fit-$$(f)/fit.json) $$(ROBOT) $(TRUTH) $(SESSION_JSON) $(BIN)/dhcal-report
 	$(BIN)/dhcal-report --session $(SESSION_JSON) --nominal $(ROBOT) --verification $< \
-	  $(foreach f,$(FITS),--fit $(O)/fit-$(f)) $(if $(TRUTH),--truth $(TRUTH)) --output $@
+	  $(foreach f,$(FITS),--fit $(O)/fit-$(f)) $(if $(TRUTH),--truth $(TRUTH)) --output $(O)/report.md \
+	  --html $(O)/report.html
+
+# `make calibrate` names report.md; the HTML page is part of it too (remade if it goes missing).
+calibrate: $(O)/report.html

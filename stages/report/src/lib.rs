@@ -1,5 +1,5 @@
-//! dhcal-report, first version: `report.md`, the page a person reads after `make calibrate`.
-//! It holds the paper's Table 4 (verification error of every model at every verification
+//! dhcal-report: `report.md` and `report.html`, the pages a person reads after `make
+//! calibrate`. Both hold the paper's Table 4 (verification error of every model at every verification
 //! point, mean ± 95% half-width, the average and the improvement), its Table 5 (the DH
 //! parameters of the nominal model, of every fit — one per table orientation and one on all —
 //! and of the truth when known), and each fit's identifiability summary (rank, parameters held
@@ -7,6 +7,14 @@
 //!
 //! `fit.json` is read loosely (as JSON, by field name) so the report survives optional fields
 //! being added to `dhcal.fit/1`; a field it does not find prints as `—`.
+//!
+//! The inputs are read once into a [`Report`]; [`markdown`] and [`html::page`] render it. The
+//! facts both pages show (point labels, parameter cells, a fit's identifiability) are computed
+//! here once, so the two pages cannot disagree. Output is a pure function of the inputs: no
+//! clock, fixed float formatting, inputs in the order given.
+
+pub mod html;
+pub mod plots;
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -49,8 +57,203 @@ pub struct Inputs<'a> {
     pub truth: Option<&'a Path>,
 }
 
-fn dash(v: Option<f64>, digits: usize) -> String {
+/// Every input, read and checked, ready to render.
+pub struct Report {
+    /// The session's name.
+    pub session: String,
+    /// Calibration recordings: name and number of cavities visited.
+    pub calibration: Vec<(String, usize)>,
+    /// verification.json.
+    pub verification: Verification,
+    /// `nominal`, every fit in order, then `truth` when known.
+    pub models: Vec<(String, Robot)>,
+    /// Every fit's fit.json, read loosely.
+    pub fits: Vec<(String, Value)>,
+    /// The provenance of the report, as one line of JSON.
+    pub provenance: String,
+}
+
+/// `x` with `digits` decimals, or `—` when absent.
+pub fn dash(v: Option<f64>, digits: usize) -> String {
     v.map(|x| format!("{x:.digits$}")).unwrap_or_else(|| "—".into())
+}
+
+/// The row label of verification point `i` (0-based): its commanded target in mm when known.
+pub fn point_label(i: usize, p: &verification::PointResult) -> String {
+    match p.target_m {
+        Some(t) => format!(
+            "Point {} ({:.0}, {:.0}, {:.0})",
+            i + 1,
+            t[0] * 1e3,
+            t[1] * 1e3,
+            t[2] * 1e3
+        ),
+        None => p.id.clone(),
+    }
+}
+
+/// One row of Table 5: link label, d (m), θ (° and the joint variable), a (m), α (°).
+pub fn param_cells(i: usize, l: &dhcal_core::Link) -> [String; 5] {
+    let q = match l.joint {
+        JointKind::Revolute => format!(" + θ{}", i + 1),
+        JointKind::Prismatic => format!(" (d + d{})", i + 1),
+        JointKind::Fixed => String::new(),
+    };
+    [
+        format!("{} {}", i + 1, l.name),
+        format!("{:.4}", l.d),
+        format!("{:.4}°{q}", l.theta.to_degrees()),
+        format!("{:.4}", l.a),
+        format!("{:.4}°", l.alpha.to_degrees()),
+    ]
+}
+
+/// Whether any model has a base or tool offset worth a table.
+pub fn has_extras(models: &[(String, Robot)]) -> bool {
+    models
+        .iter()
+        .any(|(_, r)| r.base_xyz.norm() > 0.0 || r.base_rpy.norm() > 0.0 || r.tool.norm() > 0.0)
+}
+
+/// Base xyz (m), base rpy (°) and tool xyz (m) of a model.
+pub fn extras_cells(r: &Robot) -> [String; 3] {
+    let v = |x: &nalgebra::Vector3<f64>, s: f64| format!("{:.4}, {:.4}, {:.4}", x[0] * s, x[1] * s, x[2] * s);
+    [
+        v(&r.base_xyz, 1.0),
+        v(&r.base_rpy, 180.0 / std::f64::consts::PI),
+        v(&r.tool, 1.0),
+    ]
+}
+
+/// What a fit's fit.json says, by field name; absent fields are `None` or empty.
+pub struct FitFacts {
+    pub status: Option<String>,
+    pub iterations: usize,
+    pub message: Option<String>,
+    pub objective: Option<String>,
+    pub points: Option<f64>,
+    pub mean_before_mm: Option<f64>,
+    pub mean_after_mm: Option<f64>,
+    pub max_before_mm: Option<f64>,
+    pub max_after_mm: Option<f64>,
+    pub rank: Option<f64>,
+    pub parameters: Option<f64>,
+    pub o1: Option<f64>,
+    /// Parameters held at nominal, with the reason.
+    pub held: Vec<(String, String)>,
+    /// Null-space combinations, each as (coefficient, parameter) in the file's order.
+    pub null_space: Vec<Vec<(f64, String)>>,
+    /// Up to five correlations above 0.99 in magnitude: (a, b, r).
+    pub strong: Vec<(String, String, f64)>,
+    /// Parameters that ended at their bound.
+    pub at_bound: Vec<String>,
+    /// Per calibration point residual after the fit, mm.
+    pub residuals_after_mm: Vec<f64>,
+}
+
+fn num(v: &Value, path: &[&str]) -> Option<f64> {
+    let mut x = v;
+    for p in path {
+        x = x.get(p)?;
+    }
+    x.as_f64()
+}
+
+fn text<'a>(v: &'a Value, path: &[&str]) -> Option<&'a str> {
+    let mut x = v;
+    for p in path {
+        x = x.get(p)?;
+    }
+    x.as_str()
+}
+
+impl FitFacts {
+    /// Read the facts from a fit.json document.
+    pub fn of(fit: &Value) -> FitFacts {
+        let id = fit.get("identifiability").cloned().unwrap_or(Value::Null);
+        let arr = |v: &Value, k: &str| v.get(k).and_then(Value::as_array).cloned();
+        let held = arr(&id, "held")
+            .unwrap_or_default()
+            .iter()
+            .map(|h| {
+                (
+                    text(h, &["name"]).unwrap_or("?").to_string(),
+                    text(h, &["reason"]).unwrap_or("").to_string(),
+                )
+            })
+            .collect();
+        let null_space = arr(&id, "null_space")
+            .unwrap_or_default()
+            .iter()
+            .filter_map(|d| d.as_object())
+            .map(|obj| {
+                obj.iter()
+                    .filter_map(|(k, v)| v.as_f64().map(|c| (c, k.clone())))
+                    .collect()
+            })
+            .collect();
+        let strong = arr(&id, "correlations")
+            .unwrap_or_default()
+            .iter()
+            .filter(|c| c.get("r").and_then(Value::as_f64).is_some_and(|r| r.abs() > 0.99))
+            .take(5)
+            .map(|c| {
+                (
+                    text(c, &["a"]).unwrap_or("?").to_string(),
+                    text(c, &["b"]).unwrap_or("?").to_string(),
+                    num(c, &["r"]).unwrap_or(0.0),
+                )
+            })
+            .collect();
+        let at_bound = arr(fit, "parameters")
+            .unwrap_or_default()
+            .iter()
+            .filter(|p| p.get("at_bound").and_then(Value::as_bool) == Some(true))
+            .filter_map(|p| text(p, &["name"]).map(str::to_string))
+            .collect();
+        let residuals_after_mm = arr(fit, "residuals")
+            .unwrap_or_default()
+            .iter()
+            .filter_map(|r| num(r, &["residual_after_mm"]))
+            .filter(|x| x.is_finite())
+            .collect();
+        FitFacts {
+            status: text(fit, &["status"]).map(str::to_string),
+            iterations: fit
+                .get("iterations")
+                .and_then(Value::as_array)
+                .map(|a| a.len())
+                .unwrap_or(0),
+            message: text(fit, &["message"]).map(str::to_string),
+            objective: text(fit, &["objective"]).map(str::to_string),
+            points: num(fit, &["points"]),
+            mean_before_mm: num(fit, &["error_before", "mean_mm"]),
+            mean_after_mm: num(fit, &["error_after", "mean_mm"]),
+            max_before_mm: num(fit, &["error_before", "max_mm"]),
+            max_after_mm: num(fit, &["error_after", "max_mm"]),
+            rank: num(&id, &["rank"]),
+            parameters: num(&id, &["parameters"]),
+            o1: num(&id, &["observability_o1"]),
+            held,
+            null_space,
+            strong,
+            at_bound,
+            residuals_after_mm,
+        }
+    }
+}
+
+/// A null-space combination as text: `+1.0000 j3.d_m -0.0169 tool.d_m`.
+pub fn combination(c: &[(f64, String)]) -> String {
+    c.iter()
+        .map(|(x, k)| format!("{x:+.4} {k}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// O1 in scientific notation, or `—`.
+pub fn o1_text(o1: Option<f64>) -> String {
+    o1.map(|v| format!("{v:.3e}")).unwrap_or_else(|| "—".into())
 }
 
 fn table4(out: &mut String, v: &Verification) {
@@ -69,17 +272,7 @@ fn table4(out: &mut String, v: &Verification) {
     }
     let _ = writeln!(out, "{head}\n{rule}");
     for (i, p) in v.points.iter().enumerate() {
-        let label = match p.target_m {
-            Some(t) => format!(
-                "Point {} ({:.0}, {:.0}, {:.0})",
-                i + 1,
-                t[0] * 1e3,
-                t[1] * 1e3,
-                t[2] * 1e3
-            ),
-            None => p.id.clone(),
-        };
-        let mut row = format!("| {label} |");
+        let mut row = format!("| {} |", point_label(i, p));
         for e in &p.errors {
             let _ = write!(row, " {:.3} ± {} |", e.mean_mm, dash(e.ci95_mm, 3));
         }
@@ -112,156 +305,71 @@ fn table5(out: &mut String, models: &[(String, Robot)]) {
     for i in 0..n {
         for (name, r) in models {
             let Some(l) = r.links.get(i) else { continue };
-            let q = match l.joint {
-                JointKind::Revolute => format!(" + θ{}", i + 1),
-                JointKind::Prismatic => format!(" (d + d{})", i + 1),
-                JointKind::Fixed => String::new(),
-            };
-            let _ = writeln!(
-                out,
-                "| {} {} | {name} | {:.4} | {:.4}°{q} | {:.4} | {:.4}° |",
-                i + 1,
-                l.name,
-                l.d,
-                l.theta.to_degrees(),
-                l.a,
-                l.alpha.to_degrees()
-            );
+            let [link, d, theta, a, alpha] = param_cells(i, l);
+            let _ = writeln!(out, "| {link} | {name} | {d} | {theta} | {a} | {alpha} |");
         }
     }
-    let extras = models
-        .iter()
-        .any(|(_, r)| r.base_xyz.norm() > 0.0 || r.base_rpy.norm() > 0.0 || r.tool.norm() > 0.0);
-    if extras {
+    if has_extras(models) {
         let _ = writeln!(
             out,
             "\n| Model | base xyz (m) | base rpy (°) | tool xyz (m) |\n|---|---|---|---|"
         );
         for (name, r) in models {
-            let v = |x: &nalgebra::Vector3<f64>, s: f64| {
-                format!("{:.4}, {:.4}, {:.4}", x[0] * s, x[1] * s, x[2] * s)
-            };
-            let _ = writeln!(
-                out,
-                "| {name} | {} | {} | {} |",
-                v(&r.base_xyz, 1.0),
-                v(&r.base_rpy, 180.0 / std::f64::consts::PI),
-                v(&r.tool, 1.0)
-            );
+            let [b, rpy, t] = extras_cells(r);
+            let _ = writeln!(out, "| {name} | {b} | {rpy} | {t} |");
         }
     }
     let _ = writeln!(out);
 }
 
-fn num(v: &Value, path: &[&str]) -> Option<f64> {
-    let mut x = v;
-    for p in path {
-        x = x.get(p)?;
-    }
-    x.as_f64()
-}
-
-fn text<'a>(v: &'a Value, path: &[&str]) -> Option<&'a str> {
-    let mut x = v;
-    for p in path {
-        x = x.get(p)?;
-    }
-    x.as_str()
-}
-
-fn fit_summary(out: &mut String, name: &str, fit: &Value) {
+fn fit_summary(out: &mut String, name: &str, f: &FitFacts) {
     let _ = writeln!(out, "### Fit `{name}`\n");
     let _ = writeln!(
         out,
         "- status: **{}** after {} iterations ({}), objective {}, {} points",
-        text(fit, &["status"]).unwrap_or("—"),
-        fit.get("iterations")
-            .and_then(Value::as_array)
-            .map(|a| a.len())
-            .unwrap_or(0),
-        text(fit, &["message"]).unwrap_or("—"),
-        text(fit, &["objective"]).unwrap_or("—"),
-        dash(num(fit, &["points"]), 0),
+        f.status.as_deref().unwrap_or("—"),
+        f.iterations,
+        f.message.as_deref().unwrap_or("—"),
+        f.objective.as_deref().unwrap_or("—"),
+        dash(f.points, 0),
     );
     let _ = writeln!(
         out,
         "- error on its own calibration points: mean {} → {} mm, max {} → {} mm",
-        dash(num(fit, &["error_before", "mean_mm"]), 3),
-        dash(num(fit, &["error_after", "mean_mm"]), 3),
-        dash(num(fit, &["error_before", "max_mm"]), 3),
-        dash(num(fit, &["error_after", "max_mm"]), 3),
+        dash(f.mean_before_mm, 3),
+        dash(f.mean_after_mm, 3),
+        dash(f.max_before_mm, 3),
+        dash(f.max_after_mm, 3),
     );
-    let id = fit.get("identifiability").cloned().unwrap_or(Value::Null);
     let _ = writeln!(
         out,
         "- identifiability: rank {} of {} parameters, observability index O1 {}",
-        dash(num(&id, &["rank"]), 0),
-        dash(num(&id, &["parameters"]), 0),
-        num(&id, &["observability_o1"])
-            .map(|v| format!("{v:.3e}"))
-            .unwrap_or_else(|| "—".into()),
+        dash(f.rank, 0),
+        dash(f.parameters, 0),
+        o1_text(f.o1),
     );
-    if let Some(held) = id.get("held").and_then(Value::as_array) {
-        for h in held {
-            let _ = writeln!(
-                out,
-                "  - held at nominal: `{}` — {}",
-                text(h, &["name"]).unwrap_or("?"),
-                text(h, &["reason"]).unwrap_or("")
-            );
-        }
+    for (h, reason) in &f.held {
+        let _ = writeln!(out, "  - held at nominal: `{h}` — {reason}");
     }
-    if let Some(ns) = id.get("null_space").and_then(Value::as_array) {
-        for d in ns {
-            if let Some(obj) = d.as_object() {
-                let combo: Vec<String> = obj
-                    .iter()
-                    .filter_map(|(k, v)| v.as_f64().map(|c| format!("{c:+.4} {k}")))
-                    .collect();
-                let _ = writeln!(out, "  - invisible combination: {}", combo.join(" "));
-            }
-        }
+    for c in &f.null_space {
+        let _ = writeln!(out, "  - invisible combination: {}", combination(c));
     }
-    if let Some(cs) = id.get("correlations").and_then(Value::as_array) {
-        let strong: Vec<String> = cs
+    if !f.strong.is_empty() {
+        let strong: Vec<String> = f
+            .strong
             .iter()
-            .filter(|c| c.get("r").and_then(Value::as_f64).is_some_and(|r| r.abs() > 0.99))
-            .take(5)
-            .map(|c| {
-                format!(
-                    "`{}`~`{}` ({:+.4})",
-                    text(c, &["a"]).unwrap_or("?"),
-                    text(c, &["b"]).unwrap_or("?"),
-                    num(c, &["r"]).unwrap_or(0.0)
-                )
-            })
+            .map(|(a, b, r)| format!("`{a}`~`{b}` ({r:+.4})"))
             .collect();
-        if !strong.is_empty() {
-            let _ = writeln!(out, "  - correlations above 0.99: {}", strong.join(", "));
-        }
+        let _ = writeln!(out, "  - correlations above 0.99: {}", strong.join(", "));
     }
-    if let Some(ps) = fit.get("parameters").and_then(Value::as_array) {
-        let at_bound: Vec<&str> = ps
-            .iter()
-            .filter(|p| p.get("at_bound").and_then(Value::as_bool) == Some(true))
-            .filter_map(|p| text(p, &["name"]))
-            .collect();
-        if !at_bound.is_empty() {
-            let _ = writeln!(out, "  - at their bound: {}", at_bound.join(", "));
-        }
+    if !f.at_bound.is_empty() {
+        let _ = writeln!(out, "  - at their bound: {}", f.at_bound.join(", "));
     }
     let _ = writeln!(out);
 }
 
-/// Write `report.md`.
-pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
-    let mut all: Vec<&Path> = vec![inp.session, inp.nominal, inp.verification];
-    for f in inp.fits {
-        all.push(&f.fit);
-        all.push(&f.calibrated);
-    }
-    all.extend(inp.truth);
-    artefact::check_output_not_input(output, &all)?;
+/// Read and check every input, and compute the provenance.
+pub fn load(inp: &Inputs) -> Result<Report> {
     let session = Session::read(inp.session)?;
     let v: Verification = artefact::read_json(inp.verification, verification::SCHEMA)?;
     let mut models = vec![("nominal".to_string(), artefact::read_robot(inp.nominal)?)];
@@ -298,31 +406,20 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
     if let Some(t) = inp.truth {
         models.push(("truth".to_string(), artefact::read_robot(t)?));
     }
-
-    let mut out = String::new();
-    let _ = writeln!(out, "<!-- schema: {SCHEMA} -->");
-    let _ = writeln!(out, "# Calibration report: session `{}`\n", session.name);
-    let calib: Vec<String> = session
+    if v.models.is_empty() {
+        return Err(Error::input(
+            inp.verification,
+            "field models",
+            "at least one model (the nominal one first)",
+        ));
+    }
+    let calibration = session
         .recordings
         .iter()
         .filter(|r| r.use_ == dhcal_core::session::Use::Calibration)
-        .map(|r| format!("`{}` ({} cavities)", r.name, r.visits.len()))
+        .map(|r| (r.name.clone(), r.visits.len()))
         .collect();
-    let _ =
-        writeln!(
-        out,
-        "Nominal model `{}`; calibration recordings {}; fits {}. Held-out verification points judge every \
-         model; no model is judged on the points it was fitted to.\n",
-        models[0].1.name,
-        calib.join(", "),
-        fits.iter().map(|(n, _)| format!("`{n}`")).collect::<Vec<_>>().join(", ")
-    );
-    table4(&mut out, &v);
-    table5(&mut out, &models);
-    let _ = writeln!(out, "## Identifiability\n");
-    for (name, doc) in &fits {
-        fit_summary(&mut out, name, doc);
-    }
+
     let mut prov = Provenance::new("dhcal-report");
     prov.input_file("session", inp.session)?;
     prov.input_file("nominal", inp.nominal)?;
@@ -335,7 +432,65 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
         prov.input_file("truth", t)?;
     }
     prov.parameters = serde_json::json!({});
-    let prov_json = serde_json::to_string(&prov).map_err(|e| Error::Failed(e.to_string()))?;
-    let _ = writeln!(out, "<!-- provenance: {prov_json} -->");
-    artefact::write_atomic(output, out.as_bytes())
+    let provenance = serde_json::to_string(&prov).map_err(|e| Error::Failed(e.to_string()))?;
+    Ok(Report {
+        session: session.name,
+        calibration,
+        verification: v,
+        models,
+        fits,
+        provenance,
+    })
+}
+
+/// report.md.
+pub fn markdown(r: &Report) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, "<!-- schema: {SCHEMA} -->");
+    let _ = writeln!(out, "# Calibration report: session `{}`\n", r.session);
+    let calib: Vec<String> = r
+        .calibration
+        .iter()
+        .map(|(n, c)| format!("`{n}` ({c} cavities)"))
+        .collect();
+    let _ =
+        writeln!(
+        out,
+        "Nominal model `{}`; calibration recordings {}; fits {}. Held-out verification points judge every \
+         model; no model is judged on the points it was fitted to.\n",
+        r.models[0].1.name,
+        calib.join(", "),
+        r.fits.iter().map(|(n, _)| format!("`{n}`")).collect::<Vec<_>>().join(", ")
+    );
+    table4(&mut out, &r.verification);
+    table5(&mut out, &r.models);
+    let _ = writeln!(out, "## Identifiability\n");
+    for (name, doc) in &r.fits {
+        fit_summary(&mut out, name, &FitFacts::of(doc));
+    }
+    let _ = writeln!(out, "<!-- provenance: {} -->", r.provenance);
+    out
+}
+
+/// Write `report.md` to `output` and, when asked, `report.html` to `html`.
+pub fn run(inp: &Inputs, output: &Path, html: Option<&Path>) -> Result<()> {
+    let mut all: Vec<&Path> = vec![inp.session, inp.nominal, inp.verification];
+    for f in inp.fits {
+        all.push(&f.fit);
+        all.push(&f.calibrated);
+    }
+    all.extend(inp.truth);
+    artefact::check_output_not_input(output, &all)?;
+    if let Some(h) = html {
+        artefact::check_output_not_input(h, &all)?;
+        if h == output || (h.as_os_str() == "-" && output.as_os_str() == "-") {
+            return Err(Error::usage("--html and --output name the same file"));
+        }
+    }
+    let report = load(inp)?;
+    artefact::write_atomic(output, markdown(&report).as_bytes())?;
+    if let Some(h) = html {
+        artefact::write_atomic(h, html::page(&report).as_bytes())?;
+    }
+    Ok(())
 }

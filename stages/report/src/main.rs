@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 
-/// Write report.md: the verification table (errors in mm, the paper's Table 4), the DH
+/// Write report.md (and with --html report.html): the verification table (errors in mm, the paper's Table 4), the DH
 /// parameters of every model (m and deg, Table 5) and each fit's identifiability summary.
 #[derive(Parser)]
 #[command(name = "dhcal-report", version)]
@@ -28,6 +28,9 @@ struct Args {
     /// Output report.md.
     #[arg(long, value_name = "FILE")]
     output: PathBuf,
+    /// Also write the self-contained report.html (inline CSS and SVG plots, no script).
+    #[arg(long, value_name = "FILE")]
+    html: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -41,6 +44,6 @@ fn main() -> ExitCode {
             fits: &fits,
             truth: args.truth.as_deref(),
         };
-        dhcal_report::run(&inputs, &args.output)
+        dhcal_report::run(&inputs, &args.output, args.html.as_deref())
     })
 }
