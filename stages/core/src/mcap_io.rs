@@ -155,6 +155,17 @@ impl<W: Write + Seek> StreamWriter<W> {
             .map_err(|e| Error::Failed(format!("{}: cannot write MCAP: {e}", self.target)))
     }
 
+    /// Add a metadata record `name` (e.g. `dhcal.gaps`, written after the messages, when the
+    /// counts are known).
+    pub fn write_metadata(&mut self, name: &str, metadata: BTreeMap<String, String>) -> Result<()> {
+        self.mcap
+            .write_metadata(&mcap::records::Metadata {
+                name: name.to_string(),
+                metadata,
+            })
+            .map_err(|e| Error::Failed(format!("{}: cannot write MCAP: {e}", self.target)))
+    }
+
     /// Write the summary and return the sink.
     pub fn finish(mut self) -> Result<W> {
         self.mcap

@@ -16,11 +16,16 @@ pub struct Progress {
 impl Progress {
     /// A counter for `stage`, counting `unit`s; inert unless stderr is a terminal.
     pub fn new(stage: &str, unit: &'static str) -> Self {
+        Self::with_quiet(stage, unit, false)
+    }
+
+    /// [`Progress::new`], silenced altogether by `quiet` (a stage's `--quiet`).
+    pub fn with_quiet(stage: &str, unit: &'static str, quiet: bool) -> Self {
         Progress {
             stage: stage.to_string(),
             unit,
             count: 0,
-            last: std::io::stderr().is_terminal().then(Instant::now),
+            last: (!quiet && std::io::stderr().is_terminal()).then(Instant::now),
             shown: false,
         }
     }

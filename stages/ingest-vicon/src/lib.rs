@@ -47,7 +47,13 @@ pub fn list(input: &Path) -> Result<String> {
 
 /// Ingest the rigid-body poses of a ROS 2 bag (topics `topics`, or every pose-like topic when
 /// empty; bodies matching `bodies` globs, or all) into `output`; returns the frames written.
-pub fn run_ros2(input: &Path, output: &Path, topics: &[String], bodies: &[String]) -> Result<usize> {
+pub fn run_ros2(
+    input: &Path,
+    output: &Path,
+    topics: &[String],
+    bodies: &[String],
+    quiet: bool,
+) -> Result<usize> {
     artefact::check_output_not_input(output, &[input])?;
     let topics: Vec<&str> = topics.iter().map(String::as_str).collect();
     let keep = |b: &str| bodies.is_empty() || bodies.iter().any(|p| dhcal_core::params::glob_match(p, b));
@@ -111,13 +117,17 @@ pub fn run_ros2(input: &Path, output: &Path, topics: &[String], bodies: &[String
     };
     let mut current: Option<i64> = None;
     let mut n = 0usize;
-    let mut progress = dhcal_core::progress::Progress::new("dhcal-ingest-vicon", "frames");
+    let mut gaps = vec![0u64; markers.len()];
+    let mut progress = dhcal_core::progress::Progress::with_quiet("dhcal-ingest-vicon", "frames", quiet);
     for pose in formats::ros2::PoseReader::open(input, &topics)? {
         let pose = pose?;
         let Ok(k) = markers.binary_search(&pose.body) else {
             continue;
         };
         if current.is_some_and(|t| t != pose.time_ns) {
+            for (g, p) in gaps.iter_mut().zip(&msg.positions_m) {
+                *g += u64::from(p.is_none());
+            }
             w.write(mcap_io::time_ns(msg.time_s), &msg)?;
             n += 1;
             progress.tick();
@@ -129,16 +139,20 @@ pub fn run_ros2(input: &Path, output: &Path, topics: &[String], bodies: &[String
         msg.positions_m[k] = Some(pose.translation_m);
     }
     if current.is_some() {
+        for (g, p) in gaps.iter_mut().zip(&msg.positions_m) {
+            *g += u64::from(p.is_none());
+        }
         w.write(mcap_io::time_ns(msg.time_s), &msg)?;
         n += 1;
     }
     progress.finish();
+    w.write_metadata("dhcal.gaps", gap_record(&markers, &gaps, n))?;
     w.finish()?.commit()?;
     Ok(n)
 }
 
 /// Ingest `input` into `output`; returns the number of frames written.
-pub fn run(input: &Path, output: &Path) -> Result<usize> {
+pub fn run(input: &Path, output: &Path, quiet: bool) -> Result<usize> {
     artefact::check_output_not_input(output, &[input])?;
     if input.as_os_str() == "-" {
         return Err(dhcal_core::Error::usage(
@@ -170,15 +184,19 @@ pub fn run(input: &Path, output: &Path) -> Result<usize> {
     ]);
     let mut w = mcap_io::create_file(output, Stream::Markers, &meta, &prov)?;
     let mut n = 0;
-    let mut progress = dhcal_core::progress::Progress::new("dhcal-ingest-vicon", "frames");
+    let mut progress = dhcal_core::progress::Progress::with_quiet("dhcal-ingest-vicon", "frames", quiet);
     let mut msg = MarkerMsg {
         frame: 0,
         sub_frame: 0,
         time_s: 0.0,
         positions_m: Vec::with_capacity(header.markers.len()),
     };
+    let mut gaps = vec![0u64; header.markers.len()];
     for frame in src.by_ref() {
         let frame = frame?;
+        for (g, p) in gaps.iter_mut().zip(&frame.positions_m) {
+            *g += u64::from(p.is_none());
+        }
         msg.time_s = frame.time_s(&header);
         msg.frame = frame.frame;
         msg.sub_frame = frame.sub_frame;
@@ -188,6 +206,25 @@ pub fn run(input: &Path, output: &Path) -> Result<usize> {
         progress.tick();
     }
     progress.finish();
+    w.write_metadata("dhcal.gaps", gap_record(&header.markers, &gaps, n))?;
     w.finish()?.commit()?;
     Ok(n)
+}
+
+/// The `dhcal.gaps` metadata record: frames written and missing samples per marker (a sample is
+/// missing when a coordinate is non-finite, all three are exactly 0, or the C3D residual is
+/// negative), so a reader sees how complete each marker is without decoding every frame.
+pub fn gap_record(markers: &[String], gaps: &[u64], frames: usize) -> BTreeMap<String, String> {
+    let per: BTreeMap<&str, u64> = markers
+        .iter()
+        .map(String::as_str)
+        .zip(gaps.iter().copied())
+        .collect();
+    BTreeMap::from([
+        ("frames".to_string(), frames.to_string()),
+        (
+            "missing_samples".to_string(),
+            serde_json::to_string(&per).expect("counts"),
+        ),
+    ])
 }

@@ -28,6 +28,9 @@ struct Args {
     /// ROS 2 bags: keep only bodies (child frames) matching these globs. Repeatable.
     #[arg(long, value_name = "GLOB")]
     body: Vec<String>,
+    /// No progress line on stderr (there is none anyway unless stderr is a terminal).
+    #[arg(long, short)]
+    quiet: bool,
 }
 
 fn main() -> ExitCode {
@@ -42,13 +45,13 @@ fn main() -> ExitCode {
         }
         let output = args.output.as_deref().expect("clap requires --output");
         if dhcal_ingest_vicon::is_mcap(&args.input) {
-            dhcal_ingest_vicon::run_ros2(&args.input, output, &args.topic, &args.body).map(|_| ())
+            dhcal_ingest_vicon::run_ros2(&args.input, output, &args.topic, &args.body, args.quiet).map(|_| ())
         } else if !args.topic.is_empty() || !args.body.is_empty() {
             Err(dhcal_core::Error::usage(
                 "--topic and --body apply to ROS 2 bags (.mcap) only",
             ))
         } else {
-            dhcal_ingest_vicon::run(&args.input, output).map(|_| ())
+            dhcal_ingest_vicon::run(&args.input, output, args.quiet).map(|_| ())
         }
     })
 }

@@ -26,7 +26,7 @@ fn nav2() -> Option<PathBuf> {
 fn nav2_tf_ingests_as_rigid_bodies() {
     let Some(bag) = nav2() else { return };
     let out = std::env::temp_dir().join(format!("dhcal-nav2-{}.mcap", std::process::id()));
-    let frames = dhcal_ingest_vicon::run_ros2(&bag, &out, &["/tf".to_string()], &[]).unwrap();
+    let frames = dhcal_ingest_vicon::run_ros2(&bag, &out, &["/tf".to_string()], &[], true).unwrap();
     assert!(frames > 1000, "{frames} frames");
     let mut r: StreamReader<_, MarkerMsg> = StreamReader::open(&out, Stream::Markers).unwrap();
     let names = r.names("markers").unwrap();
@@ -67,4 +67,28 @@ fn list_and_missing_topic() {
         String::from_utf8_lossy(&run.stderr)
     );
     assert!(!out.exists());
+}
+
+/// The `dhcal.gaps` record counts the missing samples of every marker: the pyomeca Nexus
+/// export (Apache-2.0 fixture) has 305 of them, as its SOURCE.md states.
+#[test]
+fn gaps_are_counted_per_marker() {
+    let csv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../core/tests/fixtures/pyomeca-nexus/markers.csv");
+    let out = std::env::temp_dir().join(format!("dhcal-gaps-{}.mcap", std::process::id()));
+    let frames = dhcal_ingest_vicon::run(&csv, &out, true).unwrap();
+    assert_eq!(frames, 580);
+    let bytes = std::fs::read(&out).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().expect("summary");
+    let idx = summary
+        .metadata_indexes
+        .iter()
+        .find(|m| m.name == "dhcal.gaps")
+        .expect("a dhcal.gaps record");
+    let meta = mcap::read::metadata(&bytes, idx).unwrap();
+    assert_eq!(meta.metadata["frames"], "580");
+    let per: std::collections::BTreeMap<String, u64> =
+        serde_json::from_str(&meta.metadata["missing_samples"]).unwrap();
+    assert_eq!(per.len(), 51);
+    assert_eq!(per.values().sum::<u64>(), 305);
+    let _ = std::fs::remove_file(&out);
 }
