@@ -128,7 +128,7 @@ pub fn run_ros2(input: &Path, session_path: &Path, output: &Path, topics: &[Stri
 
 /// Ingest `input` with the encoder configuration of `session` into `output`. Returns the number
 /// of samples written.
-pub fn run(input: &Path, session_path: &Path, output: &Path) -> Result<usize> {
+pub fn run(input: &Path, session_path: &Path, output: &Path, quiet: bool) -> Result<usize> {
     dhcal_core::artefact::check_output_not_input(output, &[input, session_path])?;
     if input.as_os_str() == "-" {
         return Err(Error::usage(
@@ -186,7 +186,7 @@ pub fn run(input: &Path, session_path: &Path, output: &Path) -> Result<usize> {
 
     let mut last_t = f64::NEG_INFINITY;
     let mut count = 0usize;
-    let mut progress = dhcal_core::progress::Progress::new("dhcal-ingest-encoders", "samples");
+    let mut progress = dhcal_core::progress::Progress::with_quiet("dhcal-ingest-encoders", "samples", quiet);
     let mut msg = JointMsg {
         time_s: 0.0,
         joints_rad: vec![0.0; cols.len()],

@@ -25,6 +25,9 @@ struct Args {
     /// Each session joint is matched to a JointState name by its `column`, else its link name.
     #[arg(long, value_name = "TOPIC")]
     topic: Vec<String>,
+    /// No progress line on stderr (there is none anyway unless stderr is a terminal).
+    #[arg(long, short)]
+    quiet: bool,
 }
 
 fn main() -> ExitCode {
@@ -42,7 +45,7 @@ fn main() -> ExitCode {
                 "--topic applies to ROS 2 bags (.mcap) only",
             ))
         } else {
-            dhcal_ingest_encoders::run(&args.input, &args.session, &args.output).map(|_| ())
+            dhcal_ingest_encoders::run(&args.input, &args.session, &args.output, args.quiet).map(|_| ())
         }
     })
 }
