@@ -34,3 +34,10 @@ bytes=$(stat -c %s "$BIG")
 /usr/bin/time -f "%e %M" -o "$OUT/time.txt" target/release/dhcal-ingest-vicon --input "$BIG" --output "$OUT/mocap.mcap"
 read -r secs rss_kb < "$OUT/time.txt"
 python3 -c "import sys; b,s,r=int(sys.argv[1]),float(sys.argv[2]),int(sys.argv[3]); print(f'ingest-vicon: {b/2**20:.0f} MB in {s:.2f} s = {b/2**20/s:.0f} MB/s, peak RSS {r/1024:.1f} MB (targets: >= 80 MB/s, < 100 MB)')" "$bytes" "$secs" "$rss_kb" | tee "$OUT/report.txt"
+
+# The other readers, side by side with the Nexus path: C3D and ROS 2 MCAP throughput of the
+# dhcal-core readers on generated files (their throughput tests, run only from here).
+for t in formats_nexus formats_c3d formats_ros2; do
+  cargo test --release --locked -p dhcal-core --test "$t" -- --ignored --nocapture throughput 2>&1 \
+    | grep -E "MB/s" | tee -a "$OUT/report.txt"
+done
