@@ -45,7 +45,7 @@ th,td{border:1px solid #d0d7de;padding:0.25rem 0.6rem}th{background:#f6f8fa}\
 td.num{text-align:right;font-variant-numeric:tabular-nums;white-space:nowrap}\
 tr.sum td{font-weight:600;background:#f6f8fa}tr.group td{border-top:2px solid #8c959f}\
 code{background:#f6f8fa;padding:0 0.2rem;border-radius:3px}\
-figure{margin:1rem 0}figcaption{font-size:0.88rem;color:#57606a}\
+figure{margin:1rem 0}figure svg{max-width:100%;height:auto}figcaption{font-size:0.88rem;color:#57606a}\
 p.note{color:#57606a;font-size:0.9rem}\
 ";
 

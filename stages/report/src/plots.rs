@@ -1,17 +1,238 @@
-//! The report's SVG plots, rendered to strings for inlining into report.html. Not drawn yet:
-//! every plot reports itself missing and the page says so.
+//! The report's SVG plots, drawn with `plotters` into strings that report.html inlines: the
+//! error at every verification point of every model (mean with its 95% confidence interval as
+//! an error bar, the paper's before/after comparison), and a histogram of one fit's per-point
+//! residuals after the fit. Text is written as SVG `<text>` elements (no font files are read),
+//! sizes are fixed pixels and every label is formatted with a fixed number of decimals, so the
+//! same inputs give byte-identical SVG.
 
 use dhcal_core::verification::Verification;
+use plotters::prelude::*;
 
 /// Why a plot is missing.
 pub type PlotError = String;
 
-/// Error bars of every model at every verification point (mm).
-pub fn error_bars(_v: &Verification) -> Result<String, PlotError> {
-    Err("plots are not drawn yet".into())
+const WIDTH: u32 = 880;
+const HEIGHT: u32 = 400;
+
+/// Colours by model role: the nominal model, the calibrated ones in turn, the truth.
+const NOMINAL: RGBColor = RGBColor(200, 55, 45);
+const TRUTH: RGBColor = RGBColor(110, 110, 110);
+const CALIBRATED: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(23, 190, 207),
+    RGBColor(140, 86, 75),
+];
+/// Width kept free for the legend of the error-bar plot, pixels.
+const LEGEND_PX: f64 = 110.0;
+const BAR: RGBColor = RGBColor(31, 119, 180);
+
+fn err<E: std::fmt::Display>(e: E) -> PlotError {
+    e.to_string()
+}
+
+/// The colour of model `k` of the verification, by its role.
+fn colour(v: &Verification, k: usize) -> RGBColor {
+    match v.models[k].role.as_str() {
+        "nominal" => NOMINAL,
+        "truth" => TRUTH,
+        _ => {
+            let c = v.models[..k]
+                .iter()
+                .filter(|m| m.role != "nominal" && m.role != "truth")
+                .count();
+            CALIBRATED[c % CALIBRATED.len()]
+        }
+    }
+}
+
+/// Error bars of every model at every verification point (mm): one group per point, one bar
+/// per model in the verification's order, mean ± 95% half-width (a plain dot when the
+/// half-width is unknown).
+pub fn error_bars(v: &Verification) -> Result<String, PlotError> {
+    let n = v.points.len();
+    let m = v.models.len();
+    if n == 0 || m == 0 {
+        return Err("no verification points".into());
+    }
+    let mut top: f64 = 0.0;
+    for p in &v.points {
+        for e in &p.errors {
+            let hi = e.mean_mm + e.ci95_mm.unwrap_or(0.0);
+            if hi.is_finite() {
+                top = top.max(hi);
+            }
+        }
+    }
+    let top = if top > 0.0 { top * 1.1 } else { 1.0 };
+    // An empty strip on the right, about LEGEND_PX wide, holds the legend clear of the data.
+    let plot_px = WIDTH as f64 - 80.0;
+    let strip = LEGEND_PX * n as f64 / (plot_px - LEGEND_PX);
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (WIDTH, HEIGHT)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(56)
+            .build_cartesian_2d(-0.5f64..(n as f64 - 0.5 + strip), 0f64..top)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .light_line_style(WHITE)
+            .x_labels(n.min(24) + 1)
+            .x_label_formatter(&|x| {
+                let k = x.round();
+                if (x - k).abs() < 1e-6 && k >= 0.0 && (k as usize) < n {
+                    format!("P{}", k as usize + 1)
+                } else {
+                    String::new()
+                }
+            })
+            .y_label_formatter(&|y| format!("{y:.1}"))
+            .x_desc("verification point")
+            .y_desc("error (mm)")
+            .draw()
+            .map_err(err)?;
+        let slot = 0.75 / m as f64;
+        let width_px = ((plot_px - LEGEND_PX) / n as f64 * slot * 0.6).clamp(2.0, 12.0) as u32;
+        for (k, model) in v.models.iter().enumerate() {
+            let c = colour(v, k);
+            let dx = (k as f64 - (m as f64 - 1.0) / 2.0) * slot;
+            let bars: Vec<(f64, f64, f64)> = v
+                .points
+                .iter()
+                .enumerate()
+                .filter_map(|(i, p)| {
+                    let e = p.errors.iter().find(|e| e.model == model.name)?;
+                    let h = e.ci95_mm.filter(|h| h.is_finite()).unwrap_or(0.0);
+                    e.mean_mm.is_finite().then_some((i as f64 + dx, e.mean_mm, h))
+                })
+                .collect();
+            chart
+                .draw_series(bars.iter().map(|&(x, y, h)| {
+                    ErrorBar::new_vertical(x, y - h, y, y + h, c.stroke_width(2), width_px)
+                }))
+                .map_err(err)?;
+            chart
+                .draw_series(bars.iter().map(|&(x, y, _)| Circle::new((x, y), 2, c.filled())))
+                .map_err(err)?
+                .label(model.name.clone())
+                .legend(move |(x, y)| Circle::new((x + 8, y), 4, c.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK.mix(0.3))
+            .draw()
+            .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
+
+/// A bin width near `span / bins` that reads well: 1, 2 or 5 times a power of ten.
+fn nice_width(span: f64, bins: usize) -> f64 {
+    let raw = span / bins as f64;
+    let p = 10f64.powf(raw.log10().floor());
+    [1.0, 2.0, 5.0, 10.0]
+        .iter()
+        .map(|s| s * p)
+        .find(|w| *w >= raw)
+        .unwrap_or(10.0 * p)
+}
+
+/// Bin `values` (all ≥ 0 and finite) from zero: returns the bin width and the count per bin.
+pub fn bins(values: &[f64]) -> (f64, Vec<usize>) {
+    let max = values.iter().cloned().fold(0.0f64, f64::max).max(1e-3);
+    let target = ((2.0 * (values.len() as f64).sqrt()).ceil() as usize).clamp(8, 40);
+    let w = nice_width(max, target);
+    let k = ((max / w).floor() as usize + 1).max(1);
+    let mut counts = vec![0; k];
+    for &x in values {
+        let b = ((x.max(0.0) / w).floor() as usize).min(k - 1);
+        counts[b] += 1;
+    }
+    (w, counts)
 }
 
 /// Histogram of per-point residuals after a fit (mm).
-pub fn histogram(_residuals_mm: &[f64]) -> Result<String, PlotError> {
-    Err("plots are not drawn yet".into())
+pub fn histogram(residuals_mm: &[f64]) -> Result<String, PlotError> {
+    let values: Vec<f64> = residuals_mm.iter().copied().filter(|x| x.is_finite()).collect();
+    if values.is_empty() {
+        return Err("no residuals".into());
+    }
+    let (w, counts) = bins(&values);
+    let top = counts.iter().copied().max().unwrap_or(1) as f64 + 1.0;
+    let right = w * counts.len() as f64;
+    let decimals = (-w.log10().floor()).max(0.0) as usize;
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (WIDTH / 2 + 120, HEIGHT - 80)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(48)
+            .build_cartesian_2d(0f64..right, 0f64..top)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .light_line_style(WHITE)
+            .x_labels((counts.len() + 1).min(12))
+            .x_label_formatter(&|x| format!("{x:.decimals$}"))
+            .y_label_formatter(&|y| {
+                if (y - y.round()).abs() < 1e-9 {
+                    format!("{y:.0}")
+                } else {
+                    String::new()
+                }
+            })
+            .x_desc("residual after the fit (mm)")
+            .y_desc("points")
+            .draw()
+            .map_err(err)?;
+        chart
+            .draw_series(counts.iter().enumerate().filter(|(_, c)| **c > 0).map(|(b, &c)| {
+                let x0 = b as f64 * w;
+                Rectangle::new([(x0, 0.0), (x0 + w, c as f64)], BAR.mix(0.8).filled())
+            }))
+            .map_err(err)?;
+        // A white outline keeps neighbouring bars apart.
+        chart
+            .draw_series(counts.iter().enumerate().filter(|(_, c)| **c > 0).map(|(b, &c)| {
+                let x0 = b as f64 * w;
+                Rectangle::new([(x0, 0.0), (x0 + w, c as f64)], WHITE.stroke_width(1))
+            }))
+            .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bins_count_every_value_once() {
+        let v = [0.0, 0.1, 0.25, 0.9, 1.0, 2.04];
+        let (w, c) = bins(&v);
+        assert!(w > 0.0);
+        assert_eq!(c.iter().sum::<usize>(), v.len());
+        assert!(w * c.len() as f64 >= 2.04);
+    }
+
+    #[test]
+    fn nice_widths() {
+        assert_eq!(nice_width(1.0, 10), 0.1);
+        assert_eq!(nice_width(3.0, 10), 0.5);
+        assert_eq!(nice_width(15.0, 10), 2.0);
+    }
 }
