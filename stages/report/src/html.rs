@@ -201,8 +201,8 @@ fn fit_words(out: &mut String, name: &str, f: &FitFacts) {
     } else {
         let _ = writeln!(
             out,
-            "<p>These poses can tell apart {} of the {} parameters (the rank of the Jacobian); \
-             observability index O1 {}.</p>",
+            "<p>These poses identify {} independent combinations of the {} parameters (the \
+             rank of the Jacobian), not all of them; observability index O1 {}.</p>",
             esc(&count(f.rank)),
             esc(&count(f.parameters)),
             esc(&o1_text(f.o1))

@@ -252,7 +252,7 @@ fn html_holds_the_tables_and_plots_and_escapes_values() {
 
     // Identifiability in words, for both fits.
     assert_eq!(count(&html, "<h3>Fit "), 2);
-    assert!(html.contains("These poses can tell apart 11 of the 12 parameters"));
+    assert!(html.contains("These poses identify 11 independent combinations of the 12 parameters"));
     assert!(html.contains("Held at their nominal value"));
     assert!(html.contains("<code>j1.d_m</code> and <code>j3.d_m</code> (-0.9950)"));
     assert!(html.contains("Ended at their bound"));
