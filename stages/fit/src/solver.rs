@@ -68,7 +68,7 @@ impl Default for Settings {
             ftol: 1e-13,
             xtol: 1e-13,
             initial_radius: 1.0,
-            cone_max_points: 200,
+            cone_max_points: 0,
             damping: 1e-10,
             initial_damping: 1e-2,
         }
