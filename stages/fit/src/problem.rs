@@ -175,6 +175,17 @@ impl Problem {
         (0.2 * mean).min(*kth)
     }
 
+    /// Whether some point sits at (or next to) the kink of the sum-norm loss: its residual is
+    /// below 1e-3 of the mean residual.
+    pub fn has_kink(&self, x: &[f64]) -> bool {
+        if self.objective != Objective::SumNorm || self.is_empty() {
+            return false;
+        }
+        let n: Vec<f64> = self.residuals(x).iter().map(|r| r.norm()).collect();
+        let mean = n.iter().sum::<f64>() / n.len() as f64;
+        n.iter().any(|&v| v < 1e-3 * mean)
+    }
+
     /// Quadratic model over the points with `|r_j| >= threshold`, and the residual and scaled
     /// 3 x P Jacobian of the others (the kink points), whose loss is still in `value`.
     pub fn quad_model_split(&self, x: &[f64], threshold: f64) -> (QuadModel, Vec<Kink>) {

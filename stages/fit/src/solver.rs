@@ -687,6 +687,7 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
     let mut history: Vec<f64> = vec![f];
     let mut last_step: Option<Vec<f64>> = None;
     let mut negative_in_a_row = 0;
+    let mut use_kinks = false;
     for it in 1..=settings.max_iterations {
         if f <= 1e-13 * f0 {
             status = Status::Converged;
@@ -705,7 +706,7 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
         let (step, predicted) = match mode {
             Subproblem::Quadratic | Subproblem::Auto => {
                 if model_cache.is_none() {
-                    let threshold = if mode == Subproblem::Auto || settings.subproblem == Subproblem::Auto {
+                    let threshold = if use_kinks {
                         problem.kink_threshold(&x)
                     } else {
                         0.0
@@ -810,6 +811,14 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
             undamp_resets += 1;
             mu = 1e-9;
             nu = 2.0;
+            continue;
+        }
+        // Auto: the smooth model first (fast); at its optimum, if a point sits (nearly) at its
+        // kink |r| = 0, where that model is blind, finish with the kink points as exact cones.
+        if small && settings.subproblem == Subproblem::Auto && !use_kinks && problem.has_kink(&x) {
+            use_kinks = true;
+            model_cache = None;
+            undamp_resets = 0;
             continue;
         }
         if small {
