@@ -49,7 +49,7 @@ bench: build ## Benchmarks: 1 GB Nexus CSV ingest (MB/s, peak RSS), then the fit
 	bash pipelines/bench/ingest.sh
 	bash pipelines/bench/run.sh
 
-calibrate: $(O)/report.md ## Run the whole pipeline on SESSION; writes $(OUT)/<session>/report.md.
+calibrate: $(O)/report.md ## Run the whole pipeline on SESSION; writes $(OUT)/<session>/report.md and report.html.
 
 clean: ## Remove $(OUT) (never cargo's target/).
 	rm -rf $(OUT)
