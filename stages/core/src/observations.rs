@@ -40,6 +40,47 @@ pub struct Observations {
     pub extra: BTreeMap<String, Value>,
 }
 
+/// The contract's fields of one pose only, for readers that need nothing else: decoding it skips
+/// unknown fields instead of buffering them (serde's `flatten` does), several times faster on
+/// large files.
+#[derive(Debug, Clone, Deserialize)]
+pub struct CorePoint {
+    pub id: String,
+    pub joints_rad: Vec<f64>,
+    pub position_m: [f64; 3],
+    #[serde(default)]
+    pub sigma_m: Option<f64>,
+}
+
+/// [`Observations`] with [`CorePoint`]s.
+#[derive(Debug, Clone, Deserialize)]
+pub struct CoreObservations {
+    pub schema: String,
+    pub frame: String,
+    pub points: Vec<CorePoint>,
+}
+
+impl From<CoreObservations> for Observations {
+    fn from(c: CoreObservations) -> Self {
+        Observations {
+            schema: c.schema,
+            frame: c.frame,
+            points: c
+                .points
+                .into_iter()
+                .map(|p| Observation {
+                    id: p.id,
+                    joints_rad: p.joints_rad,
+                    position_m: p.position_m,
+                    sigma_m: p.sigma_m,
+                    extra: BTreeMap::new(),
+                })
+                .collect(),
+            extra: BTreeMap::new(),
+        }
+    }
+}
+
 impl Observations {
     /// New empty document in the base frame.
     pub fn new(points: Vec<Observation>) -> Self {

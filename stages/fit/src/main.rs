@@ -107,11 +107,13 @@ fn run(args: Args) -> Result<()> {
     )?;
     let robot = dhcal_core::Robot::from_doc(robot_doc, &args.robot.display().to_string())?;
     let obs_bytes = artefact::read_input(&args.observations)?;
-    let obs: dhcal_core::Observations = artefact::decode_json(
+    // The fit needs only the contract's fields of each point.
+    let obs: dhcal_core::Observations = artefact::decode_json::<dhcal_core::observations::CoreObservations>(
         &args.observations.display().to_string(),
         &obs_bytes,
         dhcal_core::observations::SCHEMA,
-    )?;
+    )?
+    .into();
     obs.validate(&args.observations.display().to_string(), Some(robot.dof()))?;
 
     let opts = FitOptions {
