@@ -1,16 +1,19 @@
-//! A progress line on stderr for long streaming work (ingest of a large recording), shown only
-//! when stderr is a terminal, so pipelines, make and tests stay quiet, as DESIGN.md asks.
+//! A progress bar on stderr for long streaming work (ingest of a large recording), drawn with
+//! indicatif only when stderr is a terminal and the work has run for more than a second, so
+//! pipelines, make and tests stay quiet, as DESIGN.md asks; `--quiet` silences it altogether.
 
-use std::io::{IsTerminal, Write};
+use std::io::IsTerminal;
 use std::time::{Duration, Instant};
 
-/// Counts work items and redraws `\r<stage>: <n> <unit>` at most five times a second.
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// Counts work items; shows `<stage>: <n> <unit> (<rate>/s)` after the first second.
 pub struct Progress {
     stage: String,
     unit: &'static str,
     count: u64,
-    last: Option<Instant>,
-    shown: bool,
+    started: Option<Instant>,
+    bar: Option<ProgressBar>,
 }
 
 impl Progress {
@@ -25,8 +28,8 @@ impl Progress {
             stage: stage.to_string(),
             unit,
             count: 0,
-            last: (!quiet && std::io::stderr().is_terminal()).then(Instant::now),
-            shown: false,
+            started: (!quiet && std::io::stderr().is_terminal()).then(Instant::now),
+            bar: None,
         }
     }
 
@@ -37,31 +40,28 @@ impl Progress {
         if self.count % 1024 != 0 {
             return;
         }
-        if let Some(t) = self.last {
-            if t.elapsed() >= Duration::from_millis(200) {
-                let _ = write!(
-                    std::io::stderr(),
-                    "\r{}: {} {}",
-                    self.stage,
-                    self.count,
-                    self.unit
-                );
-                self.last = Some(Instant::now());
-                self.shown = true;
+        let Some(t0) = self.started else { return };
+        match &self.bar {
+            Some(bar) => bar.set_position(self.count),
+            None if t0.elapsed() >= Duration::from_secs(1) => {
+                let bar = ProgressBar::new_spinner();
+                let style = ProgressStyle::with_template("{prefix}: {pos} {msg} ({per_sec}) {spinner}")
+                    .unwrap_or_else(|_| ProgressStyle::default_spinner());
+                bar.set_style(style);
+                bar.set_prefix(self.stage.clone());
+                bar.set_message(self.unit);
+                bar.set_position(self.count);
+                self.bar = Some(bar);
             }
+            None => {}
         }
     }
 
-    /// Clear the line.
+    /// Finish the bar, leaving the final count on screen.
     pub fn finish(self) {
-        if self.shown {
-            let _ = writeln!(
-                std::io::stderr(),
-                "\r{}: {} {}",
-                self.stage,
-                self.count,
-                self.unit
-            );
+        if let Some(bar) = self.bar {
+            bar.set_position(self.count);
+            bar.finish();
         }
     }
 }
