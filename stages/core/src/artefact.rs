@@ -46,9 +46,8 @@ struct Peek {
     schema: Option<Value>,
 }
 
-/// Position of a byte offset as `line L column C`.
-fn line_col(bytes: &[u8], line: usize, column: usize) -> String {
-    let _ = bytes;
+/// A serde_json position as `line L column C`.
+fn line_col(line: usize, column: usize) -> String {
     format!("line {line} column {column}")
 }
 
@@ -59,7 +58,7 @@ pub fn decode_json<T: DeserializeOwned>(file: &str, bytes: &[u8], expected: &str
     let peek: Peek = serde_json::from_slice(bytes).map_err(|e| {
         Error::input(
             file,
-            line_col(bytes, e.line(), e.column()),
+            line_col(e.line(), e.column()),
             format!("not valid JSON: {e}"),
         )
     })?;
@@ -90,7 +89,7 @@ pub fn decode_json<T: DeserializeOwned>(file: &str, bytes: &[u8], expected: &str
         let msg = msg.split(" at line ").next().unwrap_or(&msg).to_string();
         Error::input(
             file,
-            format!("field {path} ({})", line_col(bytes, inner.line(), inner.column())),
+            format!("field {path} ({})", line_col(inner.line(), inner.column())),
             msg,
         )
     })

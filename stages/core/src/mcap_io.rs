@@ -350,16 +350,19 @@ mod tests {
         let path = dir.join("j.mcap");
         let meta = BTreeMap::from([("joints".to_string(), "[\"j1\",\"j2\"]".to_string())]);
         let prov = Provenance::new("test");
-        let mut w = create_file(&path, Stream::Joints, &meta, &prov).unwrap();
-        for k in 0..1000u64 {
-            let m = JointMsg {
-                time_s: k as f64 * 0.01,
-                joints_rad: vec![k as f64, -(k as f64)],
-                counts: None,
-            };
-            w.write(time_ns(m.time_s), &m).unwrap();
-        }
-        w.finish().unwrap().commit().unwrap();
+        let write = || {
+            let mut w = create_file(&path, Stream::Joints, &meta, &prov).unwrap();
+            for k in 0..1000u64 {
+                let m = JointMsg {
+                    time_s: k as f64 * 0.01,
+                    joints_rad: vec![k as f64, -(k as f64)],
+                    counts: None,
+                };
+                w.write(time_ns(m.time_s), &m).unwrap();
+            }
+            w.finish().unwrap().commit().unwrap();
+        };
+        write();
         let bytes1 = std::fs::read(&path).unwrap();
         let r: StreamReader<_, JointMsg> = StreamReader::open(&path, Stream::Joints).unwrap();
         assert_eq!(r.names("joints").unwrap(), vec!["j1", "j2"]);
@@ -375,16 +378,7 @@ mod tests {
         let md = read_dhcal_metadata(&path).unwrap();
         assert_eq!(md["schema"], "dhcal.joints/1");
         // Deterministic bytes.
-        let mut w = create_file(&path, Stream::Joints, &meta, &prov).unwrap();
-        for k in 0..1000u64 {
-            let m = JointMsg {
-                time_s: k as f64 * 0.01,
-                joints_rad: vec![k as f64, -(k as f64)],
-                counts: None,
-            };
-            w.write(time_ns(m.time_s), &m).unwrap();
-        }
-        w.finish().unwrap().commit().unwrap();
+        write();
         assert_eq!(bytes1, std::fs::read(&path).unwrap());
         std::fs::remove_dir_all(&dir).unwrap();
     }

@@ -18,7 +18,7 @@
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SecondOrderConeT, SolverStatus,
-    SupportedConeT, ZeroConeT,
+    SupportedConeT,
 };
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
@@ -256,26 +256,14 @@ fn polish(
     {
         return s;
     }
-    kkt_candidate(h, g, kinks, &side, lo, hi).unwrap_or(s)
+    kkt_attempt(h, g, kinks, &side, lo, hi).unwrap_or(s)
 }
 
 /// Solve the QP with the bounds marked in `side` (-1 lower, +1 upper) held as equalities and
 /// every kink point fitted exactly, through the KKT system `[H C^T; C 0]`; return the step if
 /// it is a KKT point of the full subproblem (feasible, bound multipliers of the right sign, kink
-/// multipliers in the unit ball), else `None`.
-fn kkt_candidate(
-    h: &DMatrix<f64>,
-    g: &DVector<f64>,
-    kinks: &[Kink],
-    side: &[i8],
-    lo: &[f64],
-    hi: &[f64],
-) -> Option<Vec<f64>> {
-    kkt_attempt(h, g, kinks, side, lo, hi).ok()
-}
-
-/// [`kkt_candidate`], telling on failure which kink points should not sit at zero (their
-/// multiplier left the unit ball); an empty list means another test failed.
+/// multipliers in the unit ball), else, in `Err`, which kink points should not sit at zero (their multiplier left the unit
+/// ball); an empty list means another test failed.
 fn kkt_attempt(
     h: &DMatrix<f64>,
     g: &DVector<f64>,
@@ -363,13 +351,9 @@ fn hybrid_step(
     lo: &[f64],
     hi: &[f64],
 ) -> Result<Vec<f64>, String> {
+    // (Its KKT fast paths were already tried by `qp_step`, the only caller.)
     if kinks.is_empty() {
         return box_qp(h, g, lo, hi);
-    }
-    // Most iterations near the optimum: no bound active and every kink point fitted exactly;
-    // the KKT system gives that step to full precision without an interior-point run.
-    if let Some(s) = kkt_candidate(h, g, kinks, &vec![0; g.len()], lo, hi) {
-        return Ok(s);
     }
     let p = g.len();
     let nk = kinks.len();
@@ -517,7 +501,6 @@ fn cone_step(
         }
         CscMatrix::zeros((nv, nv))
     };
-    let _ = ZeroConeT::<f64>;
     let mut solver = DefaultSolver::new(&P, &q, &A, &b, &cones, settings()).map_err(|e| e.to_string())?;
     solver.solve();
     if !solved(solver.solution.status, &solver.solution.x) {
@@ -677,7 +660,6 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
         Subproblem::Cone => Subproblem::Cone,
         _ => Subproblem::Quadratic,
     };
-    let mut rejected_in_a_row = 0;
     // Levenberg-Marquardt damping of the quadratic model (relative to its diagonal), updated by
     // the gain ratio as Nielsen does; the cone subproblem uses the box trust region instead.
     let mut mu = settings.initial_damping;
@@ -856,12 +838,6 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
             accepted,
             radius,
         });
-        if accepted {
-            rejected_in_a_row = 0;
-        } else {
-            rejected_in_a_row += 1;
-            let _ = rejected_in_a_row;
-        }
         if mode != Subproblem::Cone {
             if accepted {
                 // A model that predicts well is trusted fast (Nielsen's rule would take a
