@@ -127,6 +127,32 @@ pub fn split_dependent(j: &DMatrix<f64>, tol: f64) -> Split {
     Split { kept, held }
 }
 
+/// What mimics held column `h` of a split over `params` (column scales `scales`), in the units
+/// the parameter names carry: per unit of the held parameter, how much of each kept parameter
+/// moves the point the same way. Weights below 1e-6 are dropped, the rest rounded to 1e-9 so that
+/// reports are stable; empty for a parameter that moves nothing.
+pub fn mimicked_by(
+    robot: &Robot,
+    params: &[ParamId],
+    scales: &[f64],
+    kept: &[usize],
+    h: &Held,
+) -> std::collections::BTreeMap<String, f64> {
+    let mut out = std::collections::BTreeMap::new();
+    if h.zero_effect {
+        return out;
+    }
+    let held = params[h.column];
+    for (k, c) in kept.iter().zip(&h.combination) {
+        // Scaled columns: J_h / s_h = sum c_k J_k / s_k, so dp_k = c_k s_k / s_h per unit dp_h.
+        let w = c * scales[*k] / scales[h.column] * params[*k].display_scale() / held.display_scale();
+        if w.abs() > 1e-6 {
+            out.insert(params[*k].name(robot), (w * 1e9).round() / 1e9);
+        }
+    }
+    out
+}
+
 /// Singular-value view of a scaled Jacobian.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SvdSummary {

@@ -37,17 +37,7 @@ fn random_robot(rng: &mut Lcg, n: usize, convention: Convention) -> Robot {
         limits: None,
         extra: Default::default(),
     });
-    Robot {
-        name: "random".into(),
-        convention,
-        links,
-        base_xyz: Vector3::new(0.3, -0.2, 0.1),
-        base_rpy: Vector3::new(0.2, -0.4, 1.1),
-        tool: Vector3::new(0.02, -0.03, 0.12),
-        has_base: true,
-        has_tool: true,
-        extra: Default::default(),
-    }
+    common::random_placed("random", convention, links)
 }
 
 #[test]
@@ -168,15 +158,7 @@ fn eq10(d: f64, th: f64, l: f64, al: f64) -> Matrix4<f64> {
 
 #[test]
 fn paper_arm_matches_appendix_matrices() {
-    let doc: dhcal_core::robot::RobotDoc = serde_json::from_str(
-        r#"{"schema":"dhcal.robot/1","name":"paper","convention":"dh","links":[
-        {"name":"j1","joint":"revolute","d_m":0.076,"theta_deg":0,"a_m":0,"alpha_deg":90},
-        {"name":"j2","joint":"revolute","d_m":0,"theta_deg":90,"a_m":0.4,"alpha_deg":0},
-        {"name":"j3","joint":"revolute","d_m":-0.012,"theta_deg":0,"a_m":0,"alpha_deg":90},
-        {"name":"tool","joint":"fixed","d_m":0.3543,"theta_deg":0,"a_m":0,"alpha_deg":90}]}"#,
-    )
-    .unwrap();
-    let robot = Robot::from_doc(doc, "inline").unwrap();
+    let robot = common::paper_robot();
     let k = Kinematics::new(&robot);
     let r90 = 90f64.to_radians();
     for q in [

@@ -37,17 +37,7 @@ fn random_robot(rng: &mut Lcg, n: usize, convention: Convention) -> Robot {
     // Right angles, the common case, where rpy extraction meets gimbal lock in MDH.
     links[0].alpha = std::f64::consts::FRAC_PI_2;
     links[0].theta = std::f64::consts::FRAC_PI_2;
-    Robot {
-        name: "random".into(),
-        convention,
-        links,
-        base_xyz: Vector3::new(0.3, -0.2, 0.1),
-        base_rpy: Vector3::new(0.2, -0.4, 1.1),
-        tool: Vector3::new(0.02, -0.03, 0.12),
-        has_base: true,
-        has_tool: true,
-        extra: Default::default(),
-    }
+    common::random_placed("random", convention, links)
 }
 
 fn three(s: &str) -> Vector3<f64> {

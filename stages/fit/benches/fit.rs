@@ -11,15 +11,9 @@ use dhcal_fit::{fit, FitOptions, Objective};
 use nalgebra::Vector3;
 
 fn paper() -> dhcal_core::Robot {
-    let doc = serde_json::from_str(
-        r#"{"schema":"dhcal.robot/1","name":"paper","convention":"dh","links":[
-        {"name":"j1","joint":"revolute","d_m":0.076,"theta_deg":0,"a_m":0,"alpha_deg":90},
-        {"name":"j2","joint":"revolute","d_m":0,"theta_deg":90,"a_m":0.4,"alpha_deg":0},
-        {"name":"j3","joint":"revolute","d_m":-0.012,"theta_deg":0,"a_m":0,"alpha_deg":90},
-        {"name":"tool","joint":"fixed","d_m":0.3543,"theta_deg":0,"a_m":0,"alpha_deg":90}]}"#,
-    )
-    .unwrap();
-    dhcal_core::Robot::from_doc(doc, "paper").unwrap()
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../core/tests/fixtures/paper.robot.json");
+    dhcal_core::artefact::read_robot(&path).unwrap()
 }
 
 fn synthetic(n: usize) -> Vec<Observation> {

@@ -88,16 +88,7 @@ impl HeldParam {
                 mimicked_by: BTreeMap::new(),
             };
         }
-        // J_h = sum_k c_k J_kept[k] (scaled) => in physical units dp_h mimicked by
-        // dp_k = c_k * s_k / s_h per unit of h.
-        let mut mimicked_by = BTreeMap::new();
-        for (k, c) in kept.iter().zip(&h.combination) {
-            let w =
-                c * bounds[*k] / bounds[h.column] * free[*k].display_scale() / free[h.column].display_scale();
-            if w.abs() > 1e-6 {
-                mimicked_by.insert(free[*k].name(robot), (w * 1e9).round() / 1e9);
-            }
-        }
+        let mimicked_by = dhcal_core::identifiability::mimicked_by(robot, free, bounds, kept, h);
         let combo: Vec<String> = mimicked_by.iter().map(|(n, w)| format!("{w:+.4} {n}")).collect();
         HeldParam {
             name: name.clone(),

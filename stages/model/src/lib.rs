@@ -121,16 +121,8 @@ pub fn check(
         .iter()
         .map(|h| {
             let p = params[h.column];
-            let mut mimicked_by = BTreeMap::new();
-            if !h.zero_effect {
-                for (k, c) in split.kept.iter().zip(&h.combination) {
-                    let w =
-                        c * bounds[*k] / bounds[h.column] * params[*k].display_scale() / p.display_scale();
-                    if w.abs() > 1e-6 {
-                        mimicked_by.insert(params[*k].name(robot), (w * 1e6).round() / 1e6);
-                    }
-                }
-            }
+            let mimicked_by =
+                dhcal_core::identifiability::mimicked_by(robot, &params, &bounds, &split.kept, h);
             NullDirection {
                 parameter: p.name(robot),
                 mimicked_by,
