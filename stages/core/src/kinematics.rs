@@ -284,6 +284,60 @@ impl Kinematics {
         out.columns[b + 8] = r.column(2).into_owned();
     }
 
+    /// Where parameter `index` (see [`ParamId::index`]) acts along the chain: a rank that
+    /// orders the elementary motions from the base outwards, and whether the motion is a
+    /// rotation. Two parameters' second derivative depends only on the more proximal one
+    /// (see [`Kinematics::rotation_axis`]).
+    pub fn chain_rank(&self, index: usize) -> (usize, bool) {
+        let n = self.links.len();
+        if index < 4 * n {
+            let (link, field) = (index / 4, index % 4);
+            // field: 0 d, 1 theta, 2 a, 3 alpha. DH: Rz(theta) Tz(d) Tx(a) Rx(alpha);
+            // MDH: Rx(alpha) Tx(a) Rz(theta) Tz(d).
+            let within = match (self.convention, field) {
+                (Convention::Dh, f) => [1, 0, 2, 3][f],
+                (Convention::Mdh, f) => [3, 2, 1, 0][f],
+            };
+            (4 + 4 * link + within, field == 1 || field == 3)
+        } else if index < 4 * n + 6 {
+            // Base: Trans(xyz) Rz(yaw) Ry(pitch) Rx(roll).
+            match index - 4 * n {
+                0..=2 => (0, false),
+                3 => (3, true),
+                4 => (2, true),
+                _ => (1, true),
+            }
+        } else {
+            (4 + 4 * n, false)
+        }
+    }
+
+    /// The world-frame axis of rotational parameter `index` at the configuration `jac` was
+    /// computed for (`None` for a translation). With it the residual curvature is exact and
+    /// cheap: for parameters `l` (more proximal, see [`Kinematics::chain_rank`]) and `k`,
+    /// `d2 p / dphi_l dphi_k = axis_l x (d p / dphi_k)` when `l` is a rotation, else 0.
+    pub fn rotation_axis(&self, jac: &PointJacobian, index: usize) -> Option<Vector3<f64>> {
+        let n = self.links.len();
+        if index < 4 * n {
+            match index % 4 {
+                1 => Some(jac.axes[index / 4][1]),
+                3 => Some(jac.axes[index / 4][4]),
+                _ => None,
+            }
+        } else if index < 4 * n + 6 {
+            let (sy, cy) = self.base_rpy[2].sin_cos();
+            let (sp, cp) = self.base_rpy[1].sin_cos();
+            match index - 4 * n {
+                3 => Some(Vector3::new(cy * cp, sy * cp, -sp)),
+                4 => Some(Vector3::new(-sy, cy, 0.0)),
+                5 => Some(Vector3::z()),
+                _ => None,
+            }
+        } else {
+            None
+        }
+    }
+
     /// The measured point for joint values `q` and its joint Jacobian `d position / d q`, one
     /// column per movable link in link order (m/rad for revolute, m/m for prismatic joints).
     pub fn joint_jacobian(&self, q: &[f64]) -> (Vector3<f64>, Matrix3xX<f64>) {

@@ -3,11 +3,15 @@
 //! bounds intersected with an infinity-norm trust region:
 //! - `Subproblem::Quadratic` (default): the quadratic model of the objective
 //!   (Gauss–Newton for least squares; the loss's exact Hessian in `r` for sum-norm and Huber),
-//!   a P-variable box QP whatever the number of points;
+//!   a P-variable box QP whatever the number of points, solved exactly by a primal active-set
+//!   method (clarabel where points sit at their kink or a face is singular);
 //! - `Subproblem::Cone`: the exact linearised objective as a second-order cone program
 //!   (`min sum t_j` s.t. `|r_j + J_j s| <= t_j` for sum-norm; its Huber analogue), with N cones.
 //!
-//! A step is accepted or the region shrunk by the ratio of actual to predicted decrease. Both
+//! A step is accepted or the region shrunk by the ratio of actual to predicted decrease. A
+//! steady crawl along a curved valley towards a bound (a weak direction such as the paper's
+//! d2 / alpha3 pair) is cut short by pinning the leading variable on that bound and
+//! re-solving the rest, kept only when lower. Both
 //! subproblems have the same fixed points (the KKT points of the bounded problem), so they reach
 //! the same optimum; the quadratic one does it in O(P^3) per iteration after an O(N P^2)
 //! accumulation. The outcome (status, iterations, history) is data; only the binary decides
@@ -69,7 +73,7 @@ impl Default for Settings {
             xtol: 1e-13,
             initial_radius: 1.0,
             cone_max_points: 0,
-            damping: 1e-10,
+            damping: 1e-15,
             initial_damping: 1e-2,
         }
     }
@@ -113,6 +117,53 @@ pub struct Outcome {
     pub objective_initial: f64,
     pub objective_final: f64,
     pub iterations: Vec<Iteration>,
+}
+
+/// A crawl towards a bound: the last three accepted displacements point the same way
+/// (pairwise cosine above 0.9) at a steady pace (within a factor of two) and the variable leading them would need more than four more
+/// such steps to reach its bound. Returns the straight-line extrapolation that puts it there
+/// (clamped into the box) and its index.
+fn valley_jump(crawl: &[Vec<f64>], x: &[f64], pinned: &[bool]) -> Option<(Vec<f64>, usize)> {
+    if crawl.len() < 3 {
+        return None;
+    }
+    let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
+    for a in 0..crawl.len() {
+        for b in a + 1..crawl.len() {
+            let dot: f64 = crawl[a].iter().zip(&crawl[b]).map(|(u, v)| u * v).sum();
+            let (na, nb) = (norm(&crawl[a]), norm(&crawl[b]));
+            if !(na > 0.0 && nb > 0.0 && dot / (na * nb) > 0.9) {
+                return None;
+            }
+        }
+    }
+    // A crawl keeps its pace; steps that shrink geometrically are Newton converging.
+    let sizes: Vec<f64> = crawl.iter().map(|c| norm(c)).collect();
+    let (smin, smax) = sizes
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
+    if smax > 2.0 * smin {
+        return None;
+    }
+    let n = crawl.len() as f64;
+    let mean: Vec<f64> = (0..x.len())
+        .map(|i| crawl.iter().map(|c| c[i]).sum::<f64>() / n)
+        .collect();
+    let lead = (0..x.len())
+        .filter(|&i| !pinned[i])
+        .max_by(|&a, &b| mean[a].abs().total_cmp(&mean[b].abs()))?;
+    let target = mean[lead].signum();
+    let t = (target - x[lead]) / mean[lead];
+    if !(t.is_finite() && t > 4.0) {
+        return None;
+    }
+    let mut xj: Vec<f64> = x
+        .iter()
+        .zip(&mean)
+        .map(|(xi, di)| (xi + t * di).clamp(-1.0, 1.0))
+        .collect();
+    xj[lead] = target;
+    Some((xj, lead))
 }
 
 /// Build an upper-triangular CSC matrix from a dense symmetric one.
@@ -163,6 +214,108 @@ fn newton_inside(h: &DMatrix<f64>, g: &DVector<f64>, lo: &[f64], hi: &[f64]) -> 
         .zip(lo.iter().zip(hi))
         .all(|(v, (l, u))| v.is_finite() && *v >= *l && *v <= *u)
         .then(|| s.iter().copied().collect())
+}
+
+/// Box QP `min g^T s + 1/2 s^T H s`, `lo <= s <= hi` (with `lo <= 0 <= hi`), by a primal
+/// active-set method: exact in finitely many steps, each a Cholesky solve on the free
+/// variables, and accurate where an interior-point method is not (weak directions with
+/// curvature 1e-14 of the largest, whose optimum is on a bound). `warm` (-1 lower, +1 upper,
+/// 0 free) is the starting face. `None` if a face's Hessian is not positive definite or the
+/// method cycles; the caller then uses clarabel.
+fn active_set_qp(
+    h: &DMatrix<f64>,
+    g: &DVector<f64>,
+    lo: &[f64],
+    hi: &[f64],
+    warm: &[i8],
+) -> Option<Vec<f64>> {
+    let p = g.len();
+    // Jacobi scaling (unit diagonal) for the solves and the multiplier tests.
+    let d: Vec<f64> = (0..p).map(|i| h[(i, i)].max(f64::MIN_POSITIVE).sqrt()).collect();
+    let mut side: Vec<i8> = (0..p)
+        .map(|i| if warm.len() == p { warm[i] } else { 0 })
+        .collect();
+    let mut s: Vec<f64> = (0..p)
+        .map(|i| match side[i] {
+            -1 => lo[i],
+            1 => hi[i],
+            _ => 0.0,
+        })
+        .collect();
+    for _ in 0..(10 * p + 10) {
+        let free: Vec<usize> = (0..p).filter(|&i| side[i] == 0).collect();
+        // Newton step on the face: H_FF dF = -(H s + g)_F.
+        let mut step = vec![0.0; p];
+        if !free.is_empty() {
+            let nf = free.len();
+            let mut hf = DMatrix::<f64>::zeros(nf, nf);
+            let mut rf = DVector::<f64>::zeros(nf);
+            for (a, &i) in free.iter().enumerate() {
+                let mut gi = g[i];
+                for (k, sk) in s.iter().enumerate() {
+                    gi += h[(i, k)] * sk;
+                }
+                rf[a] = -gi / d[i];
+                for (b, &k) in free.iter().enumerate() {
+                    hf[(a, b)] = h[(i, k)] / (d[i] * d[k]);
+                }
+            }
+            let df = hf.cholesky()?.solve(&rf);
+            for (a, &i) in free.iter().enumerate() {
+                step[i] = df[a] / d[i];
+            }
+        }
+        // Longest feasible fraction of the step and the bound that blocks it.
+        let mut alpha = 1.0;
+        let mut block: Option<(usize, i8)> = None;
+        for &i in &free {
+            let (si, di) = (s[i], step[i]);
+            if !di.is_finite() {
+                return None;
+            }
+            let t = if si + di > hi[i] {
+                ((hi[i] - si) / di, 1)
+            } else if si + di < lo[i] {
+                ((lo[i] - si) / di, -1)
+            } else {
+                continue;
+            };
+            if t.0 < alpha {
+                alpha = t.0.max(0.0);
+                block = Some((i, t.1));
+            }
+        }
+        for &i in &free {
+            s[i] = (s[i] + alpha * step[i]).clamp(lo[i], hi[i]);
+        }
+        if let Some((i, sd)) = block {
+            side[i] = sd;
+            s[i] = if sd < 0 { lo[i] } else { hi[i] };
+            continue;
+        }
+        // The minimiser of this face: release the bound whose multiplier has the wrong sign
+        // the most (gradient pointing into the box), or stop at a KKT point.
+        let mut worst: Option<(usize, f64)> = None;
+        for i in 0..p {
+            if side[i] == 0 {
+                continue;
+            }
+            let mut gi = g[i];
+            for (k, sk) in s.iter().enumerate() {
+                gi += h[(i, k)] * sk;
+            }
+            // At a lower bound the multiplier is the gradient and must be >= 0.
+            let wrong = -f64::from(side[i]) * gi / d[i];
+            if wrong < 0.0 && worst.is_none_or(|(_, w)| wrong < w) {
+                worst = Some((i, wrong));
+            }
+        }
+        match worst {
+            Some((i, _)) => side[i] = 0,
+            None => return Some(s),
+        }
+    }
+    None
 }
 
 /// Box QP `min g^T s + 1/2 s^T H s`, `lo <= s <= hi`.
@@ -552,6 +705,12 @@ fn qp_step(
     if guess.len() != p {
         *guess = vec![0; p];
     }
+    if kinks.is_empty() {
+        if let Some(s) = active_set_qp(h, g, lo, hi, guess) {
+            *guess = sides(&s, lo, hi, 0.0);
+            return Ok(s);
+        }
+    }
     let none = vec![0i8; p];
     let candidates: Vec<&Vec<i8>> = if guess.iter().all(|&v| v == 0) {
         vec![&none]
@@ -633,6 +792,23 @@ pub fn solve(problem: &Problem, settings: &Settings) -> Outcome {
 
 /// Minimise from a given start `x0` (clamped into the box).
 pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outcome {
+    let free = vec![false; problem.params.len()];
+    solve_pinned(problem, settings, x0, &free, true)
+}
+
+/// The engine, with the variables marked in `pinned` held where `x0` has them. With `jumps`,
+/// a crawl along a curved valley towards a bound (three accepted steps in nearly the same
+/// direction, the bound still more than four such steps away) is cut short: the leading
+/// variable is put on that bound, the rest re-solved with it pinned, and the result kept when
+/// it is lower. The following iterations release it again, so the bound stays only where its
+/// multiplier says it should.
+fn solve_pinned(
+    problem: &Problem,
+    settings: &Settings,
+    x0: Vec<f64>,
+    pinned: &[bool],
+    jumps: bool,
+) -> Outcome {
     let p = problem.params.len();
     let mut x: Vec<f64> = x0.into_iter().map(|v| v.clamp(-1.0, 1.0)).collect();
     let f0 = problem.value(&x);
@@ -670,6 +846,8 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
     let mut last_step: Option<Vec<f64>> = None;
     let mut negative_in_a_row = 0;
     let mut use_kinks = false;
+    let mut crawl: Vec<Vec<f64>> = Vec::new();
+    let mut jumps_left = 3;
     for it in 1..=settings.max_iterations {
         if f <= 1e-13 * f0 {
             status = Status::Converged;
@@ -683,8 +861,16 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
         } else {
             f64::INFINITY
         };
-        let lo: Vec<f64> = x.iter().map(|xi| (-1.0 - xi).max(-region)).collect();
-        let hi: Vec<f64> = x.iter().map(|xi| (1.0 - xi).min(region)).collect();
+        let lo: Vec<f64> = x
+            .iter()
+            .zip(pinned)
+            .map(|(xi, &pin)| if pin { 0.0 } else { (-1.0 - xi).max(-region) })
+            .collect();
+        let hi: Vec<f64> = x
+            .iter()
+            .zip(pinned)
+            .map(|(xi, &pin)| if pin { 0.0 } else { (1.0 - xi).min(region) })
+            .collect();
         let (step, predicted) = match mode {
             Subproblem::Quadratic | Subproblem::Auto => {
                 if model_cache.is_none() {
@@ -755,7 +941,7 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
         let step_norm = step.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         if std::env::var_os("DHCAL_DEBUG").is_some() {
             eprintln!(
-                "it {it} mode {mode:?} f {f:.12e} pred {predicted:.3e} |s| {step_norm:.3e} radius {radius:.3e} kinks {}",
+                "it {it} mode {mode:?} f {f:.12e} pred {predicted:.3e} |s| {step_norm:.3e} mu {mu:.1e} x {:?} kinks {}", x.iter().map(|v| (v * 1e4).round() / 1e4).collect::<Vec<_>>(),
                 model_cache.as_ref().map_or(0, |m| m.3.len())
             );
         }
@@ -789,9 +975,9 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
         }
         // Damping hides weak directions (curvature far below the diagonal): before calling a
         // point optimal, look again with the model all but undamped.
-        if small && mode != Subproblem::Cone && mu > 1e-9 && undamp_resets < 3 {
+        if small && mode != Subproblem::Cone && mu > 1e-15 && undamp_resets < 3 {
             undamp_resets += 1;
-            mu = 1e-9;
+            mu = 1e-16;
             nu = 2.0;
             continue;
         }
@@ -847,7 +1033,7 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
                 } else {
                     (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3))
                 };
-                mu = mu.max(1e-12);
+                mu = mu.max(1e-16);
                 nu = 2.0;
             } else {
                 mu *= nu;
@@ -862,6 +1048,7 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
             }
         }
         if accepted {
+            let x_before = x.clone();
             x = trial;
             f = f_trial;
             model_cache = None;
@@ -893,6 +1080,34 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
                 }
             }
             last_step = Some(step.clone());
+            if jumps && jumps_left > 0 {
+                crawl.push(x.iter().zip(&x_before).map(|(a, b)| a - b).collect());
+                if crawl.len() > 3 {
+                    crawl.remove(0);
+                }
+                if let Some((xj, lead)) = valley_jump(&crawl, &x, pinned) {
+                    jumps_left -= 1;
+                    crawl.clear();
+                    let mut pin2 = pinned.to_vec();
+                    pin2[lead] = true;
+                    let sub_settings = Settings {
+                        max_iterations: 50,
+                        initial_damping: 1e-6,
+                        ..settings.clone()
+                    };
+                    let sub = solve_pinned(problem, &sub_settings, xj, &pin2, false);
+                    iterations.extend(sub.iterations.iter().cloned());
+                    if sub.objective_final < f {
+                        x = sub.x;
+                        f = sub.objective_final;
+                        model_cache = None;
+                        cone_cache = None;
+                        last_step = None;
+                        mu = mu.min(1e-6);
+                        history.push(f);
+                    }
+                }
+            }
             history.push(f);
             // A flat valley (a weak direction ending on a bound, or kinks) after 100 steps: the objective is
             // settled to 1e-8 of itself over ten accepted steps, even if the parameters along
