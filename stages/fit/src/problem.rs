@@ -158,7 +158,7 @@ impl Problem {
     /// sum-norm and Huber the exact Hessian of the loss in `r` pushed through the linearised
     /// residual (`J^T (I - u u^T) J / |r|` on the linear part), which is positive semidefinite.
     pub fn quad_model(&self, x: &[f64]) -> QuadModel {
-        self.quad_model_split(x, 0.0).0
+        self.quad_model_split(x, 0.0, false).0
     }
 
     /// Sum-norm residual norms below which a point is treated exactly (as a cone) rather than
@@ -183,12 +183,16 @@ impl Problem {
         }
         let n: Vec<f64> = self.residuals(x).iter().map(|r| r.norm()).collect();
         let mean = n.iter().sum::<f64>() / n.len() as f64;
-        n.iter().any(|&v| v < 1e-3 * mean)
+        n.iter().any(|&v| v < 5e-2 * mean)
     }
 
     /// Quadratic model over the points with `|r_j| >= threshold`, and the residual and scaled
     /// 3 x P Jacobian of the others (the kink points), whose loss is still in `value`.
-    pub fn quad_model_split(&self, x: &[f64], threshold: f64) -> (QuadModel, Vec<Kink>) {
+    ///
+    /// With `majorize`, sum-norm and Huber use `J^T J / |r|` instead (no `u u^T` term): the
+    /// iteratively-reweighted least-squares model, which lies above the linearised loss, so
+    /// its steps are sound far from the optimum where the exact one promises the impossible.
+    pub fn quad_model_split(&self, x: &[f64], threshold: f64, majorize: bool) -> (QuadModel, Vec<Kink>) {
         let k = Kinematics::new(&self.robot_at(x));
         let p = self.params.len();
         let nl = self.nominal.links.len();
@@ -232,6 +236,7 @@ impl Problem {
                         }
                     }
                 };
+                let w1 = if majorize { 0.0 } else { w1 };
                 let u = r / n.max(1e-12);
                 for c in 0..p {
                     g[c] += jc[c].dot(&gr);

@@ -847,6 +847,10 @@ fn solve_pinned(
     let mut negative_in_a_row = 0;
     let mut use_kinks = false;
     let mut crawl: Vec<Vec<f64>> = Vec::new();
+    // Far from the optimum (the first round, from nominal) the sum-norm model's missing radial
+    // curvature makes it promise more than the whole objective; start with the majorising
+    // model and switch to the exact one once an accepted step gains less than a quarter.
+    let mut majorize = settings.initial_damping > 1e-4 && std::env::var_os("DHCAL_NOMM").is_none();
     let mut jumps_left = 3;
     for it in 1..=settings.max_iterations {
         if f <= 1e-13 * f0 {
@@ -879,7 +883,7 @@ fn solve_pinned(
                     } else {
                         0.0
                     };
-                    let (m, kinks) = problem.quad_model_split(&x, threshold);
+                    let (m, kinks) = problem.quad_model_split(&x, threshold, majorize);
                     // A whisper of Levenberg damping keeps the QP strictly convex along exact
                     // null directions (which then do not drift) without changing its answer
                     // elsewhere.
@@ -1024,6 +1028,12 @@ fn solve_pinned(
             accepted,
             radius,
         });
+        // A rejected smooth step next to a point at its kink: the 1/|r| curvature of that
+        // point is what misleads the model; from now on treat such points exactly.
+        if !accepted && !use_kinks && settings.subproblem == Subproblem::Auto && problem.has_kink(&x) {
+            use_kinks = true;
+            model_cache = None;
+        }
         if mode != Subproblem::Cone {
             if accepted {
                 // A model that predicts well is trusted fast (Nielsen's rule would take a
@@ -1048,6 +1058,9 @@ fn solve_pinned(
             }
         }
         if accepted {
+            if majorize && actual < 0.25 * f {
+                majorize = false;
+            }
             let x_before = x.clone();
             x = trial;
             f = f_trial;
