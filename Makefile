@@ -30,8 +30,9 @@ ifneq ($(filter-out help build test bench clean,$(or $(MAKECMDGOALS),help)),)
 include $(O)/plan.mk
 endif
 include pipelines/calibrate.mk
+include pipelines/render.mk
 
-.PHONY: help build test bench calibrate clean
+.PHONY: help build test bench calibrate render clean
 
 help: ## This list.
 	@echo "dhcal make verbs:"
@@ -50,6 +51,8 @@ bench: build ## Benchmarks: 1 GB Nexus CSV ingest (MB/s, peak RSS), then the fit
 	bash pipelines/bench/run.sh
 
 calibrate: $(O)/report.md ## Run the whole pipeline on SESSION; writes $(OUT)/<session>/report.md and report.html.
+
+render: $(O)/report.png ## Render report.html in headless Chromium (apt-get install chromium) to $(OUT)/<session>/report.png.
 
 clean: ## Remove $(OUT) (never cargo's target/).
 	rm -rf $(OUT)
