@@ -1,12 +1,15 @@
 //! Helpers of the end-to-end tests: simulate a small session with `dhcal-simulate` (a variant of
 //! the embedded demo scenario), run `make calibrate` on it with the already built binaries, and
 //! validate every artefact of an output folder against its JSON Schema in `schemas/` — JSON
-//! artefacts whole, MCAP artefacts message by message. The tests themselves are in `tests/`.
+//! artefacts whole, MCAP artefacts message by message. [`browser`] loads a page in headless
+//! Chromium and decodes its screenshot. The tests themselves are in `tests/`.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use serde_json::Value;
+
+pub mod browser;
 
 /// The workspace root.
 pub fn repo_root() -> PathBuf {
