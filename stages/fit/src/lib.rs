@@ -63,6 +63,10 @@ pub struct Fit {
 
 pub use dhcal_core::identifiability::scaled_jacobian;
 
+/// Size (in bound units) of the deterministic offset from nominal at which the first
+/// identifiability decision is taken.
+const PROBE: f64 = 0.3;
+
 /// Run the whole identification.
 pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result<Fit> {
     if points.is_empty() {
@@ -105,7 +109,20 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
         order.sort_by_key(|&i| (at_bound(&at, i), i));
         let params_o: Vec<ParamId> = order.iter().map(|&i| free[i]).collect();
         let bounds_o: Vec<f64> = order.iter().map(|&i| bounds[i]).collect();
-        let j = scaled_jacobian(&at, &params_o, &bounds_o, points);
+        // The first decision is taken next to nominal rather than at it: a nominal model is
+        // often a special point (parallel axes with alpha = 0) where a parameter is dependent
+        // only by accident, and deciding there costs a whole extra round once it moves.
+        let probe = if rounds == 1 && std::env::var_os("DHCAL_NOPROBE").is_none() {
+            let mut r = nominal.clone();
+            for (k, (pid, b)) in free.iter().zip(&bounds).enumerate() {
+                let sign = if (k * 7 + 3) % 5 < 2 { -1.0 } else { 1.0 };
+                pid.set(&mut r, pid.get(nominal) + PROBE * sign * b);
+            }
+            r
+        } else {
+            at.clone()
+        };
+        let j = scaled_jacobian(&probe, &params_o, &bounds_o, points);
         let split = split_dependent(&j, EXACT_TOL);
         let mut solve_idx: Vec<usize>;
         if opts.hold_unidentifiable {

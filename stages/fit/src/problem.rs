@@ -176,7 +176,7 @@ impl Problem {
     }
 
     /// Whether some point sits at (or next to) the kink of the sum-norm loss: its residual is
-    /// below 1e-3 of the mean residual.
+    /// below 5 % of the mean residual.
     pub fn has_kink(&self, x: &[f64]) -> bool {
         if self.objective != Objective::SumNorm || self.is_empty() {
             return false;
@@ -202,11 +202,14 @@ impl Problem {
             let mut buf = PointJacobian::new(nl);
             let mut value = 0.0;
             let mut g = vec![0.0; p];
-            // Upper triangle of J^T W J, accumulated by hand: for 3 x P blocks this beats a
-            // general matrix product several times over.
-            let mut h = vec![0.0; p * p];
+            // J^T W J = A^T A with W's square root applied to each point's 3 x P block:
+            // W = w (I - u u^T) is w times the projector onto the plane normal to u, so two rows
+            // (sqrt(w) e_k^T J, e_1, e_2 spanning that plane); W = w I gives three. The rows of a
+            // chunk are stacked column-major and A^T A formed from contiguous column dots.
+            let rows_max = 3 * (b - a);
+            let mut at = vec![0.0; rows_max * p];
+            let mut m = 0;
             let mut jc = vec![Vector3::zeros(); p];
-            let mut ju = vec![0.0; p];
             let mut kinks = Vec::new();
             for j in a..b {
                 k.jacobian_into_trig(self.q(j), Some(self.t(j)), &mut buf);
@@ -220,34 +223,60 @@ impl Problem {
                     kinks.push((r, nalgebra::Matrix3xX::from_columns(&jc)));
                     continue;
                 }
-                // Weight matrix W = w0 I - w1 u u^T and gradient factor gr (dloss/dr).
-                let (w0, w1, gr) = match self.objective {
-                    Objective::LeastSquares => (2.0, 0.0, r * 2.0),
+                // Weight matrix W = w (I - u u^T) (projected) or w I, and the loss gradient gr.
+                let (w, projected, gr) = match self.objective {
+                    Objective::LeastSquares => (2.0, false, r * 2.0),
                     Objective::SumNorm => {
                         let nn = n.max(1e-12);
-                        (1.0 / nn, 1.0 / nn, r / nn)
+                        (1.0 / nn, true, r / nn)
                     }
                     Objective::Huber => {
                         if n <= self.delta {
-                            (1.0, 0.0, r)
+                            (1.0, false, r)
                         } else {
                             let nn = n.max(1e-12);
-                            (self.delta / nn, self.delta / nn, r * (self.delta / nn))
+                            (self.delta / nn, true, r * (self.delta / nn))
                         }
                     }
                 };
-                let w1 = if majorize { 0.0 } else { w1 };
-                let u = r / n.max(1e-12);
                 for c in 0..p {
                     g[c] += jc[c].dot(&gr);
-                    ju[c] = jc[c].dot(&u);
                 }
-                for a in 0..p {
-                    let row = &mut h[a * p..(a + 1) * p];
-                    let (ja, wa) = (jc[a], w1 * ju[a]);
-                    for b in a..p {
-                        row[b] += w0 * ja.dot(&jc[b]) - wa * ju[b];
+                let sw = w.sqrt();
+                if projected && !majorize && n > 0.0 {
+                    let u = r / n;
+                    // The coordinate axis least aligned with u gives a well-conditioned normal.
+                    let (ax, ay, az) = (u.x.abs(), u.y.abs(), u.z.abs());
+                    let pick = if ax <= ay && ax <= az {
+                        Vector3::x()
+                    } else if ay <= az {
+                        Vector3::y()
+                    } else {
+                        Vector3::z()
+                    };
+                    let e1 = u.cross(&pick).normalize() * sw;
+                    let e2 = u.cross(&e1);
+                    for (c, col) in jc.iter().enumerate() {
+                        at[c * rows_max + m] = e1.dot(col);
+                        at[c * rows_max + m + 1] = e2.dot(col);
                     }
+                    m += 2;
+                } else {
+                    for (c, col) in jc.iter().enumerate() {
+                        let base = c * rows_max + m;
+                        at[base] = sw * col.x;
+                        at[base + 1] = sw * col.y;
+                        at[base + 2] = sw * col.z;
+                    }
+                    m += 3;
+                }
+            }
+            let mut h = vec![0.0; p * p];
+            for c in 0..p {
+                let ca = &at[c * rows_max..c * rows_max + m];
+                for d in c..p {
+                    let cb = &at[d * rows_max..d * rows_max + m];
+                    h[c * p + d] = dot(ca, cb);
                 }
             }
             (value, g, h, kinks)
@@ -280,6 +309,23 @@ impl Problem {
             kinks,
         )
     }
+}
+
+/// Dot product in four independent lanes (the compiler vectorises it), summed in a fixed order.
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..4 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    for (x, y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
 }
 
 /// Split `0..n` into fixed-size chunks.

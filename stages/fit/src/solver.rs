@@ -119,6 +119,9 @@ pub struct Outcome {
     pub iterations: Vec<Iteration>,
 }
 
+/// Damping factor after a step the model predicted within 10 %.
+const MU_FAST: f64 = 1e-3;
+
 /// A crawl towards a bound: the last three accepted displacements point the same way
 /// (pairwise cosine above 0.9) at a steady pace (within a factor of two) and the variable leading them would need more than four more
 /// such steps to reach its bound. Returns the straight-line extrapolation that puts it there
@@ -163,6 +166,24 @@ fn valley_jump(crawl: &[Vec<f64>], x: &[f64], pinned: &[bool]) -> Option<(Vec<f6
         .map(|(xi, di)| (xi + t * di).clamp(-1.0, 1.0))
         .collect();
     xj[lead] = target;
+    Some((xj, lead))
+}
+
+/// A rejected long step (its leading variable, the largest component, moves at least a tenth
+/// of the box): along a curved valley the straight step leaves the valley floor, so its end is
+/// kept only for the leading variable, which is pinned there while the rest are re-solved.
+fn valley_step(x: &[f64], step: &[f64], pinned: &[bool]) -> Option<(Vec<f64>, usize)> {
+    let lead = (0..x.len())
+        .filter(|&i| !pinned[i])
+        .max_by(|&a, &b| step[a].abs().total_cmp(&step[b].abs()))?;
+    if step[lead].abs() < 0.1 {
+        return None;
+    }
+    let xj: Vec<f64> = x
+        .iter()
+        .zip(step)
+        .map(|(a, b)| (a + b).clamp(-1.0, 1.0))
+        .collect();
     Some((xj, lead))
 }
 
@@ -851,7 +872,7 @@ fn solve_pinned(
     // curvature makes it promise more than the whole objective; start with the majorising
     // model and switch to the exact one once an accepted step gains less than a quarter.
     let mut majorize = settings.initial_damping > 1e-4 && std::env::var_os("DHCAL_NOMM").is_none();
-    let mut jumps_left = 3;
+    let mut jumps_left = 10;
     for it in 1..=settings.max_iterations {
         if f <= 1e-13 * f0 {
             status = Status::Converged;
@@ -1038,7 +1059,9 @@ fn solve_pinned(
             if accepted {
                 // A model that predicts well is trusted fast (Nielsen's rule would take a
                 // factor 3 per step, a crawl along weak directions).
-                mu *= if rho > 0.75 {
+                mu *= if rho > 0.9 {
+                    MU_FAST
+                } else if rho > 0.75 {
                     0.1
                 } else {
                     (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3))
@@ -1093,33 +1116,9 @@ fn solve_pinned(
                 }
             }
             last_step = Some(step.clone());
-            if jumps && jumps_left > 0 {
-                crawl.push(x.iter().zip(&x_before).map(|(a, b)| a - b).collect());
-                if crawl.len() > 3 {
-                    crawl.remove(0);
-                }
-                if let Some((xj, lead)) = valley_jump(&crawl, &x, pinned) {
-                    jumps_left -= 1;
-                    crawl.clear();
-                    let mut pin2 = pinned.to_vec();
-                    pin2[lead] = true;
-                    let sub_settings = Settings {
-                        max_iterations: 50,
-                        initial_damping: 1e-6,
-                        ..settings.clone()
-                    };
-                    let sub = solve_pinned(problem, &sub_settings, xj, &pin2, false);
-                    iterations.extend(sub.iterations.iter().cloned());
-                    if sub.objective_final < f {
-                        x = sub.x;
-                        f = sub.objective_final;
-                        model_cache = None;
-                        cone_cache = None;
-                        last_step = None;
-                        mu = mu.min(1e-6);
-                        history.push(f);
-                    }
-                }
+            crawl.push(x.iter().zip(&x_before).map(|(a, b)| a - b).collect());
+            if crawl.len() > 3 {
+                crawl.remove(0);
             }
             history.push(f);
             // A flat valley (a weak direction ending on a bound, or kinks) after 100 steps: the objective is
@@ -1140,6 +1139,37 @@ fn solve_pinned(
             }
             if rho > 0.4 && step_norm > 0.9 * radius {
                 radius = (2.0 * radius).min(2.0);
+            }
+        }
+        // Valley jumps: after a steady crawl, or when a rejected step ran its leading variable
+        // onto a bound (the valley leads there but curves away from the straight step).
+        let jump = if !jumps || jumps_left == 0 || mode == Subproblem::Cone {
+            None
+        } else if accepted {
+            valley_jump(&crawl, &x, pinned)
+        } else {
+            valley_step(&x, &step, pinned)
+        };
+        if let Some((xj, lead)) = jump {
+            jumps_left -= 1;
+            crawl.clear();
+            let mut pin2 = pinned.to_vec();
+            pin2[lead] = true;
+            let sub_settings = Settings {
+                max_iterations: 50,
+                initial_damping: 1e-6,
+                ..settings.clone()
+            };
+            let sub = solve_pinned(problem, &sub_settings, xj, &pin2, false);
+            iterations.extend(sub.iterations.iter().cloned());
+            if sub.objective_final < f {
+                x = sub.x;
+                f = sub.objective_final;
+                model_cache = None;
+                cone_cache = None;
+                last_step = None;
+                mu = mu.min(1e-6);
+                history.push(f);
             }
         }
         if rho < 0.25 && mode == Subproblem::Cone {
