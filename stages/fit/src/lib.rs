@@ -67,41 +67,44 @@ pub use dhcal_core::identifiability::scaled_jacobian;
 /// identifiability decision is taken.
 const PROBE: f64 = 0.3;
 
-/// Run the whole identification.
-pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result<Fit> {
-    if points.is_empty() {
-        return Err(Error::usage("no observation points to fit"));
-    }
-    let free = problem::resolve_free(nominal, &opts.free, &opts.fix)?;
-    let bounds = problem::resolve_bounds(nominal, &free, &opts.bounds)?;
-    if !(opts.huber_delta_m.is_finite() && opts.huber_delta_m > 0.0) {
-        return Err(Error::usage(
-            "--huber-delta-m must be a positive number of metres",
-        ));
-    }
-    let mut notes = Vec::new();
+/// Above twice this many points the fit starts on a subsample of about this many.
+const SUBSAMPLE: usize = 4000;
 
-    // 1. Which free parameters can the data see? Decide at the start point (nominal), then
-    // again at each solution, until the set is stable:
-    // - a parameter exactly dependent at nominal (d3 of the paper's arm, whose axis is parallel
-    //   to axis 2 only while alpha2 = 0) can become (weakly) identifiable once others moved;
-    // - a solved parameter that ends on its bound while it belongs to a null group (its effect
-    //   can also be produced by other parameters) is *pinned* at that bound and a group member
-    //   off its bound is solved for instead. Without this, holding the group at nominal would
-    //   cap the combination the data sees at one parameter's bound, and the bounded optimum of
-    //   Eq. 4 would be missed; with it the problem stays non-degenerate.
+/// What a run of identifiability rounds ends with.
+struct Rounds {
+    problem: Problem,
+    outcome: solver::Outcome,
+    at: Robot,
+    held: Vec<report::HeldParam>,
+    pinned: Vec<usize>,
+    history: Vec<solver::Iteration>,
+}
+
+/// Identifiability rounds on `points` from `start` (nominal, or a solution on a subsample when
+/// `warm`): decide the held set, solve, re-decide at the solution, until the set is stable.
+#[allow(clippy::too_many_arguments)]
+fn identify(
+    nominal: &Robot,
+    free: &[ParamId],
+    bounds: &[f64],
+    points: &[Observation],
+    start: &Robot,
+    warm: bool,
+    opts: &FitOptions,
+    notes: &mut Vec<String>,
+) -> Rounds {
     let joints: Vec<f64> = points.iter().flat_map(|o| o.joints_rad.iter().copied()).collect();
     let targets: Vec<Vector3<f64>> = points.iter().map(|o| Vector3::from(o.position_m)).collect();
     let trig = dhcal_core::kinematics::joint_trig(&joints);
     let at_bound =
         |r: &Robot, i: usize| (free[i].get(r) - free[i].get(nominal)).abs() >= (1.0 - 1e-3) * bounds[i];
-    let mut at = nominal.clone();
+    let mut at = start.clone();
     let mut held: Vec<report::HeldParam>;
     let mut pinned: Vec<usize> = Vec::new();
     let mut previous: Option<(Vec<usize>, Vec<usize>)> = None;
     let mut rounds = 0;
     let mut history: Vec<solver::Iteration> = Vec::new();
-    let (problem, mut outcome) = loop {
+    let (problem, outcome) = loop {
         rounds += 1;
         // Candidate columns: not pinned; parameters on a bound last, so that they are the ones
         // found dependent when a group has a member off its bound.
@@ -112,9 +115,9 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
         // The first decision is taken next to nominal rather than at it: a nominal model is
         // often a special point (parallel axes with alpha = 0) where a parameter is dependent
         // only by accident, and deciding there costs a whole extra round once it moves.
-        let probe = if rounds == 1 && std::env::var_os("DHCAL_NOPROBE").is_none() {
+        let probe = if rounds == 1 && !warm {
             let mut r = nominal.clone();
-            for (k, (pid, b)) in free.iter().zip(&bounds).enumerate() {
+            for (k, (pid, b)) in free.iter().zip(bounds).enumerate() {
                 let sign = if (k * 7 + 3) % 5 < 2 { -1.0 } else { 1.0 };
                 pid.set(&mut r, pid.get(nominal) + PROBE * sign * b);
             }
@@ -130,7 +133,7 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
             held = Vec::new();
             for h in &split.held {
                 let i = order[h.column];
-                if !h.zero_effect && at_bound(&at, i) && rounds > 1 {
+                if !h.zero_effect && at_bound(&at, i) && (rounds > 1 || warm) {
                     pinned.push(i);
                     notes.push(format!(
                         "{} pinned at its bound: the data sees it only together with other parameters, \
@@ -194,7 +197,7 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
         }
         // Later rounds start next to the optimum: little damping.
         let mut settings = opts.settings.clone();
-        if rounds > 1 {
+        if rounds > 1 || warm {
             settings.initial_damping = settings.initial_damping.min(1e-6);
         }
         let outcome = solver::solve_from(&problem, &settings, x0);
@@ -212,6 +215,68 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
             break (problem, outcome);
         }
     };
+    Rounds {
+        problem,
+        outcome,
+        at,
+        held,
+        pinned,
+        history,
+    }
+}
+
+/// Run the whole identification.
+pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result<Fit> {
+    if points.is_empty() {
+        return Err(Error::usage("no observation points to fit"));
+    }
+    let free = problem::resolve_free(nominal, &opts.free, &opts.fix)?;
+    let bounds = problem::resolve_bounds(nominal, &free, &opts.bounds)?;
+    if !(opts.huber_delta_m.is_finite() && opts.huber_delta_m > 0.0) {
+        return Err(Error::usage(
+            "--huber-delta-m must be a positive number of metres",
+        ));
+    }
+    let mut notes = Vec::new();
+
+    // 1. Which free parameters can the data see? Decide at the start point (nominal), then
+    // again at each solution, until the set is stable:
+    // - a parameter exactly dependent at nominal (d3 of the paper's arm, whose axis is parallel
+    //   to axis 2 only while alpha2 = 0) can become (weakly) identifiable once others moved;
+    // - a solved parameter that ends on its bound while it belongs to a null group (its effect
+    //   can also be produced by other parameters) is *pinned* at that bound and a group member
+    //   off its bound is solved for instead. Without this, holding the group at nominal would
+    //   cap the combination the data sees at one parameter's bound, and the bounded optimum of
+    //   Eq. 4 would be missed; with it the problem stays non-degenerate.
+    // Large sets: solve on an evenly spread subsample first (every k-th point, about
+    // SUBSAMPLE points), whose optimum is next to the full one, then finish on every point from
+    // there: the full data are then passed over a handful of times only.
+    let (start, warm) = if points.len() > 2 * SUBSAMPLE {
+        let stride = points.len().div_ceil(SUBSAMPLE);
+        let sub: Vec<Observation> = points.iter().step_by(stride).cloned().collect();
+        let mut sub_notes = Vec::new();
+        let r = identify(
+            nominal,
+            &free,
+            &bounds,
+            &sub,
+            nominal,
+            false,
+            opts,
+            &mut sub_notes,
+        );
+        (r.at, true)
+    } else {
+        (nominal.clone(), false)
+    };
+    let Rounds {
+        problem,
+        mut outcome,
+        at,
+        held,
+        pinned,
+        history,
+    } = identify(nominal, &free, &bounds, points, &start, warm, opts, &mut notes);
     for h in &held {
         notes.push(format!("held at nominal: {} ({})", h.name, h.reason));
     }

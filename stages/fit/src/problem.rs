@@ -338,7 +338,9 @@ pub fn chunk_ranges(n: usize) -> Vec<(usize, usize)> {
 /// Map `f` over `items` on up to two scoped threads, results in item order (so reductions over
 /// them are deterministic).
 pub fn par_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(8);
+    // Asked once: the answer reads cgroup files, a syscall storm per call otherwise.
+    static THREADS: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    let threads = *THREADS.get_or_init(|| std::thread::available_parallelism().map_or(1, |n| n.get()).min(8));
     if items.len() < 2 || threads < 2 {
         return items.iter().map(&f).collect();
     }

@@ -314,7 +314,25 @@ pub fn build(
     }
 
     // Covariance of the fitted parameters (scaled), linearised at the solution.
-    let jf = crate::scaled_jacobian(calibrated, &problem.params, &problem.scale, points);
+    // The fitted parameters' columns are a subset of j_all's (same scaling): J_f = Q R[:, f],
+    // so the R factor of R[:, f] is J_f's, without another pass over the points.
+    let jf = {
+        let idx: Vec<usize> = problem
+            .params
+            .iter()
+            .map(|p| {
+                free.iter()
+                    .position(|f| f == p)
+                    .expect("fitted parameters are free")
+            })
+            .collect();
+        let sub = j_all.select_columns(&idx);
+        if sub.nrows() > sub.ncols() {
+            sub.qr().r()
+        } else {
+            sub
+        }
+    };
     let fitted_summary = svd_summary(&jf, n);
     // jf is the R factor of the scaled Jacobian: R^T R = J^T J.
     let normal = jf.tr_mul(&jf);

@@ -905,6 +905,9 @@ fn solve_pinned(
                         0.0
                     };
                     let (m, kinks) = problem.quad_model_split(&x, threshold, majorize);
+                    if std::env::var_os("DHCAL_DEBUG").is_some() {
+                        eprintln!("model build");
+                    }
                     // A whisper of Levenberg damping keeps the QP strictly convex along exact
                     // null directions (which then do not drift) without changing its answer
                     // elsewhere.
