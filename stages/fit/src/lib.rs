@@ -11,7 +11,7 @@ pub mod solver;
 
 use dhcal_core::identifiability::{split_dependent, EXACT_TOL};
 use dhcal_core::{Error, Observation, ParamId, Result, Robot};
-use nalgebra::Vector3;
+use nalgebra::{DMatrix, Vector3};
 
 pub use problem::{Objective, Problem};
 pub use report::FitReport;
@@ -78,6 +78,9 @@ struct Rounds {
     held: Vec<report::HeldParam>,
     pinned: Vec<usize>,
     history: Vec<solver::Iteration>,
+    /// R factor of the scaled Jacobian of every free parameter at `at`, when the last round
+    /// computed it there.
+    r_final: Option<DMatrix<f64>>,
 }
 
 /// Identifiability rounds on `points` from `start` (nominal, or a solution on a subsample when
@@ -104,6 +107,8 @@ fn identify(
     let mut previous: Option<(Vec<usize>, Vec<usize>)> = None;
     let mut rounds = 0;
     let mut history: Vec<solver::Iteration> = Vec::new();
+    let mut last: Option<(Problem, solver::Outcome)> = None;
+    let mut r_final: Option<DMatrix<f64>> = None;
     let (problem, outcome) = loop {
         rounds += 1;
         // Candidate columns: not pinned; parameters on a bound last, so that they are the ones
@@ -125,7 +130,17 @@ fn identify(
         } else {
             at.clone()
         };
-        let j = scaled_jacobian(&probe, &params_o, &bounds_o, points);
+        // One pass over the points for every free parameter; the candidates' R factor is that
+        // of the selected columns of this one (J[:, o] = Q R[:, o]).
+        let r_full = scaled_jacobian(&probe, free, bounds, points);
+        let j = {
+            let sub = r_full.select_columns(&order);
+            if sub.nrows() > sub.ncols() {
+                sub.qr().r()
+            } else {
+                sub
+            }
+        };
         let split = split_dependent(&j, EXACT_TOL);
         let mut solve_idx: Vec<usize>;
         if opts.hold_unidentifiable {
@@ -158,6 +173,16 @@ fn identify(
         }
         solve_idx.sort_unstable();
         pinned.sort_unstable();
+        // The same decision as the round before, taken at its solution: that solution stands,
+        // and the analysis at it (`r_full`) goes to the report.
+        let key = (solve_idx.clone(), pinned.clone());
+        if previous.as_ref() == Some(&key) {
+            if let Some((problem, outcome)) = last.take() {
+                r_final = Some(r_full);
+                break (problem, outcome);
+            }
+        }
+        previous = Some(key);
         // The anchor: nominal with pinned parameters on their bounds (exactly).
         let mut anchor = nominal.clone();
         for &i in &pinned {
@@ -208,12 +233,10 @@ fn identify(
             history.push(it);
         }
         at = problem.robot_at(&outcome.x);
-        let key = (solve_idx.clone(), pinned.clone());
-        let stable = previous.as_ref() == Some(&key);
-        previous = Some(key);
-        if stable || rounds >= 6 {
+        if rounds >= 6 {
             break (problem, outcome);
         }
+        last = Some((problem, outcome));
     };
     Rounds {
         problem,
@@ -222,6 +245,7 @@ fn identify(
         held,
         pinned,
         history,
+        r_final,
     }
 }
 
@@ -276,6 +300,7 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
         held,
         pinned,
         history,
+        r_final,
     } = identify(nominal, &free, &bounds, points, &start, warm, opts, &mut notes);
     for h in &held {
         notes.push(format!("held at nominal: {} ({})", h.name, h.reason));
@@ -302,6 +327,7 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
         &problem,
         &outcome,
         held,
+        r_final,
         opts,
         &mut notes,
     );

@@ -176,14 +176,20 @@ impl Problem {
     }
 
     /// Whether some point sits at (or next to) the kink of the sum-norm loss: its residual is
-    /// below 5 % of the mean residual.
+    /// below 1e-3 of the mean residual, or its 1/|r| curvature is more than a tenth of all
+    /// points' together (so that it, not the data, shapes the quadratic model).
     pub fn has_kink(&self, x: &[f64]) -> bool {
         if self.objective != Objective::SumNorm || self.is_empty() {
             return false;
         }
         let n: Vec<f64> = self.residuals(x).iter().map(|r| r.norm()).collect();
         let mean = n.iter().sum::<f64>() / n.len() as f64;
-        n.iter().any(|&v| v < 5e-2 * mean)
+        let min = n.iter().copied().fold(f64::INFINITY, f64::min);
+        if min < 1e-3 * mean {
+            return true;
+        }
+        let weights: f64 = n.iter().map(|v| 1.0 / v).sum();
+        1.0 / min > 0.1 * weights
     }
 
     /// Quadratic model over the points with `|r_j| >= threshold`, and the residual and scaled

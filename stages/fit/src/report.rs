@@ -253,6 +253,7 @@ pub fn build(
     problem: &Problem,
     outcome: &Outcome,
     held: Vec<HeldParam>,
+    r_at_solution: Option<DMatrix<f64>>,
     opts: &FitOptions,
     notes: &mut Vec<String>,
 ) -> FitReport {
@@ -261,7 +262,8 @@ pub fn build(
     let n = points.len();
 
     // Identifiability at the solution, over every free parameter.
-    let j_all = crate::scaled_jacobian(calibrated, free, bounds, points);
+    // (The rounds usually end with this very factor in hand.)
+    let j_all = r_at_solution.unwrap_or_else(|| crate::scaled_jacobian(calibrated, free, bounds, points));
     let summary = svd_summary(&j_all, n);
     let split = split_dependent(&j_all, EXACT_TOL);
     let null_space: Vec<BTreeMap<String, f64>> = split
