@@ -41,9 +41,39 @@ pub fn read_input(path: &Path) -> Result<Vec<u8>> {
     Ok(buf)
 }
 
-#[derive(Deserialize)]
-struct Peek {
-    schema: Option<Value>,
+/// The `schema` member of a document, read without scanning the rest of it: members before it
+/// are skipped, and the parse stops as soon as it is found (it is the first member of every
+/// artefact dhcal writes), so checking it costs nothing however large the document is.
+/// `Ok(None)`: a whole object without `schema`.
+fn peek_schema(bytes: &[u8]) -> std::result::Result<Option<Value>, serde_json::Error> {
+    use serde::de::{Error as _, IgnoredAny, MapAccess, Visitor};
+    struct V<'a>(&'a std::cell::RefCell<Option<Value>>);
+    impl<'de> Visitor<'de> for V<'_> {
+        type Value = ();
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a JSON object")
+        }
+        fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> std::result::Result<(), A::Error> {
+            while let Some(key) = map.next_key::<std::borrow::Cow<'de, str>>()? {
+                if key == "schema" {
+                    *self.0.borrow_mut() = Some(map.next_value()?);
+                    // Stop here: the rest of the document is the real decoder's business.
+                    return Err(A::Error::custom("schema found"));
+                }
+                map.next_value::<IgnoredAny>()?;
+            }
+            Ok(())
+        }
+    }
+    let found = std::cell::RefCell::new(None);
+    let mut de = serde_json::Deserializer::from_slice(bytes);
+    match serde::Deserializer::deserialize_map(&mut de, V(&found)) {
+        Ok(()) => Ok(None),
+        Err(e) => match found.into_inner() {
+            Some(v) => Ok(Some(v)),
+            None => Err(e),
+        },
+    }
 }
 
 /// A serde_json position as `line L column C`.
@@ -55,14 +85,21 @@ fn line_col(line: usize, column: usize) -> String {
 /// checked first, so a file of another kind or major version gets that message rather than a
 /// confusing field error; field errors name the field path and line.
 pub fn decode_json<T: DeserializeOwned>(file: &str, bytes: &[u8], expected: &str) -> Result<T> {
-    let peek: Peek = serde_json::from_slice(bytes).map_err(|e| {
+    let not_json = |e: serde_json::Error| {
         Error::input(
             file,
             line_col(e.line(), e.column()),
             format!("not valid JSON: {e}"),
         )
+    };
+    let schema = peek_schema(bytes).map_err(|e| {
+        if e.is_data() {
+            Error::input(file, "document", "expected a JSON object with a \"schema\" field")
+        } else {
+            not_json(e)
+        }
     })?;
-    match peek.schema {
+    match schema {
         Some(Value::String(s)) if s == expected => {}
         Some(Value::String(s)) => return Err(schema_mismatch(file, &s, expected)),
         Some(_) => {
@@ -79,6 +116,13 @@ pub fn decode_json<T: DeserializeOwned>(file: &str, bytes: &[u8], expected: &str
                 format!("missing; expected \"schema\": {expected:?} as the document's first field"),
             ))
         }
+    }
+    // The fast path: plain serde_json. Only a document that fails is decoded again with path
+    // tracking, for a message that names the offending field.
+    match serde_json::from_slice::<T>(bytes) {
+        Ok(v) => return Ok(v),
+        Err(e) if e.is_syntax() || e.is_eof() => return Err(not_json(e)),
+        Err(_) => {}
     }
     let mut de = serde_json::Deserializer::from_slice(bytes);
     serde_path_to_error::deserialize(&mut de).map_err(|e| {
