@@ -203,8 +203,11 @@ pub struct PathCharacteristics {
     pub cycles: usize,
 }
 
-/// Where the polyline `run` crosses the plane through `c` with normal `t`; of several
-/// crossings, the one nearest `c`.
+/// Where the polyline `run` crosses the plane through `c` with normal `t` while moving along
+/// `t` (from the plane's negative side to its positive side, or touching it on a segment that
+/// moves along `t`); of several such crossings, the one nearest `c`. Crossings against `t` are
+/// not the commanded point's: on a closed or curved path they are the far side of the path
+/// (for a circle, the diametrically opposite point), which the plane also cuts.
 fn crossing(run: &[Vector3<f64>], c: &Vector3<f64>, t: &Vector3<f64>) -> Option<Vector3<f64>> {
     let mut best: Option<(f64, Vector3<f64>)> = None;
     let mut consider = |p: Vector3<f64>| {
@@ -218,13 +221,16 @@ fn crossing(run: &[Vector3<f64>], c: &Vector3<f64>, t: &Vector3<f64>) -> Option<
     }
     for w in run.windows(2) {
         let (sa, sb) = ((w[0] - c).dot(t), (w[1] - c).dot(t));
+        if sb <= sa {
+            continue;
+        }
         if sa == 0.0 {
             consider(w[0]);
         }
         if sb == 0.0 {
             consider(w[1]);
         }
-        if (sa < 0.0 && sb > 0.0) || (sa > 0.0 && sb < 0.0) {
+        if sa < 0.0 && sb > 0.0 {
             consider(w[0] + (w[1] - w[0]) * (sa / (sa - sb)));
         }
     }
@@ -236,8 +242,9 @@ fn crossing(run: &[Vector3<f64>], c: &Vector3<f64>, t: &Vector3<f64>) -> Option<
 ///
 /// At each commanded point `i` the standard sets up the plane normal to the commanded path
 /// (here: normal to the chord through the neighbouring commanded points, or to the first/last
-/// segment at the ends) and takes `x_ij`, the point where attained path `j` crosses it (of
-/// several crossings, the one nearest the commanded point).
+/// segment at the ends) and takes `x_ij`, the point where attained path `j` crosses it in the
+/// commanded direction of motion (of several such crossings, the one nearest the commanded
+/// point; a crossing against the direction of motion is the far side of a curved path).
 ///
 /// - **AT** (§8.2): the maximum deviation between the commanded path and the barycentre line of
 ///   the attained paths, `AT_P = max_i sqrt((x̄_i - x_ci)² + (ȳ_i - y_ci)² + (z̄_i - z_ci)²)`
@@ -565,6 +572,42 @@ mod tests {
             path_characteristics(&commanded, &[run(0.), short]),
             Err(IsoError::NoIntersection { point: 2, run: 1 })
         );
+    }
+
+    #[test]
+    fn path_crossings_on_a_circle_ignore_its_far_side() {
+        // Commanded: the unit circle about the origin, counter-clockwise, 8 points. Two runs on
+        // the circle of radius 1.1 (same centre), each starting 0.05 rad after the commanded
+        // start and ending 0.05 rad before a full lap, sampled every 1/1000 of a lap. At the
+        // commanded start (1, 0, 0) the normal plane is y = 0 (chord from the 1st to the 2nd
+        // point, tangent-ish); the runs cross it forward only near (1.1, 0, 0) — which they
+        // never reach, as they start after it and stop before it — and backward at (-1.1, 0, 0),
+        // which is not a crossing of the commanded point: so NoIntersection, not AT = 2.1.
+        let commanded: Vec<_> = (0..8)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::TAU / 8.0;
+                v(a.cos(), a.sin(), 0.)
+            })
+            .collect();
+        let run: Vec<_> = (0..=1000)
+            .map(|k| {
+                let a = 0.05 + (std::f64::consts::TAU - 0.1) * k as f64 / 1000.0;
+                v(1.1 * a.cos(), 1.1 * a.sin(), 0.)
+            })
+            .collect();
+        let r = path_characteristics(&commanded, &[run.clone(), run.clone()]);
+        assert_eq!(r, Err(IsoError::NoIntersection { point: 0, run: 0 }));
+        // Without the first and last points every plane is crossed forward. At the interior
+        // points the normal is the chord through both neighbours, which on an evenly spaced
+        // circle is the tangent: the plane holds the radius through the point, and the
+        // crossing is at radius 1.1, AT_Pi = 0.1 (not the 2.1 of the far side). Both runs are
+        // the same: RT = 0.
+        let r = path_characteristics(&commanded[1..7], &[run.clone(), run]).unwrap();
+        for p in &r.points[1..5] {
+            // (the polyline chords sag by up to 1.1 (2 pi / 1000)² / 8 = 5.4e-6 inside the arc)
+            assert!((p.at - 0.1).abs() < 1e-5, "{}", p.at);
+        }
+        assert!(r.at < 0.2 && r.rt < 1e-12);
     }
 
     #[test]
