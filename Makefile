@@ -31,7 +31,7 @@ include $(O)/plan.mk
 endif
 include pipelines/calibrate.mk
 
-.PHONY: help build test bench calibrate clean
+.PHONY: help build test bench calibrate setpoints clean
 
 help: ## This list.
 	@echo "dhcal make verbs:"
@@ -50,6 +50,8 @@ bench: build ## Benchmarks: 1 GB Nexus CSV ingest (MB/s, peak RSS), then the fit
 	bash pipelines/bench/run.sh
 
 calibrate: $(O)/report.md ## Run the whole pipeline on SESSION; writes $(OUT)/<session>/report.md and report.html.
+
+setpoints: ## Closed loop: each run's joint setpoints from its model (what the arm executes for verification).
 
 clean: ## Remove $(OUT) (never cargo's target/).
 	rm -rf $(OUT)

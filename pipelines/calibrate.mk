@@ -1,5 +1,6 @@
 # The calibration pipeline, one pattern rule per artefact. Variables of the session (RECORDINGS,
-# CALIBRATION, VERIFICATION, FITS, FIT_<fit>, VICON_<rec>, ENCODERS_<rec>, ROBOT, BOARD) come
+# CALIBRATION, VERIFICATION, FITS, FIT_<fit>, VICON_<rec>, ENCODERS_<rec>, ROBOT, BOARD; closed
+# loop: RUNS, CL_TARGETS, CL_RATE_HZ, RUN_ROBOT_<run>, and VICON_/ENCODERS_ of each run) come
 # from $(O)/plan.mk, which dhcal-plan writes from session.json.
 #
 #   raw vicon.csv      -> <rec>/mocap.mcap            dhcal-ingest-vicon
@@ -9,7 +10,9 @@
 #   recordings of fit  -> fit-<fit>/calibration.observations.json   dhcal-extract --merge
 #   observations       -> fit-<fit>/calibrated.robot.json + fit.json dhcal-fit
 #   verification recs  -> verification.observations.json            dhcal-extract --merge
-#   models             -> verification.json           dhcal-verify
+#   targets + a run's model -> <run>/setpoints.json   dhcal-compensate   (closed loop, RUNS)
+#   run's recordings + setpoints -> <run>/run.json    dhcal-extract --run
+#   models (+ runs)    -> verification.json           dhcal-verify
 #   everything         -> report.md + report.html     dhcal-report
 
 SESSION_JSON := $(RAW)/session.json
@@ -45,9 +48,25 @@ $(O)/verification.observations.json: $$(foreach r,$$(VERIFICATION),$(O)/$$(r)/ob
 	$(BIN)/dhcal-extract --merge $(filter %.json,$^) --output $@
 
 $(O)/verification.json: $(O)/verification.observations.json $$(ROBOT) $(TRUTH) \
-    $$(foreach f,$$(FITS),$(O)/fit-$$(f)/calibrated.robot.json) $(BIN)/dhcal-verify
+    $$(foreach f,$$(FITS),$(O)/fit-$$(f)/calibrated.robot.json) $$(foreach r,$$(RUNS),$(O)/$$(r)/run.json) $(BIN)/dhcal-verify
 	$(BIN)/dhcal-verify --nominal $(ROBOT) $(foreach f,$(FITS),--calibrated $(f)=$(O)/fit-$(f)/calibrated.robot.json) \
-	  $(if $(TRUTH),--truth $(TRUTH)) --observations $< --output $@
+	  $(if $(TRUTH),--truth $(TRUTH)) --observations $< $(foreach r,$(RUNS),--run $(O)/$(r)/run.json) --output $@
+
+# Closed loop: a run's model turns the session's targets into joint setpoints (which the arm,
+# or in simulation `dhcal-simulate --execute`, then runs); the run's recordings go through the
+# same ingest and registration as any recording, and extraction pairs them with the setpoints.
+$(O)/%/setpoints.json: $(CL_TARGETS) $$(RUN_ROBOT_$$*) $$(ROBOT) $(BIN)/dhcal-compensate
+	@mkdir -p $(@D)
+	$(BIN)/dhcal-compensate --robot $(RUN_ROBOT_$*) --nominal $(ROBOT) --targets $(CL_TARGETS) \
+	  --rate-hz $(CL_RATE_HZ) --output $@
+
+# `make setpoints`: every run's setpoints, to execute on the arm. Naming them here also makes
+# them files that "ought to exist", so make chains a simulated run's raw files through them.
+setpoints: $(foreach r,$(RUNS),$(O)/$(r)/setpoints.json)
+
+$(O)/%/run.json: $(O)/%/joints.mcap $(O)/%/cavities.json $(O)/%/mocap.mcap $(O)/%/setpoints.json $$(ROBOT) $(SESSION_JSON) $(BIN)/dhcal-extract
+	$(BIN)/dhcal-extract --session $(SESSION_JSON) --run $* --robot $(ROBOT) --setpoints $(O)/$*/setpoints.json \
+	  --joints $(O)/$*/joints.mcap --cavities $(O)/$*/cavities.json --mocap $(O)/$*/mocap.mcap --output $@
 
 # Both pages come from one run: a grouped target (&:), so make runs the recipe once for both.
 $(O)/report.md $(O)/report.html &: $(O)/verification.json $$(foreach f,$$(FITS),$(O)/fit-$$(f)/fit.json) $$(ROBOT) $(TRUTH) $(SESSION_JSON) $(BIN)/dhcal-report

@@ -22,3 +22,14 @@ TRUTH := $(wildcard $(RAW)/truth.robot.json)
 endif
 
 O := $(OUT)/$(NAME)
+
+# A simulated session (the demo, or a folder dhcal-simulate wrote, which holds the scenario) has
+# its closed-loop runs executed by the simulator once dhcal-compensate has made their setpoints:
+# the raw files of run <r> come from $(O)/<r>/setpoints.json, so the graph stays a DAG
+# (calibration recordings -> fit -> setpoints -> run recordings -> run.json -> verification).
+ifneq ($(if $(DEMO),1,$(wildcard $(RAW)/scenario.json)),)
+$(RAW)/closed-loop/%/vicon.csv $(RAW)/closed-loop/%/encoders.csv: $(O)/%/setpoints.json $(RAW)/scenario.json \
+    $(RAW)/truth.robot.json $(RAW)/session.json $(BIN)/dhcal-simulate
+	$(BIN)/dhcal-simulate --execute $< --run $* --session $(RAW)/session.json --truth $(RAW)/truth.robot.json \
+	  --scenario $(RAW)/scenario.json --output-dir $(@D)
+endif

@@ -11,7 +11,7 @@
 //!
 //! And the session side of the pipeline: the raw-recording readers (`formats`), the MCAP
 //! artefacts (`mcap_io`), the session and board documents (`session`), the artefact types that
-//! pass between the session stages (`cavities`, `verification`), and a terminal-only progress
+//! pass between the session stages (`cavities`, `closed_loop`, `verification`), and a terminal-only progress
 //! line (`progress`).
 //!
 //! The maths modules (`kinematics`, `params`, `ik`, `trajectory`, `iso9283`, `urdf`) do no I/O;
@@ -21,6 +21,7 @@
 pub mod artefact;
 pub mod cavities;
 pub mod cli;
+pub mod closed_loop;
 pub mod encoder;
 pub mod error;
 pub mod formats;

@@ -229,9 +229,60 @@ pub struct Session {
     pub extract: ExtractSettings,
     #[serde(default)]
     pub table: TableSettings,
+    /// Closed-loop verification: runs commanded with the nominal and with calibrated models.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub closed_loop: Option<ClosedLoop>,
     /// Where the document came from, when a tool wrote it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub provenance: Option<serde_json::Value>,
+}
+
+/// Closed-loop verification: the same targets (ISO 9283 poses and trajectories, a
+/// `dhcal.targets/1` file) commanded through `dhcal-compensate` with several models, each run
+/// executed on the arm and recorded like any other recording.
+///
+/// The protocol of a run, which the recording must follow (and `dhcal-simulate execute` does):
+/// start at the last point target; `pose_cycles` times visit every point target in order, each
+/// ending in a dwell; then for each trajectory in order: move to its first sample and dwell, then
+/// `path_cycles` times run the trajectory's setpoints and dwell at its end (moving back to the
+/// first sample and dwelling again between cycles when the trajectory is not closed).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClosedLoop {
+    /// `dhcal.targets/1` document, relative to the session folder.
+    pub targets: String,
+    /// Cycles through the point targets (ISO 9283 `n`; at least 2).
+    pub pose_cycles: usize,
+    /// Runs of each trajectory (at least 2 when there are trajectories).
+    #[serde(default)]
+    pub path_cycles: usize,
+    /// Trajectory setpoint rate of `dhcal-compensate`, Hz.
+    #[serde(default = "d_rate")]
+    pub rate_hz: f64,
+    pub runs: Vec<ClosedLoopRun>,
+}
+
+fn d_rate() -> f64 {
+    100.0
+}
+
+/// One closed-loop run: which model commanded it and where its recordings are.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClosedLoopRun {
+    /// Name, also the output folder (`out/<session>/<name>/`); distinct from the recordings.
+    pub name: String,
+    /// The commanding model: `nominal`, the name of a fit of this session, or any label when
+    /// `robot` names the model file.
+    pub model: String,
+    /// A `dhcal.robot/1` file outside the session's fits (e.g. a simulation's truth), relative
+    /// to the session folder.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<String>,
+    /// Vicon Nexus CSV export, relative to the session folder.
+    pub vicon: String,
+    /// Encoder log CSV, relative to the session folder.
+    pub encoders: String,
 }
 
 fn valid_name(s: &str) -> bool {
@@ -310,6 +361,9 @@ impl Session {
                 }
             }
         }
+        if let Some(cl) = &self.closed_loop {
+            self.check_closed_loop(cl, file, &names)?;
+        }
         if self.markers.base.len() < 3 {
             return Err(Error::input(
                 file,
@@ -335,6 +389,80 @@ impl Session {
             }
         }
         Ok(())
+    }
+
+    fn check_closed_loop(&self, cl: &ClosedLoop, file: &str, recordings: &BTreeSet<String>) -> Result<()> {
+        if cl.pose_cycles < 2 {
+            return Err(Error::input(
+                file,
+                "field closed_loop.pose_cycles",
+                format!(
+                    "expected at least 2 cycles (ISO 9283 repeatability), got {}",
+                    cl.pose_cycles
+                ),
+            ));
+        }
+        if !(cl.rate_hz.is_finite() && cl.rate_hz > 0.0) {
+            return Err(Error::input(
+                file,
+                "field closed_loop.rate_hz",
+                format!("expected a positive rate in Hz, got {}", cl.rate_hz),
+            ));
+        }
+        if cl.runs.is_empty() {
+            return Err(Error::input(
+                file,
+                "field closed_loop.runs",
+                "expected at least one run",
+            ));
+        }
+        let mut names = BTreeSet::new();
+        for (i, r) in cl.runs.iter().enumerate() {
+            let at = |f: &str| format!("field closed_loop.runs[{i}].{f}");
+            if !valid_name(&r.name) || r.name.starts_with("fit-") {
+                return Err(Error::input(
+                    file,
+                    at("name"),
+                    "expected a name of letters, digits, '_' or '-' not starting with \"fit-\"",
+                ));
+            }
+            if recordings.contains(&r.name) || !names.insert(r.name.clone()) {
+                return Err(Error::input(
+                    file,
+                    at("name"),
+                    format!("{:?} is already the name of a recording or another run", r.name),
+                ));
+            }
+            let known = r.model == "nominal" || self.fits.iter().any(|f| f.name == r.model);
+            if r.robot.is_none() && !known {
+                return Err(Error::input(
+                    file,
+                    at("model"),
+                    format!(
+                        "{:?} is neither \"nominal\" nor a fit of this session; name the model file in \"robot\"",
+                        r.model
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The closed-loop section and its run called `name` (`file` names this session in errors).
+    pub fn closed_loop_run(&self, file: &str, name: &str) -> Result<(&ClosedLoop, &ClosedLoopRun)> {
+        let cl = self.closed_loop.as_ref().ok_or_else(|| {
+            Error::input(
+                file,
+                "field closed_loop",
+                "missing: the session has no closed-loop runs",
+            )
+        })?;
+        let run = cl
+            .runs
+            .iter()
+            .find(|r| r.name == name)
+            .ok_or_else(|| Error::usage(format!("--run: {name:?} is not a closed-loop run of {file}")))?;
+        Ok((cl, run))
     }
 
     /// The recording called `name`.

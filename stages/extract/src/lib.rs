@@ -18,6 +18,9 @@
 //! `--merge` pools observation files (ids are `<recording>/<cavity>` and so stay unique).
 
 pub mod dwell;
+mod run;
+
+pub use run::{run_closed_loop, RunInputs};
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -25,7 +28,7 @@ use std::path::Path;
 use dhcal_core::artefact::{self, Provenance};
 use dhcal_core::cavities::{self, Cavities};
 use dhcal_core::mcap_io::{JointMsg, MarkerMsg, Stream, StreamReader};
-use dhcal_core::session::{Session, Use};
+use dhcal_core::session::{ExtractSettings, Session, Use};
 use dhcal_core::{Error, JointKind, Kinematics, Observation, Observations, Result};
 use nalgebra::Vector3;
 use serde_json::{json, Value};
@@ -42,7 +45,7 @@ pub struct Inputs<'a> {
     pub mocap: Option<&'a Path>,
 }
 
-fn round_nano(v: f64) -> f64 {
+pub(crate) fn round_nano(v: f64) -> f64 {
     // To the nanometre / nanoradian: far below any measurement, and it keeps artefacts readable.
     (v * 1e9).round() / 1e9
 }
@@ -60,11 +63,98 @@ fn mean_sd(rows: &[&[f64]]) -> (Vec<f64>, Vec<f64>) {
 }
 
 /// The indices `[i0, i1]` of `times` inside a dwell trimmed by `trim` at both ends.
-fn trimmed(times: &[f64], d: &Dwell, trim: f64, shift: f64) -> (usize, usize) {
-    let (a, b) = (d.t0 + trim + shift, d.t1 - trim + shift);
+fn trimmed(times: &[f64], d: &Dwell, trim: f64) -> (usize, usize) {
+    let (a, b) = (d.t0 + trim, d.t1 - trim);
     let i0 = times.partition_point(|t| *t < a);
     let i1 = times.partition_point(|t| *t <= b);
     (i0, i1)
+}
+
+/// A recording's joint samples (all in memory: a few doubles per sample, and dwell finding
+/// needs look-ahead) and their dwells.
+pub(crate) struct JointLog {
+    pub(crate) times: Vec<f64>,
+    /// Flat: `dof` joint values per sample.
+    pub(crate) qs: Vec<f64>,
+    pub(crate) dof: usize,
+    pub(crate) dwells: Vec<Dwell>,
+    pub(crate) file: String,
+}
+
+impl JointLog {
+    pub(crate) fn read(path: &Path, robot: &dhcal_core::Robot, settings: &ExtractSettings) -> Result<Self> {
+        let jfile = path.display().to_string();
+        let reader: StreamReader<_, JointMsg> = StreamReader::open(path, Stream::Joints)?;
+        let names = reader.names("joints")?;
+        let movable: Vec<&str> = robot
+            .links
+            .iter()
+            .filter(|l| l.joint != JointKind::Fixed)
+            .map(|l| l.name.as_str())
+            .collect();
+        if names != movable {
+            return Err(Error::input(
+                &jfile,
+                "channel /joints metadata field joints",
+                format!("joints {names:?} do not match the movable links {movable:?} of the robot model"),
+            ));
+        }
+        let mut times = Vec::new();
+        let dof = movable.len();
+        let mut qs: Vec<f64> = Vec::new();
+        for item in reader {
+            let (_, m) = item?;
+            if m.joints_rad.len() != movable.len() {
+                return Err(Error::input(
+                    &jfile,
+                    format!("sample at {} s", m.time_s),
+                    format!("expected {} joint values", movable.len()),
+                ));
+            }
+            times.push(m.time_s);
+            qs.extend_from_slice(&m.joints_rad);
+        }
+        let rate = if times.len() > 1 {
+            (times.len() - 1) as f64 / (times[times.len() - 1] - times[0])
+        } else {
+            1.0
+        };
+        let hw = ((0.05 * rate).round() as usize).max(1);
+        let all_present = vec![true; times.len()];
+        let dwells = dwell::find(
+            &times,
+            &qs,
+            &all_present,
+            dof,
+            hw,
+            settings.max_joint_speed_rad_s,
+            settings.min_dwell_s,
+        );
+        Ok(JointLog {
+            times,
+            qs,
+            dof,
+            dwells,
+            file: jfile,
+        })
+    }
+
+    /// Mean and spread of the joints over dwell `k` (numbered from 1 in messages) trimmed by
+    /// `trim` s at both ends.
+    /// Also returns the number of samples averaged.
+    pub(crate) fn dwell_mean(&self, k: usize, d: &Dwell, trim: f64) -> Result<(Vec<f64>, Vec<f64>, usize)> {
+        let (i0, i1) = trimmed(&self.times, d, trim);
+        if i1 <= i0 + 1 {
+            return Err(Error::input(
+                &self.file,
+                format!("dwell {} at {:.2}-{:.2} s", k + 1, d.t0, d.t1),
+                "too short once trimmed; expected a longer dwell",
+            ));
+        }
+        let rows: Vec<&[f64]> = self.qs[i0 * self.dof..i1 * self.dof].chunks(self.dof).collect();
+        let (mean, sd) = mean_sd(&rows);
+        Ok((mean, sd, i1 - i0))
+    }
 }
 
 /// Extract one recording.
@@ -86,55 +176,8 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
     let cfile = inp.cavities.display().to_string();
     let settings = &session.extract;
 
-    // Joints, all in memory: a few doubles per sample, and dwell finding needs look-ahead.
-    let jfile = inp.joints.display().to_string();
-    let reader: StreamReader<_, JointMsg> = StreamReader::open(inp.joints, Stream::Joints)?;
-    let names = reader.names("joints")?;
-    let movable: Vec<&str> = robot
-        .links
-        .iter()
-        .filter(|l| l.joint != JointKind::Fixed)
-        .map(|l| l.name.as_str())
-        .collect();
-    if names != movable {
-        return Err(Error::input(
-            &jfile,
-            "channel /joints metadata field joints",
-            format!("joints {names:?} do not match the movable links {movable:?} of the robot model"),
-        ));
-    }
-    let mut times = Vec::new();
-    // Flat: `dof` joint values per sample.
-    let dof = movable.len();
-    let mut qs: Vec<f64> = Vec::new();
-    for item in reader {
-        let (_, m) = item?;
-        if m.joints_rad.len() != movable.len() {
-            return Err(Error::input(
-                &jfile,
-                format!("sample at {} s", m.time_s),
-                format!("expected {} joint values", movable.len()),
-            ));
-        }
-        times.push(m.time_s);
-        qs.extend_from_slice(&m.joints_rad);
-    }
-    let rate = if times.len() > 1 {
-        (times.len() - 1) as f64 / (times[times.len() - 1] - times[0])
-    } else {
-        1.0
-    };
-    let hw = ((0.05 * rate).round() as usize).max(1);
-    let all_present = vec![true; times.len()];
-    let dwells = dwell::find(
-        &times,
-        &qs,
-        &all_present,
-        dof,
-        hw,
-        settings.max_joint_speed_rad_s,
-        settings.min_dwell_s,
-    );
+    let log = JointLog::read(inp.joints, &robot, settings)?;
+    let (times, qs, dof, dwells, jfile) = (&log.times, &log.qs, log.dof, &log.dwells, &log.file);
 
     // What the dwells should be, in order.
     let expected: Vec<(String, Vector3<f64>, Option<f64>)> = match rec.use_ {
@@ -167,13 +210,13 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
     };
     if dwells.len() != expected.len() {
         return Err(Error::input(
-            &jfile,
+            jfile,
             "dwells",
             format!(
                 "found {} dwells (at {} s on the encoder clock) but recording {:?} visits {} {}: a dwell \
                  is missing or extra (thresholds: {} rad/s for at least {} s)",
                 dwells.len(),
-                list(&dwells),
+                list(dwells),
                 rec.name,
                 expected.len(),
                 if rec.use_ == Use::Calibration {
@@ -189,7 +232,7 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
 
     // The end-effector marker, in the base frame, with the clock offset to the encoders.
     let marker = match inp.mocap {
-        Some(p) => read_marker(p, &session, &cav, &cfile, settings, &dwells, rec.use_)?,
+        Some(p) => read_marker(p, &session, &cav, &cfile, settings, dwells, rec.use_)?,
         None if rec.use_ == Use::Verification => {
             return Err(Error::usage(
                 "a verification recording needs --mocap (the end-effector marker)",
@@ -200,21 +243,12 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
 
     let mut points = Vec::new();
     for (k, (d, (id, pos, sigma))) in dwells.iter().zip(&expected).enumerate() {
-        let (i0, i1) = trimmed(&times, d, settings.trim_s, 0.0);
-        if i1 <= i0 + 1 {
-            return Err(Error::input(
-                &jfile,
-                format!("dwell {} at {:.2}-{:.2} s", k + 1, d.t0, d.t1),
-                "too short once trimmed; expected a longer dwell",
-            ));
-        }
-        let rows: Vec<&[f64]> = qs[i0 * dof..i1 * dof].chunks(dof).collect();
-        let (q, spread) = mean_sd(&rows);
+        let (q, spread, samples) = log.dwell_mean(k, d, settings.trim_s)?;
         let nominal = kin.position(&q);
         let off = (nominal - pos).norm();
         if off > settings.pair_tolerance_m {
             return Err(Error::input(
-                &jfile,
+                jfile,
                 format!("dwell {} at {:.2}-{:.2} s (encoder clock)", k + 1, d.t0, d.t1),
                 format!(
                     "the nominal model puts this pose {:.1} mm from {} {id:?}, more than the tolerance of {:.1} mm: \
@@ -231,7 +265,7 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
         let approach: Vec<i32> = qb.iter().zip(&q).map(|(a, b)| (b - a).signum() as i32).collect();
         let mut extra = BTreeMap::new();
         extra.insert("recording".into(), json!(rec.name));
-        extra.insert("samples".into(), json!(i1 - i0));
+        extra.insert("samples".into(), json!(samples));
         extra.insert(
             "joint_spread_rad".into(),
             json!(spread.iter().map(|v| round_nano(*v)).collect::<Vec<_>>()),
@@ -241,8 +275,7 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
         let mut position = *pos;
         let mut sigma_m = *sigma;
         if let Some(mk) = &marker {
-            let (f0, f1) = trimmed(&mk.times, d, settings.trim_s, -mk.offset_s);
-            let frames: Vec<[f64; 3]> = mk.pos[f0..f1].iter().flatten().map(|p| (*p).into()).collect();
+            let frames = mk.frames(d.t0 + settings.trim_s, d.t1 - settings.trim_s);
             if frames.len() < 3 {
                 return Err(Error::input(
                     inp.mocap.expect("mocap").display().to_string(),
@@ -282,15 +315,14 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
         });
     }
 
-    let mut prov = Provenance::new("dhcal-extract");
-    prov.input_file("session", inp.session)?;
-    prov.input_file("robot", inp.robot)?;
-    prov.input_file("joints", inp.joints)?;
-    prov.input_file("cavities", inp.cavities)?;
-    if let Some(m) = inp.mocap {
-        prov.input_file("mocap", m)?;
-    }
-    let mut params = serde_json::to_value(settings).map_err(|e| Error::Failed(e.to_string()))?;
+    let mut inputs = vec![
+        ("session", inp.session),
+        ("robot", inp.robot),
+        ("joints", inp.joints),
+        ("cavities", inp.cavities),
+    ];
+    inputs.extend(inp.mocap.map(|m| ("mocap", m)));
+    let (mut prov, mut params) = provenance(&inputs, settings)?;
     params["recording"] = json!(rec.name);
     params["use"] = json!(rec.use_);
     if let Some(mk) = &marker {
@@ -305,14 +337,45 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
     artefact::write_atomic(output, &artefact::to_json_bytes(&doc)?)
 }
 
-/// The end-effector marker track in the base frame and the encoder-minus-Vicon clock offset.
-struct MarkerTrack {
-    times: Vec<f64>,
-    pos: Vec<Option<Vector3<f64>>>,
-    offset_s: f64,
+/// The provenance of an extraction from `inputs` (role, file), and its parameters so far: the
+/// session's extraction settings.
+pub(crate) fn provenance(
+    inputs: &[(&str, &Path)],
+    settings: &ExtractSettings,
+) -> Result<(Provenance, Value)> {
+    let mut prov = Provenance::new("dhcal-extract");
+    for (role, path) in inputs {
+        prov.input_file(role, path)?;
+    }
+    let params = serde_json::to_value(settings).map_err(|e| Error::Failed(e.to_string()))?;
+    Ok((prov, params))
 }
 
-fn read_marker(
+/// The end-effector marker track in the base frame and the encoder-minus-Vicon clock offset.
+pub(crate) struct MarkerTrack {
+    pub(crate) times: Vec<f64>,
+    pub(crate) pos: Vec<Option<Vector3<f64>>>,
+    pub(crate) offset_s: f64,
+}
+
+impl MarkerTrack {
+    /// The index range of the frames from `t0` to `t1` on the encoder clock.
+    pub(crate) fn range(&self, t0: f64, t1: f64) -> std::ops::Range<usize> {
+        let (a, b) = (t0 - self.offset_s, t1 - self.offset_s);
+        self.times.partition_point(|t| *t < a)..self.times.partition_point(|t| *t <= b)
+    }
+
+    /// The positions seen from `t0` to `t1` on the encoder clock.
+    pub(crate) fn frames(&self, t0: f64, t1: f64) -> Vec<[f64; 3]> {
+        self.pos[self.range(t0, t1)]
+            .iter()
+            .flatten()
+            .map(|p| (*p).into())
+            .collect()
+    }
+}
+
+pub(crate) fn read_marker(
     path: &Path,
     session: &Session,
     cav: &Cavities,

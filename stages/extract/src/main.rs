@@ -9,7 +9,8 @@ use dhcal_core::Error;
 /// Find the static dwells of a recording (joint speed below a threshold in rad/s for a minimum
 /// time in s), average them, pair them with the cavities (calibration) or targets
 /// (verification) in visiting order, and write dhcal.observations/1 (joints in rad, positions in
-/// m, base frame). With --merge, pool observation files instead.
+/// m, base frame). With --run, extract a closed-loop run (pose visits and trajectory traverses,
+/// dhcal.run/1) instead; with --merge, pool observation files.
 #[derive(Parser)]
 #[command(name = "dhcal-extract", version)]
 struct Args {
@@ -18,8 +19,15 @@ struct Args {
     #[arg(long, value_name = "FILE", required_unless_present = "merge")]
     session: Option<PathBuf>,
     /// Name of the recording in the session.
-    #[arg(long, value_name = "NAME", required_unless_present = "merge")]
+    #[arg(long, value_name = "NAME", required_unless_present_any = ["merge", "run"], conflicts_with = "run")]
     recording: Option<String>,
+    /// Name of a closed-loop run in the session: write its dhcal.run/1 (needs --setpoints and
+    /// --mocap) instead of observations.
+    #[arg(long, value_name = "NAME", requires_all = ["setpoints", "mocap"])]
+    run: Option<String>,
+    /// The setpoints the run executed (`dhcal.setpoints/1`, rad), with --run.
+    #[arg(long, value_name = "FILE")]
+    setpoints: Option<PathBuf>,
     /// Nominal robot model (`dhcal.robot/1`), to check each dwell against its cavity.
     #[arg(long, value_name = "FILE", required_unless_present = "merge")]
     robot: Option<PathBuf>,
@@ -33,9 +41,9 @@ struct Args {
     #[arg(long, value_name = "FILE")]
     mocap: Option<PathBuf>,
     /// Pool these observation files into --output (ids must be unique).
-    #[arg(long, value_name = "FILE", num_args = 1.., conflicts_with_all = ["session", "recording", "robot", "joints", "cavities", "mocap"])]
+    #[arg(long, value_name = "FILE", num_args = 1.., conflicts_with_all = ["session", "recording", "run", "robot", "joints", "cavities", "mocap"])]
     merge: Vec<PathBuf>,
-    /// Output observations (`dhcal.observations/1`).
+    /// Output observations (`dhcal.observations/1`), or with --run the run (`dhcal.run/1`).
     #[arg(long, value_name = "FILE")]
     output: PathBuf,
 }
@@ -53,6 +61,20 @@ fn main() -> ExitCode {
         };
         let (session, robot) = (need(&args.session, "session")?, need(&args.robot, "robot")?);
         let (joints, cavities) = (need(&args.joints, "joints")?, need(&args.cavities, "cavities")?);
+        if let Some(run) = &args.run {
+            return dhcal_extract::run_closed_loop(
+                &dhcal_extract::RunInputs {
+                    session: &session,
+                    run,
+                    robot: &robot,
+                    setpoints: &need(&args.setpoints, "setpoints")?,
+                    joints: &joints,
+                    cavities: &cavities,
+                    mocap: &need(&args.mocap, "mocap")?,
+                },
+                &args.output,
+            );
+        }
         let recording = args
             .recording
             .clone()

@@ -2,7 +2,8 @@
 //! bad session is refused before any work starts, with the field at fault) and writes
 //! `session.mk`: the recordings, which are calibration and which verification, the fits and the
 //! recordings each pools, and the raw files of each recording, as make variables whose paths
-//! start with `$(RAW)/` (the session folder as the Makefile names it). The Makefile includes it,
+//! start with `$(RAW)/` (the session folder as the Makefile names it); and the closed-loop runs
+//! (`RUNS`), each with its raw files and the model that commands it (`RUN_ROBOT_<run>`). The Makefile includes it,
 //! so the artefact rules of `pipelines/calibrate.mk` stay generic.
 
 use std::fmt::Write as _;
@@ -93,6 +94,36 @@ pub fn plan(session_path: &Path) -> Result<String> {
     }
     for f in &s.fits {
         let _ = writeln!(out, "FIT_{} := {}", f.name, f.recordings.join(" "));
+    }
+    // Closed-loop runs: each run's commanding model (the nominal one, a fit's calibrated model,
+    // or a file of the session) and its raw files, like a recording's.
+    let runs = s
+        .closed_loop
+        .as_ref()
+        .map(|c| c.runs.as_slice())
+        .unwrap_or_default();
+    let _ = writeln!(
+        out,
+        "RUNS := {}",
+        runs.iter().map(|r| r.name.as_str()).collect::<Vec<_>>().join(" ")
+    );
+    if let Some(cl) = &s.closed_loop {
+        let t = checked(&file, "field closed_loop.targets".into(), &cl.targets)?;
+        let _ = writeln!(out, "CL_TARGETS := $(RAW)/{t}");
+        let _ = writeln!(out, "CL_RATE_HZ := {}", cl.rate_hz);
+        for (i, r) in cl.runs.iter().enumerate() {
+            let at = |f: &str| format!("field closed_loop.runs[{i}].{f}");
+            let v = checked(&file, at("vicon"), &r.vicon)?;
+            let e = checked(&file, at("encoders"), &r.encoders)?;
+            let robot = match &r.robot {
+                Some(p) => format!("$(RAW)/{}", checked(&file, at("robot"), p)?),
+                None if r.model == "nominal" => "$(ROBOT)".to_string(),
+                None => format!("$(O)/fit-{}/calibrated.robot.json", r.model),
+            };
+            let _ = writeln!(out, "VICON_{} := $(RAW)/{v}", r.name);
+            let _ = writeln!(out, "ENCODERS_{} := $(RAW)/{e}", r.name);
+            let _ = writeln!(out, "RUN_ROBOT_{} := {robot}", r.name);
+        }
     }
     if names(Use::Verification).is_empty() {
         return Err(Error::input(

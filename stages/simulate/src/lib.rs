@@ -15,6 +15,7 @@
 //! resulting link angles. Moves follow the paper's Cartesian cubic (Eq. 3) with zero end
 //! velocities, lifting out of one cavity and into the next.
 
+pub mod closed_loop;
 pub mod rng;
 mod writers;
 
@@ -50,7 +51,7 @@ pub struct Pose {
 }
 
 impl Pose {
-    fn rt(&self) -> (Matrix3<f64>, Vector3<f64>) {
+    pub(crate) fn rt(&self) -> (Matrix3<f64>, Vector3<f64>) {
         (
             rpy_matrix(Vector3::from(self.rpy_deg).map(f64::to_radians)),
             Vector3::from(self.xyz_m),
@@ -197,6 +198,9 @@ pub struct Scenario {
     pub extract: Option<ExtractSettings>,
     #[serde(default)]
     pub table: Option<TableSettings>,
+    /// Closed-loop runs: ISO 9283 poses and a circle, commanded with several models.
+    #[serde(default)]
+    pub closed_loop: Option<closed_loop::ClosedLoopSpec>,
 }
 
 /// What was written.
@@ -318,12 +322,52 @@ fn effect(v: &[f64], k: usize) -> f64 {
     v.get(k).copied().unwrap_or(0.0)
 }
 
+/// The commanded arm: the motors follow their commands exactly; the links follow the motors
+/// through the gear play, then sag under gravity (compliance); the tool point is the truth
+/// model's FK of the link angles.
+pub(crate) struct Drive<'a> {
+    kin: &'a Kinematics,
+    effects: &'a Effects,
+    prev: Option<Vec<f64>>,
+}
+
+impl<'a> Drive<'a> {
+    pub(crate) fn new(kin: &'a Kinematics, effects: &'a Effects) -> Self {
+        Drive {
+            kin,
+            effects,
+            prev: None,
+        }
+    }
+
+    /// The tool point when the motors are at `motor` (called once per master-clock tick).
+    pub(crate) fn tip(&mut self, motor: &[f64]) -> Vector3<f64> {
+        let e = self.effects;
+        let dof = motor.len();
+        let rigid: Vec<f64> = match &self.prev {
+            None => motor.to_vec(),
+            Some(prev) => (0..dof)
+                .map(|j| play(prev[j], motor[j], effect(&e.backlash_rad, j)))
+                .collect(),
+        };
+        let mut link = rigid.clone();
+        for _ in 0..3 {
+            let tau = gravity_torque(self.kin, &link, e.payload_kg);
+            link = (0..dof)
+                .map(|j| rigid[j] + effect(&e.compliance_rad_per_nm, j) * tau[j])
+                .collect();
+        }
+        self.prev = Some(rigid);
+        self.kin.position(&link)
+    }
+}
+
 /// Joint-space trajectories of one recording on the master clock.
-struct Motion {
+pub(crate) struct Motion {
     /// Motor-side joint values (what the encoders see), rad.
-    motor: Vec<Vec<f64>>,
+    pub(crate) motor: Vec<Vec<f64>>,
     /// Tool point of the truth model, base frame, m.
-    tip: Vec<Vector3<f64>>,
+    pub(crate) tip: Vec<Vector3<f64>>,
 }
 
 fn input_err(file: &str, what: String) -> Error {
@@ -379,6 +423,7 @@ fn simulate_motion(
     let mut motor = Vec::with_capacity(n);
     let mut tip = Vec::with_capacity(n);
     let mut prev_driven: Option<Vec<f64>> = None;
+    let mut drive = Drive::new(&kin_truth, e);
     for k in 0..n {
         let t = k as f64 / f64::from(MASTER_RATE_HZ);
         let p = path.at(t, &mut hint);
@@ -417,22 +462,7 @@ fn simulate_motion(
                 tip.push(kin_truth.position(&q));
             }
             Use::Verification => {
-                // Motors are commanded; the links follow through play, then sag under gravity.
-                let rigid: Vec<f64> = match &prev_driven {
-                    None => q.clone(),
-                    Some(prev) => (0..dof)
-                        .map(|j| play(prev[j], q[j], effect(&e.backlash_rad, j)))
-                        .collect(),
-                };
-                prev_driven = Some(rigid.clone());
-                let mut link = rigid.clone();
-                for _ in 0..3 {
-                    let tau = gravity_torque(&kin_truth, &link, e.payload_kg);
-                    link = (0..dof)
-                        .map(|j| rigid[j] + effect(&e.compliance_rad_per_nm, j) * tau[j])
-                        .collect();
-                }
-                tip.push(kin_truth.position(&link));
+                tip.push(drive.tip(&q));
                 motor.push(q.clone());
             }
         }
@@ -455,6 +485,9 @@ pub fn run(truth_path: &Path, scenario_path: &Path, out_dir: &Path) -> Result<Su
         ));
     }
     check_scenario(&sc, &sc_file, truth.dof())?;
+    if let Some(cl) = &sc.closed_loop {
+        closed_loop::check(cl, &sc, &sc_file, truth.dof())?;
+    }
     std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
 
     // The tool's placement scatter in a cavity is the cavity's uncertainty as the board states it.
@@ -470,7 +503,6 @@ pub fn run(truth_path: &Path, scenario_path: &Path, out_dir: &Path) -> Result<Su
 
     let mut files = Vec::new();
     let mut frames = 0;
-    let (r_vb, t_vb) = sc.base_in_vicon.rt();
     let mut rng = Rng::new(sc.seed);
     let mut recordings = Vec::new();
     for rec in &sc.recordings {
@@ -518,18 +550,29 @@ pub fn run(truth_path: &Path, scenario_path: &Path, out_dir: &Path) -> Result<Su
         fits: sc.fits.clone(),
         extract: sc.extract.clone().unwrap_or_default(),
         table: sc.table.clone().unwrap_or_default(),
+        closed_loop: sc.closed_loop.as_ref().map(closed_loop::session_section),
         provenance: Some(prov_value.clone()),
     };
     let board = Board {
         provenance: Some(prov_value),
         ..board
     };
+    // Closed loop: the targets, and the scenario itself, which `--execute` reads again.
+    let mut closed_loop_files = Vec::new();
+    if let Some(cl) = &sc.closed_loop {
+        let targets = closed_loop::targets(cl, &sc.motion.ik_reference_rad, &prov);
+        closed_loop_files.push((closed_loop::TARGETS_FILE, artefact::to_json_bytes(&targets)?));
+        closed_loop_files.push(("scenario.json", artefact::read_input(scenario_path)?));
+    }
     for (name, bytes) in [
         ("session.json", artefact::to_json_bytes(&session)?),
         ("board.json", artefact::to_json_bytes(&board)?),
         ("robot.json", nominal_bytes.clone()),
         ("truth.robot.json", artefact::read_input(truth_path)?),
-    ] {
+    ]
+    .into_iter()
+    .chain(closed_loop_files)
+    {
         let p = out_dir.join(name);
         artefact::write_atomic(&p, &bytes)?;
         files.push(p);
@@ -560,78 +603,108 @@ pub fn run(truth_path: &Path, scenario_path: &Path, out_dir: &Path) -> Result<Su
             ),
         };
         let motion = simulate_motion(&sc, &truth, &nominal, &waypoints, lift, rec.use_, &sc_file)?;
-
-        // Vicon: board, base and end-effector markers, in the Vicon frame.
-        let mut names = Vec::new();
-        let mut fixed = Vec::new();
-        for mk in &board.markers {
-            names.push(mk.name.clone());
-            fixed.push(Some(r_vb * to_base(&mk.position_m) + t_vb));
-        }
-        for mk in &sc.base_markers {
-            names.push(mk.name.clone());
-            fixed.push(Some(r_vb * Vector3::from(mk.position_m) + t_vb));
-        }
-        names.push(sc.end_effector_marker.clone());
-        fixed.push(None);
-        let step = (MASTER_RATE_HZ / sc.vicon.rate_hz) as usize;
-        let rec_dir = out_dir.join(&rec.name);
-        std::fs::create_dir_all(&rec_dir).map_err(|e| Error::io(&rec_dir, e))?;
-        let vicon_path = rec_dir.join("vicon.csv");
-        let mut gaps = vec![false; names.len()];
-        let p_end = 1.0 / sc.vicon.dropout_mean_frames.max(1.0);
-        let p_start = if sc.vicon.dropout_fraction > 0.0 {
-            sc.vicon.dropout_fraction * p_end / (1.0 - sc.vicon.dropout_fraction).max(1e-9)
-        } else {
-            0.0
-        };
-        let mut nexus = writers::NexusWriter::create(&vicon_path, sc.vicon.rate_hz, &names)?;
-        let mut row = vec![None; names.len()];
-        for (f, k) in (0..motion.tip.len()).step_by(step).enumerate() {
-            for (i, base) in fixed.iter().enumerate() {
-                let truth_p = base.unwrap_or_else(|| r_vb * motion.tip[k] + t_vb);
-                gaps[i] = if gaps[i] {
-                    rng.uniform() >= p_end
-                } else {
-                    rng.uniform() < p_start
-                };
-                let noisy =
-                    truth_p + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * sc.vicon.noise_m;
-                row[i] = (!gaps[i]).then_some(noisy);
-            }
-            nexus.frame(f as i64 + 1, &row)?;
-            frames += 1;
-        }
-        nexus.commit()?;
-        files.push(vicon_path);
-
-        // Encoders: counts of the motor-side angles, on the encoder clock.
-        let step = (MASTER_RATE_HZ / sc.encoders.rate_hz) as usize;
-        let enc_path = rec_dir.join("encoders.csv");
-        let cols: Vec<String> = sc.encoders.joints.iter().map(|j| j.column.clone()).collect();
-        let kinds: Vec<dhcal_core::JointKind> = truth
-            .links
+        let board_markers: Vec<(String, Vector3<f64>)> = board
+            .markers
             .iter()
-            .map(|l| l.joint)
-            .filter(|k| *k != dhcal_core::JointKind::Fixed)
+            .map(|mk| (mk.name.clone(), to_base(&mk.position_m)))
             .collect();
-        let mut enc = writers::EncoderWriter::create(&enc_path, "time_s", &cols)?;
-        for k in (0..motion.motor.len()).step_by(step) {
-            let t = k as f64 / f64::from(MASTER_RATE_HZ) + sc.encoders.clock_offset_s;
-            let counts: Vec<i64> = sc
-                .encoders
-                .joints
-                .iter()
-                .zip(&motion.motor[k])
-                .zip(&kinds)
-                .map(|((cfg, q), kind)| cfg.encoder.counts(*q, *kind).round() as i64)
-                .collect();
-            enc.sample(t, &counts)?;
-        }
-        enc.commit()?;
-        files.push(enc_path);
+        let (written, n) = write_raw(
+            &sc,
+            &truth,
+            &board_markers,
+            &motion,
+            &out_dir.join(&rec.name),
+            &mut rng,
+        )?;
+        files.extend(written);
+        frames += n;
     }
     Ok(Summary { files, frames })
+}
+
+/// Write one recording's raw files into `rec_dir`: `vicon.csv` (the board markers, given in the
+/// base frame, the base markers and the end-effector marker on the truth tool point, all in the
+/// Vicon frame with noise and dropouts) and `encoders.csv` (counts of the motor-side angles on
+/// the encoder clock). Returns the files and the Vicon frame count.
+pub(crate) fn write_raw(
+    sc: &Scenario,
+    truth: &Robot,
+    board_markers: &[(String, Vector3<f64>)],
+    motion: &Motion,
+    rec_dir: &Path,
+    rng: &mut Rng,
+) -> Result<(Vec<PathBuf>, usize)> {
+    let (r_vb, t_vb) = sc.base_in_vicon.rt();
+    let mut files = Vec::new();
+    let mut frames = 0;
+    // Vicon: board, base and end-effector markers, in the Vicon frame.
+    let mut names = Vec::new();
+    let mut fixed = Vec::new();
+    for (name, p) in board_markers {
+        names.push(name.clone());
+        fixed.push(Some(r_vb * p + t_vb));
+    }
+    for mk in &sc.base_markers {
+        names.push(mk.name.clone());
+        fixed.push(Some(r_vb * Vector3::from(mk.position_m) + t_vb));
+    }
+    names.push(sc.end_effector_marker.clone());
+    fixed.push(None);
+    let step = (MASTER_RATE_HZ / sc.vicon.rate_hz) as usize;
+    std::fs::create_dir_all(rec_dir).map_err(|e| Error::io(rec_dir, e))?;
+    let vicon_path = rec_dir.join("vicon.csv");
+    let mut gaps = vec![false; names.len()];
+    let p_end = 1.0 / sc.vicon.dropout_mean_frames.max(1.0);
+    let p_start = if sc.vicon.dropout_fraction > 0.0 {
+        sc.vicon.dropout_fraction * p_end / (1.0 - sc.vicon.dropout_fraction).max(1e-9)
+    } else {
+        0.0
+    };
+    let mut nexus = writers::NexusWriter::create(&vicon_path, sc.vicon.rate_hz, &names)?;
+    let mut row = vec![None; names.len()];
+    for (f, k) in (0..motion.tip.len()).step_by(step).enumerate() {
+        for (i, base) in fixed.iter().enumerate() {
+            let truth_p = base.unwrap_or_else(|| r_vb * motion.tip[k] + t_vb);
+            gaps[i] = if gaps[i] {
+                rng.uniform() >= p_end
+            } else {
+                rng.uniform() < p_start
+            };
+            let noisy = truth_p + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * sc.vicon.noise_m;
+            row[i] = (!gaps[i]).then_some(noisy);
+        }
+        nexus.frame(f as i64 + 1, &row)?;
+        frames += 1;
+    }
+    nexus.commit()?;
+    files.push(vicon_path);
+
+    // Encoders: counts of the motor-side angles, on the encoder clock.
+    let step = (MASTER_RATE_HZ / sc.encoders.rate_hz) as usize;
+    let enc_path = rec_dir.join("encoders.csv");
+    let cols: Vec<String> = sc.encoders.joints.iter().map(|j| j.column.clone()).collect();
+    let kinds: Vec<dhcal_core::JointKind> = truth
+        .links
+        .iter()
+        .map(|l| l.joint)
+        .filter(|k| *k != dhcal_core::JointKind::Fixed)
+        .collect();
+    let mut enc = writers::EncoderWriter::create(&enc_path, "time_s", &cols)?;
+    for k in (0..motion.motor.len()).step_by(step) {
+        let t = k as f64 / f64::from(MASTER_RATE_HZ) + sc.encoders.clock_offset_s;
+        let counts: Vec<i64> = sc
+            .encoders
+            .joints
+            .iter()
+            .zip(&motion.motor[k])
+            .zip(&kinds)
+            .map(|((cfg, q), kind)| cfg.encoder.counts(*q, *kind).round() as i64)
+            .collect();
+        enc.sample(t, &counts)?;
+    }
+    enc.commit()?;
+    files.push(enc_path);
+    Ok((files, frames))
 }
 
 fn check_scenario(sc: &Scenario, file: &str, dof: usize) -> Result<()> {

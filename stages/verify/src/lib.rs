@@ -7,10 +7,16 @@
 //! half-width of that mean (Student t), the standard deviation and the largest frame error; a
 //! model's summary is the average of its point means and its improvement over the nominal model
 //! in percent. A truth model (known in simulation) gives the noise floor.
+//!
+//! Closed-loop runs (`dhcal.run/1`, `--run`) are judged by what the arm did when commanded:
+//! ISO 9283 and the paper's Table 6, see [`closed_loop`].
+
+pub mod closed_loop;
 
 use std::path::{Path, PathBuf};
 
 use dhcal_core::artefact::{self, Provenance};
+use dhcal_core::closed_loop::{RunDoc, RUN_SCHEMA};
 use dhcal_core::verification::{ModelRef, ModelSummary, PointError, PointResult, Verification, SCHEMA};
 use dhcal_core::{Error, Kinematics, Result};
 use nalgebra::Vector3;
@@ -72,10 +78,23 @@ pub fn t975(df: usize) -> f64 {
     }
 }
 
-/// Run the stage.
-pub fn run(models: &[ModelInput], observations: &Path, output: &Path) -> Result<Verification> {
+/// Run the stage: `models` on the held-out `observations`, and the closed-loop `runs` judged
+/// with `path_points` normal planes per trajectory (ISO 9283 §8).
+pub fn run(
+    models: &[ModelInput],
+    observations: &Path,
+    runs: &[PathBuf],
+    path_points: usize,
+    output: &Path,
+) -> Result<Verification> {
     let mut ins: Vec<&Path> = models.iter().map(|m| m.path.as_path()).collect();
     ins.push(observations);
+    ins.extend(runs.iter().map(PathBuf::as_path));
+    if path_points < 2 {
+        return Err(Error::usage(format!(
+            "--path-points: expected at least 2, got {path_points}"
+        )));
+    }
     artefact::check_output_not_input(output, &ins)?;
     if models.first().map(|m| m.role.as_str()) != Some("nominal") {
         return Err(Error::usage("--nominal is required"));
@@ -175,7 +194,31 @@ pub fn run(models: &[ModelInput], observations: &Path, output: &Path) -> Result<
         prov.input_file(&role, &m.path)?;
     }
     prov.input_file("observations", observations)?;
-    prov.parameters = serde_json::json!({ "confidence": 0.95, "frame_error": "|FK(q) - x_f|" });
+    let mut closed = Vec::new();
+    for path in runs {
+        let file = path.display().to_string();
+        let doc: RunDoc = artefact::read_json(path, RUN_SCHEMA)?;
+        if closed
+            .iter()
+            .any(|r: &dhcal_core::verification::RunResult| r.run == doc.run)
+        {
+            return Err(Error::input(
+                &file,
+                "field run",
+                format!("run {:?} is given twice", doc.run),
+            ));
+        }
+        let mut r = closed_loop::judge(&doc, &file, path_points)?;
+        r.file = artefact::portable_name(path);
+        prov.input_file(&format!("run:{}", doc.run), path)?;
+        closed.push(r);
+    }
+    closed_loop::improvements(&mut closed);
+    prov.parameters = serde_json::json!({
+        "confidence": 0.95,
+        "frame_error": "|FK(q) - x_f|",
+        "path_points": path_points,
+    });
     let doc = Verification {
         schema: SCHEMA.to_string(),
         models: models
@@ -188,6 +231,7 @@ pub fn run(models: &[ModelInput], observations: &Path, output: &Path) -> Result<
             .collect(),
         points,
         summary,
+        closed_loop: (!closed.is_empty()).then_some(closed),
         provenance: prov,
     };
     artefact::write_atomic(output, &artefact::to_json_bytes(&doc)?)?;

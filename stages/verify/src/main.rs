@@ -7,7 +7,8 @@ use clap::Parser;
 
 /// Judge models on held-out verification observations: per point the error of each model in
 /// mm (mean and 95% confidence half-width over the frames of the dwell), the average error in mm
-/// and the improvement over the nominal model in percent (the paper's Table 4).
+/// and the improvement over the nominal model in percent (the paper's Table 4); and, for
+/// closed-loop runs, ISO 9283 pose and path figures and the paper's Table 6.
 #[derive(Parser)]
 #[command(name = "dhcal-verify", version)]
 struct Args {
@@ -23,6 +24,14 @@ struct Args {
     /// Verification observations (`dhcal.observations/1`, positions in m, optional frames_m).
     #[arg(long, value_name = "FILE")]
     observations: PathBuf,
+    /// A closed-loop run (`dhcal.run/1` from `dhcal-extract --run`); repeatable. Its ISO 9283
+    /// figures (AP, RP, AD, RD, AT, RT in mm) and Table 6 go into `closed_loop`.
+    #[arg(long = "run", value_name = "FILE")]
+    runs: Vec<PathBuf>,
+    /// Commanded points per trajectory at which ISO 9283 path accuracy and repeatability are
+    /// taken (normal planes spread evenly along the path; a count).
+    #[arg(long, value_name = "N", default_value_t = 50)]
+    path_points: usize,
     /// Output verification.json (`dhcal.verification/1`, errors in mm).
     #[arg(long, value_name = "FILE")]
     output: PathBuf,
@@ -48,6 +57,13 @@ fn main() -> ExitCode {
                 path: t.clone(),
             });
         }
-        dhcal_verify::run(&models, &args.observations, &args.output).map(|_| ())
+        dhcal_verify::run(
+            &models,
+            &args.observations,
+            &args.runs,
+            args.path_points,
+            &args.output,
+        )
+        .map(|_| ())
     })
 }
