@@ -3,14 +3,18 @@
 //! Table 4 (verification error per point with its 95% confidence half-width, the average and the
 //! improvement), the error-bar plot of every model at every point, Table 5 (DH parameters of
 //! every model), and per fit the identifiability summary in plain words with a histogram of its
-//! residuals after the fit. Every value taken from an input is HTML-escaped; the provenance is
+//! residuals after the fit; with closed-loop runs, Table 6, the ISO 9283 figures and the
+//! trajectory plots (path error, and the yz, xy, xz planes before and after: the paper's Figs. 6,
+//! 7 and 10). Every value taken from an input is HTML-escaped; the provenance is
 //! an HTML comment at the end, as in report.md.
 
 use std::fmt::Write as _;
 
+use dhcal_core::verification::RunResult;
+
 use crate::{
-    combination, dash, extras_cells, has_extras, o1_text, param_cells, plots, point_label, FitFacts, Report,
-    SCHEMA,
+    closed, combination, dash, extras_cells, has_extras, o1_text, param_cells, plots, point_label, FitFacts,
+    Report, SCHEMA,
 };
 
 /// `s` with `&`, `<`, `>`, `"` and `'` replaced by entities: safe as text and in attributes.
@@ -47,6 +51,7 @@ tr.sum td{font-weight:600;background:#f6f8fa}tr.group td{border-top:2px solid #8
 code{background:#f6f8fa;padding:0 0.2rem;border-radius:3px}\
 figure{margin:1rem 0}figure svg{max-width:100%;height:auto}figcaption{font-size:0.88rem;color:#57606a}\
 p.note{color:#57606a;font-size:0.9rem}\
+div.planes{display:flex;flex-wrap:wrap;gap:0.5rem}div.planes svg{width:23rem;max-width:100%;height:auto}\
 ";
 
 fn table4(out: &mut String, r: &Report) {
@@ -108,6 +113,163 @@ fn table4(out: &mut String, r: &Report) {
             );
         }
     }
+}
+
+/// A table: header cells, then rows of cells; the first column is text, the others numbers.
+fn table(out: &mut String, class: &str, head: &[&str], rows: &[Vec<String>]) {
+    let _ = write!(out, "<table class=\"{class}\">\n<thead><tr>");
+    for h in head {
+        let _ = write!(out, "<th>{}</th>", esc(h));
+    }
+    let _ = writeln!(out, "</tr></thead>\n<tbody>");
+    for row in rows {
+        out.push_str("<tr>");
+        for (k, c) in row.iter().enumerate() {
+            let class = if k == 0 { "" } else { " class=\"num\"" };
+            let _ = write!(out, "<td{class}>{}</td>", esc(c));
+        }
+        let _ = writeln!(out, "</tr>");
+    }
+    let _ = writeln!(out, "</tbody>\n</table>");
+}
+
+fn figure(out: &mut String, svg: Result<String, plots::PlotError>, caption: &str) {
+    match svg {
+        Ok(svg) => {
+            let _ = writeln!(
+                out,
+                "<figure>\n{svg}\n<figcaption>{caption}</figcaption>\n</figure>"
+            );
+        }
+        Err(e) => {
+            let _ = writeln!(out, "<p class=\"note\">No plot: {}</p>", esc(&e));
+        }
+    }
+}
+
+/// The three plane views of trajectory `id` for the runs `which` picks, ideal against actual.
+fn planes(out: &mut String, runs: &[RunResult], id: &str, which: &dyn Fn(&RunResult) -> bool, caption: &str) {
+    let Some(ideal) = runs
+        .iter()
+        .find_map(|r| r.paths.iter().find(|p| p.id == id))
+        .map(|p| p.plot.commanded_m.as_slice())
+    else {
+        return;
+    };
+    let curves: Vec<plots::Curve> = runs
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| which(r))
+        .filter_map(|(k, r)| {
+            let p = r.paths.iter().find(|p| p.id == id)?;
+            Some((
+                closed::label(runs, r),
+                plots::run_colour(runs, k),
+                p.plot.executed_m.as_slice(),
+            ))
+        })
+        .collect();
+    if curves.is_empty() {
+        return;
+    }
+    let _ = writeln!(out, "<figure>\n<div class=\"planes\">");
+    for (name, h, v) in plots::PLANES {
+        match plots::plane(ideal, &curves, h, v) {
+            Ok(svg) => {
+                let _ = writeln!(out, "<div><!-- {name} -->\n{svg}\n</div>");
+            }
+            Err(e) => {
+                let _ = writeln!(out, "<p class=\"note\">No {name} plot: {}</p>", esc(&e));
+            }
+        }
+    }
+    let _ = writeln!(out, "</div>\n<figcaption>{caption}</figcaption>\n</figure>");
+}
+
+fn closed_loop(out: &mut String, runs: &[RunResult]) {
+    let _ = writeln!(out, "<h2>Closed loop: ISO 9283 and the paper&#39;s Table 6</h2>");
+    let _ = writeln!(out, "<p>{}</p>", esc(&closed::intro(runs)));
+    for id in closed::trajectories(runs) {
+        let rows = closed::table6(runs, &id);
+        let _ = writeln!(out, "<h3>Trajectory <code>{}</code></h3>", esc(&id));
+        if !rows.is_empty() {
+            let _ = writeln!(
+                out,
+                "<p>The paper&#39;s Table 6: a least-squares circle fitted to every executed frame (centre, \
+                 radius), the offset of its centre from the ideal one, and the error — the mean distance of the \
+                 executed frames to the ideal circle ± its 95% half-width; mm.</p>"
+            );
+            let rows: Vec<Vec<String>> = rows.into_iter().map(Vec::from).collect();
+            table(
+                out,
+                "t6",
+                &[
+                    "Model",
+                    "Centre position",
+                    "Radius",
+                    "Offset of centre",
+                    "Error",
+                    "Improvement",
+                ],
+                &rows,
+            );
+        }
+        let idq = esc(&id);
+        figure(
+            out,
+            plots::path_error(runs, &id),
+            &format!(
+                "Path error along the first traverse of <code>{idq}</code> for every run: distance of the \
+                 executed point to the commanded path, mm (the paper&#39;s Figs. 6a, 7a, 10a)."
+            ),
+        );
+        planes(
+            out,
+            runs,
+            &id,
+            &|r| r.model == "nominal",
+            &format!(
+                "Before: <code>{idq}</code> commanded with the nominal model, ideal versus actual in the yz, xy \
+                 and xz planes, mm (the paper&#39;s Figs. 6 and 7 b–d)."
+            ),
+        );
+        planes(
+            out,
+            runs,
+            &id,
+            &|r| r.model != "nominal",
+            &format!(
+                "After: <code>{idq}</code> commanded with the calibrated models (and the truth, in simulation), \
+                 ideal versus actual in the yz, xy and xz planes, mm (the paper&#39;s Fig. 10 b–d)."
+            ),
+        );
+    }
+    let _ = writeln!(out, "<h3>ISO 9283 figures</h3>");
+    let rows: Vec<Vec<String>> = closed::summary(runs).into_iter().map(Vec::from).collect();
+    table(out, "iso", &closed::SUMMARY_HEAD, &rows);
+    let labels: Vec<String> = runs.iter().map(|r| closed::label(runs, r)).collect();
+    let head = |first: &'static str| -> Vec<&str> {
+        std::iter::once(first)
+            .chain(labels.iter().map(String::as_str))
+            .collect()
+    };
+    let _ = writeln!(
+        out,
+        "<p>Pose accuracy / repeatability per pose, AP / RP (mm):</p>"
+    );
+    table(
+        out,
+        "iso-poses",
+        &head("Pose (commanded, mm)"),
+        &closed::poses(runs),
+    );
+    let _ = writeln!(out, "<p>Distance accuracy / repeatability, AD / RD (mm):</p>");
+    table(
+        out,
+        "iso-distances",
+        &head("Poses (commanded distance)"),
+        &closed::distances(runs),
+    );
 }
 
 fn table5(out: &mut String, r: &Report) {
@@ -316,6 +478,9 @@ pub fn page(r: &Report) -> String {
         fits.join(", ")
     );
     table4(&mut out, r);
+    if let Some(runs) = r.verification.closed_loop.as_deref().filter(|c| !c.is_empty()) {
+        closed_loop(&mut out, runs);
+    }
     table5(&mut out, r);
     let _ = writeln!(out, "<h2>Identifiability</h2>");
     for (name, doc) in &r.fits {

@@ -3,7 +3,11 @@
 //! point, mean ± 95% half-width, the average and the improvement), its Table 5 (the DH
 //! parameters of the nominal model, of every fit — one per table orientation and one on all —
 //! and of the truth when known), and each fit's identifiability summary (rank, parameters held
-//! at nominal and why, the null-space combinations, the strongest correlations).
+//! at nominal and why, the null-space combinations, the strongest correlations). With
+//! closed-loop runs in verification.json, also the paper's Table 6 (circle fitted to the
+//! executed trajectory, centre offset, mean path error, improvement) and the ISO 9283 figures
+//! (AP/RP per pose, AD/RD per pose pair, AT/RT), and in report.html the trajectory plots of
+//! the paper's Figs. 6, 7 and 10.
 //!
 //! `fit.json` is read loosely (as JSON, by field name) so the report survives optional fields
 //! being added to `dhcal.fit/1`; a field it does not find prints as `—`.
@@ -463,6 +467,9 @@ pub fn markdown(r: &Report) -> String {
         r.fits.iter().map(|(n, _)| format!("`{n}`")).collect::<Vec<_>>().join(", ")
     );
     table4(&mut out, &r.verification);
+    if let Some(runs) = r.verification.closed_loop.as_deref().filter(|c| !c.is_empty()) {
+        closed_loop_md(&mut out, runs);
+    }
     table5(&mut out, &r.models);
     let _ = writeln!(out, "## Identifiability\n");
     for (name, doc) in &r.fits {
@@ -493,4 +500,224 @@ pub fn run(inp: &Inputs, output: &Path, html: Option<&Path>) -> Result<()> {
         artefact::write_atomic(h, html::page(&report).as_bytes())?;
     }
     Ok(())
+}
+
+/// The closed-loop part of the report, computed once for both pages from
+/// `verification.json`'s `closed_loop` runs: the paper's Table 6 per trajectory and the ISO 9283
+/// figures (run summary, AP/RP per pose, AD/RD per pose pair). Lengths in mm.
+pub mod closed {
+    use dhcal_core::verification::RunResult;
+
+    use crate::dash;
+
+    /// A run's name in tables: its commanding model, or the run's name when two runs share one.
+    pub fn label(runs: &[RunResult], r: &RunResult) -> String {
+        if runs.iter().filter(|o| o.model == r.model).count() > 1 {
+            r.run.clone()
+        } else {
+            r.model.clone()
+        }
+    }
+
+    /// `p` in mm to 0.01 mm, without a `-0.00`.
+    fn xyz_mm(p: &[f64; 3]) -> String {
+        let c = |x: f64| (x * 1e5).round() / 100.0 + 0.0;
+        format!("({:.2}, {:.2}, {:.2})", c(p[0]), c(p[1]), c(p[2]))
+    }
+
+    /// Table 6 of trajectory `id`: rows of model, centre (mm), centre offset (mm), mean path
+    /// error ± 95 % (mm), improvement (%); the first row is the ideal (commanded) circle.
+    pub fn table6(runs: &[RunResult], id: &str) -> Vec<[String; 6]> {
+        let mut rows = Vec::new();
+        for r in runs {
+            let Some(c) = r
+                .paths
+                .iter()
+                .find(|p| p.id == id)
+                .and_then(|p| p.circle.as_ref())
+            else {
+                continue;
+            };
+            if rows.is_empty() {
+                rows.push([
+                    "Ideal".to_string(),
+                    xyz_mm(&c.commanded_centre_m),
+                    format!("{:.2}", c.commanded_radius_mm),
+                    String::new(),
+                    String::new(),
+                    String::new(),
+                ]);
+            }
+            rows.push([
+                label(runs, r),
+                xyz_mm(&c.centre_m),
+                format!("{:.2}", c.radius_mm),
+                format!("{:.2}", c.centre_offset_mm),
+                format!("{:.2} ± {:.3}", c.mean_path_error_mm, c.ci95_mm),
+                c.improvement_percent
+                    .map(|v| format!("{v:.1} %"))
+                    .unwrap_or_else(|| "—".into()),
+            ]);
+        }
+        rows
+    }
+
+    /// Ids of the trajectories, in the first run's order.
+    pub fn trajectories(runs: &[RunResult]) -> Vec<String> {
+        runs.first()
+            .map(|r| r.paths.iter().map(|p| p.id.clone()).collect())
+            .unwrap_or_default()
+    }
+
+    /// Header of [`summary`].
+    pub const SUMMARY_HEAD: [&str; 8] = [
+        "Model",
+        "Run",
+        "mean AP (mm)",
+        "max RP (mm)",
+        "max abs AD (mm)",
+        "AT (mm)",
+        "RT (mm)",
+        "AP improvement",
+    ];
+
+    /// One row per run: its ISO 9283 summary.
+    pub fn summary(runs: &[RunResult]) -> Vec<[String; 8]> {
+        runs.iter()
+            .map(|r| {
+                let s = &r.summary;
+                [
+                    label(runs, r),
+                    r.run.clone(),
+                    dash(s.mean_ap_mm, 2),
+                    dash(s.max_rp_mm, 3),
+                    dash(s.max_abs_ad_mm, 2),
+                    dash(s.max_at_mm, 2),
+                    dash(s.max_rt_mm, 3),
+                    s.ap_improvement_percent
+                        .map(|v| format!("{v:.1} %"))
+                        .unwrap_or_else(|| "—".into()),
+                ]
+            })
+            .collect()
+    }
+
+    /// Per pose (rows, labelled with the commanded position in mm) and run (columns):
+    /// `AP / RP` in mm.
+    pub fn poses(runs: &[RunResult]) -> Vec<Vec<String>> {
+        let Some(first) = runs.first() else {
+            return Vec::new();
+        };
+        first
+            .poses
+            .iter()
+            .map(|p| {
+                let mut row = vec![format!("{} {}", p.id, xyz_mm(&p.commanded_m))];
+                for r in runs {
+                    row.push(match r.poses.iter().find(|q| q.id == p.id) {
+                        Some(q) => format!("{:.2} / {:.3}", q.ap_mm, q.rp_mm),
+                        None => "—".into(),
+                    });
+                }
+                row
+            })
+            .collect()
+    }
+
+    /// Per consecutive pose pair (rows) and run (columns): `AD / RD` in mm, the commanded
+    /// distance in the row label.
+    pub fn distances(runs: &[RunResult]) -> Vec<Vec<String>> {
+        let Some(first) = runs.first() else {
+            return Vec::new();
+        };
+        first
+            .distances
+            .iter()
+            .map(|d| {
+                let mut row = vec![format!("{} → {} ({:.1} mm)", d.from, d.to, d.commanded_mm)];
+                for r in runs {
+                    row.push(
+                        match r.distances.iter().find(|e| e.from == d.from && e.to == d.to) {
+                            Some(e) => format!("{:+.2} / {:.3}", e.ad_mm, e.rd_mm),
+                            None => "—".into(),
+                        },
+                    );
+                }
+                row
+            })
+            .collect()
+    }
+
+    /// The closed-loop intro sentence shared by both pages (plain text).
+    pub fn intro(runs: &[RunResult]) -> String {
+        let cycles = runs
+            .first()
+            .and_then(|r| r.poses.first())
+            .map(|p| p.cycles)
+            .unwrap_or(0);
+        format!(
+            "The same targets were commanded through dhcal-compensate with each model and executed on the \
+             arm ({} runs): the ISO 9283 pose test ({} cycles through the poses, every visit from the same \
+             direction) and the trajectories. Positions are the end-effector marker in the robot base frame; \
+             AP and RP are ISO 9283's pose accuracy and repeatability, AD and RD its distance accuracy and \
+             repeatability between consecutive poses, AT and RT its path accuracy and repeatability. \
+             Improvements are against the run commanded with the nominal model.",
+            runs.len(),
+            cycles
+        )
+    }
+}
+
+fn closed_loop_md(out: &mut String, runs: &[verification::RunResult]) {
+    let _ = writeln!(out, "## Closed loop: ISO 9283 and the paper's Table 6\n");
+    let _ = writeln!(out, "{}\n", closed::intro(runs));
+    for id in closed::trajectories(runs) {
+        let rows = closed::table6(runs, &id);
+        if rows.is_empty() {
+            continue;
+        }
+        let _ = writeln!(
+            out,
+            "### Trajectory `{id}` (the paper's Table 6)\n\nCircle fitted to every executed frame; error = mean \
+             distance of the executed frames to the ideal circle ± 95 % half-width; mm.\n"
+        );
+        let _ = writeln!(
+            out,
+            "| Model | Centre position | Radius | Offset of centre | Error | Improvement |\n|---|---|---:|---:|---:|---:|"
+        );
+        for row in rows {
+            let _ = writeln!(out, "| {} |", row.join(" | "));
+        }
+        let _ = writeln!(
+            out,
+            "\nThe trajectory in the yz, xy and xz planes, ideal versus actual, before (nominal commands) and \
+             after (calibrated commands), and the path error along it (the paper's Figs. 6, 7 and 10) are \
+             plotted in report.html.\n"
+        );
+    }
+    let _ = writeln!(out, "### ISO 9283 figures\n");
+    let _ = writeln!(out, "| {} |", closed::SUMMARY_HEAD.join(" | "));
+    let _ = writeln!(out, "|---|---|---:|---:|---:|---:|---:|---:|");
+    for row in closed::summary(runs) {
+        let _ = writeln!(out, "| {} |", row.join(" | "));
+    }
+    let labels: Vec<String> = runs.iter().map(|r| closed::label(runs, r)).collect();
+    let head = |first: &str| {
+        format!(
+            "| {first} | {} |\n|---|{}",
+            labels.join(" | "),
+            "---:|".repeat(labels.len())
+        )
+    };
+    let _ = writeln!(out, "\nPose accuracy / repeatability per pose, AP / RP (mm):\n");
+    let _ = writeln!(out, "{}", head("Pose (commanded, mm)"));
+    for row in closed::poses(runs) {
+        let _ = writeln!(out, "| {} |", row.join(" | "));
+    }
+    let _ = writeln!(out, "\nDistance accuracy / repeatability, AD / RD (mm):\n");
+    let _ = writeln!(out, "{}", head("Poses (commanded distance)"));
+    for row in closed::distances(runs) {
+        let _ = writeln!(out, "| {} |", row.join(" | "));
+    }
+    let _ = writeln!(out);
 }

@@ -1,11 +1,13 @@
 //! The report's SVG plots, drawn with `plotters` into strings that report.html inlines: the
 //! error at every verification point of every model (mean with its 95% confidence interval as
 //! an error bar, the paper's before/after comparison), and a histogram of one fit's per-point
-//! residuals after the fit. Text is written as SVG `<text>` elements (no font files are read),
+//! residuals after the fit; for closed-loop runs, the executed trajectory against the ideal
+//! one in the yz, xy and xz planes and the path error along it (the paper's Figs. 6, 7 and 10).
+//! Text is written as SVG `<text>` elements (no font files are read),
 //! sizes are fixed pixels and every label is formatted with a fixed number of decimals, so the
 //! same inputs give byte-identical SVG.
 
-use dhcal_core::verification::Verification;
+use dhcal_core::verification::{RunResult, Verification};
 use plotters::prelude::*;
 
 /// Why a plot is missing.
@@ -124,16 +126,32 @@ pub fn error_bars(v: &Verification) -> Result<String, PlotError> {
                 .label(model.name.clone())
                 .legend(move |(x, y)| Circle::new((x + 8, y), 4, c.filled()));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.3))
-            .draw()
-            .map_err(err)?;
+        legend(&mut chart)?;
         root.present().map_err(err)?;
     }
     Ok(svg)
+}
+
+/// The legend box of every plot: upper right, on a light background.
+fn legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<
+        'a,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+) -> Result<(), PlotError> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.3))
+        .draw()
+        .map_err(err)
+}
+
+/// A legend glyph for a line of colour `c`.
+fn line_glyph(c: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
+    move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2))
 }
 
 /// A bin width near `span / bins` that reads well: 1, 2 or 5 times a power of ten.
@@ -211,6 +229,160 @@ pub fn histogram(residuals_mm: &[f64]) -> Result<String, PlotError> {
                 Rectangle::new([(x0, 0.0), (x0 + w, c as f64)], WHITE.stroke_width(1))
             }))
             .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
+
+/// The colour of closed-loop run `k`, by its commanding model.
+pub fn run_colour(runs: &[RunResult], k: usize) -> RGBColor {
+    match runs[k].model.as_str() {
+        "nominal" => NOMINAL,
+        "truth" => TRUTH,
+        _ => {
+            let c = runs[..k]
+                .iter()
+                .filter(|r| r.model != "nominal" && r.model != "truth")
+                .count();
+            CALIBRATED[c % CALIBRATED.len()]
+        }
+    }
+}
+
+/// The planes of the trajectory plots: (name, horizontal axis, vertical axis).
+pub const PLANES: [(&str, usize, usize); 3] = [("yz", 1, 2), ("xy", 0, 1), ("xz", 0, 2)];
+
+const AXES: [&str; 3] = ["x", "y", "z"];
+const IDEAL: RGBColor = RGBColor(0, 0, 0);
+/// Size of a plane plot, pixels, and of its plotting area inside the label areas and margins.
+const PLANE_PX: (u32, u32) = (520, 400);
+const PLANE_AREA_PX: (f64, f64) = (520.0 - 20.0 - 52.0, 400.0 - 20.0 - 36.0);
+
+/// One curve of a trajectory plot: legend label, colour, points (m).
+pub type Curve<'a> = (String, RGBColor, &'a [[f64; 3]]);
+
+/// The ideal (commanded) path and executed paths projected on the plane of axes `(h, v)`, in
+/// mm, with equal scales on both axes (a circle looks round) and a strip on the right for the
+/// legend.
+pub fn plane(ideal: &[[f64; 3]], actual: &[Curve], h: usize, v: usize) -> Result<String, PlotError> {
+    let all = ideal.iter().chain(actual.iter().flat_map(|c| c.2.iter()));
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in all {
+        for (k, axis) in [h, v].into_iter().enumerate() {
+            let x = p[axis] * 1e3;
+            if x.is_finite() {
+                lo[k] = lo[k].min(x);
+                hi[k] = hi[k].max(x);
+            }
+        }
+    }
+    if !(lo[0].is_finite() && lo[1].is_finite()) {
+        return Err("no trajectory points".into());
+    }
+    // Equal spans, 8 % margin, at least 1 mm (a path seen edge-on is a line).
+    let span = ((hi[0] - lo[0]).max(hi[1] - lo[1]) * 1.16).max(1.0);
+    let mid = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
+    let x0 = mid[0] - span / 2.0;
+    let xr = x0..x0 + span * PLANE_AREA_PX.0 / PLANE_AREA_PX.1;
+    let yr = (mid[1] - span / 2.0)..(mid[1] + span / 2.0);
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, PLANE_PX).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .margin(10)
+            .x_label_area_size(36)
+            .y_label_area_size(52)
+            .build_cartesian_2d(xr, yr)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .light_line_style(WHITE)
+            .x_labels(6)
+            .y_labels(6)
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .y_label_formatter(&|y| format!("{y:.0}"))
+            .x_desc(format!("{} (mm)", AXES[h]))
+            .y_desc(format!("{} (mm)", AXES[v]))
+            .draw()
+            .map_err(err)?;
+        let proj =
+            |pts: &[[f64; 3]]| -> Vec<(f64, f64)> { pts.iter().map(|p| (p[h] * 1e3, p[v] * 1e3)).collect() };
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                proj(ideal),
+                IDEAL.stroke_width(2),
+            )))
+            .map_err(err)?
+            .label("ideal")
+            .legend(line_glyph(IDEAL));
+        for (name, c, pts) in actual {
+            let c = *c;
+            chart
+                .draw_series(std::iter::once(PathElement::new(proj(pts), c.stroke_width(1))))
+                .map_err(err)?
+                .label(name.clone())
+                .legend(line_glyph(c));
+        }
+        legend(&mut chart)?;
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
+
+/// Path error along the first traverse of trajectory `id` (distance of each executed point to
+/// the commanded path, mm, against time since the traverse started, s), one line per run: the
+/// paper's Figs. 6a, 7a and 10a.
+pub fn path_error(runs: &[RunResult], id: &str) -> Result<String, PlotError> {
+    let curves: Vec<(usize, &dhcal_core::verification::PathPlot)> = runs
+        .iter()
+        .enumerate()
+        .filter_map(|(k, r)| r.paths.iter().find(|p| p.id == id).map(|p| (k, &p.plot)))
+        .filter(|(_, p)| !p.time_s.is_empty())
+        .collect();
+    if curves.is_empty() {
+        return Err("no executed trajectory".into());
+    }
+    let t_end = curves
+        .iter()
+        .flat_map(|(_, p)| p.time_s.iter().copied())
+        .fold(0.0f64, f64::max)
+        .max(1e-3);
+    let top = curves
+        .iter()
+        .flat_map(|(_, p)| p.error_mm.iter().copied())
+        .filter(|e| e.is_finite())
+        .fold(0.0f64, f64::max);
+    let top = if top > 0.0 { top * 1.1 } else { 1.0 };
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (WIDTH, HEIGHT - 60)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(56)
+            .build_cartesian_2d(0f64..t_end * 1.18, 0f64..top)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .light_line_style(WHITE)
+            .x_label_formatter(&|x| format!("{x:.1}"))
+            .y_label_formatter(&|y| format!("{y:.1}"))
+            .x_desc("time along the trajectory (s)")
+            .y_desc("path error (mm)")
+            .draw()
+            .map_err(err)?;
+        for (k, p) in curves {
+            let c = run_colour(runs, k);
+            let pts: Vec<(f64, f64)> = p.time_s.iter().copied().zip(p.error_mm.iter().copied()).collect();
+            chart
+                .draw_series(std::iter::once(PathElement::new(pts, c.stroke_width(2))))
+                .map_err(err)?
+                .label(crate::closed::label(runs, &runs[k]))
+                .legend(line_glyph(c));
+        }
+        legend(&mut chart)?;
         root.present().map_err(err)?;
     }
     Ok(svg)
