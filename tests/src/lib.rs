@@ -78,12 +78,39 @@ pub fn simulate(dir: &Path, scenario: &Value) -> PathBuf {
     out
 }
 
-/// A geometric-only variant of the demo (no backlash) with shorter dwells, for fast tests.
+/// A geometric-only variant of the demo (no backlash) with shorter dwells and a small closed
+/// loop (runs commanded with the nominal, the `all` and the truth model; 3 pose cycles, 2 laps
+/// of the circle), for fast tests.
 pub fn small_geometric() -> Value {
     let mut s = demo_scenario();
     s["effects"] = serde_json::json!({});
     s["motion"]["dwell_s"] = 1.3.into();
+    s["closed_loop"]["fits"] = serde_json::json!(["all"]);
+    s["closed_loop"]["pose_cycles"] = 3.into();
+    s["closed_loop"]["path_cycles"] = 2.into();
     s
+}
+
+/// The closed-loop run commanded with `model` in a verification.json.
+pub fn closed_run(verification: &Path, model: &str) -> Value {
+    let v: Value = serde_json::from_slice(&std::fs::read(verification).expect("verification")).expect("json");
+    v["closed_loop"]
+        .as_array()
+        .expect("closed_loop runs")
+        .iter()
+        .find(|r| r["model"] == model)
+        .unwrap_or_else(|| panic!("no closed-loop run commanded with {model}"))
+        .clone()
+}
+
+/// A closed-loop run's (mean AP, Table 6 mean path error, centre offset), mm.
+pub fn closed_figures(run: &Value) -> (f64, f64, f64) {
+    let c = &run["paths"][0]["circle"];
+    (
+        run["summary"]["mean_ap_mm"].as_f64().expect("mean AP"),
+        c["mean_path_error_mm"].as_f64().expect("path error"),
+        c["centre_offset_mm"].as_f64().expect("centre offset"),
+    )
 }
 
 /// `make <goal> SESSION=... OUT=...` at the repository root with the built binaries.

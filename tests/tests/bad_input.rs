@@ -203,3 +203,113 @@ fn misspelt_encoder_field() {
         "plan.mk",
     );
 }
+
+/// Edit the session.json of `s` as JSON.
+fn edit_session(s: &Path, f: impl FnOnce(&mut serde_json::Value)) {
+    let p = s.join("session.json");
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+    f(&mut v);
+    std::fs::write(&p, serde_json::to_vec_pretty(&v).unwrap()).unwrap();
+}
+
+#[test]
+fn closed_loop_run_with_an_unknown_model() {
+    let (dir, s) = session("bad-closed-loop-model");
+    edit_session(&s, |v| v["closed_loop"]["runs"][1]["model"] = "nope".into());
+    expect_exit2(
+        &dir,
+        &s,
+        &["session.json", "field closed_loop.runs[1].model", "\"nope\""],
+        "plan.mk",
+    );
+}
+
+#[test]
+fn closed_loop_trajectory_run_once() {
+    // One lap gives no path repeatability: extraction refuses the run, naming the field.
+    let (dir, s) = session("bad-closed-loop-cycles");
+    edit_session(&s, |v| v["closed_loop"]["path_cycles"] = 1.into());
+    expect_exit2(
+        &dir,
+        &s,
+        &["session.json", "field closed_loop.path_cycles", "at least 2"],
+        "cl-nominal/run.json",
+    );
+}
+
+#[test]
+fn scenario_closed_loop_with_an_unknown_fit() {
+    let dir = scratch("bad-scenario-closed-loop");
+    let mut sc = small_geometric();
+    sc["closed_loop"]["fits"] = serde_json::json!(["all", "sideways"]);
+    let p = dir.join("scenario.json");
+    std::fs::write(&p, serde_json::to_vec_pretty(&sc).unwrap()).unwrap();
+    let o = std::process::Command::new(bin_dir().join("dhcal-simulate"))
+        .arg("--truth")
+        .arg(repo_root().join("pipelines/demo/truth.robot.json"))
+        .arg("--scenario")
+        .arg(&p)
+        .arg("--output-dir")
+        .arg(dir.join("session"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("scenario.json")
+            && err.contains("field closed_loop.fits[1]")
+            && err.contains("sideways"),
+        "{err}"
+    );
+    assert!(!dir.join("session/session.json").exists());
+}
+
+#[test]
+fn verify_refuses_a_run_with_one_cycle_or_of_another_kind() {
+    let dir = scratch("bad-run-json");
+    let obs = dir.join("obs.json");
+    std::fs::write(
+        &obs,
+        r#"{"schema": "dhcal.observations/1", "frame": "base", "points": [{"id": "p", "joints_rad": [0.1, -0.5, 0.2], "position_m": [0.3, 0.0, 0.2]}]}"#,
+    )
+    .unwrap();
+    let run = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        let o = std::process::Command::new(bin_dir().join("dhcal-verify"))
+            .arg("--nominal")
+            .arg(repo_root().join("pipelines/demo/nominal.robot.json"))
+            .arg("--observations")
+            .arg(&obs)
+            .arg("--run")
+            .arg(&p)
+            .arg("--output")
+            .arg(dir.join("verification.json"))
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2));
+        assert!(!dir.join("verification.json").exists());
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let prov = r#""provenance": {"stage": "dhcal-extract", "version": "0", "inputs": {}, "parameters": {}}"#;
+    let one = format!(
+        r#"{{"schema": "dhcal.run/1", "run": "cl-x", "model": "all", "paths": [], {prov}, "poses": [
+            {{"id": "P9", "cycle": 1, "commanded_m": [0.3, 0, 0.2], "attained_m": [0.3, 0, 0.2], "frames": 5,
+              "joints_rad": [0, 0, 0], "dwell_s": [0, 1]}}]}}"#
+    );
+    let err = run("one.run.json", &one);
+    assert!(
+        err.contains("one.run.json") && err.contains("P9") && err.contains("at least 2"),
+        "{err}"
+    );
+    let err = run("other.run.json", &one.replace("dhcal.run/1", "dhcal.run/2"));
+    assert!(
+        err.contains("other.run.json") && err.contains("field schema"),
+        "{err}"
+    );
+    let err = run(
+        "field.run.json",
+        &one.replace("\"frames\": 5", "\"frames\": \"five\""),
+    );
+    assert!(err.contains("field.run.json") && err.contains("frames"), "{err}");
+}

@@ -1,8 +1,10 @@
 //! End-to-end: `make calibrate` on simulated sessions. The geometric-only variant must
-//! calibrate to the noise floor on held-out verification points; the demo with backlash must
-//! show the paper's pattern (calibration helps, clearly less than on geometric-only data); every
-//! artefact validates against its schema; a second run does nothing; outputs are byte-identical
-//! between runs.
+//! calibrate to the noise floor on held-out verification points, and its closed-loop runs
+//! commanded with the calibrated model must do as well as those commanded with the truth; the
+//! demo with backlash must show the paper's pattern (calibration helps, clearly less than on
+//! geometric-only data), and closed loop its calibrated-command runs must beat the nominal ones
+//! in ISO 9283 pose accuracy and in Table 6 path error; every artefact validates against its
+//! schema; a second run does nothing; outputs are byte-identical between runs.
 
 use dhcal_e2e::*;
 
@@ -40,6 +42,28 @@ fn geometric_only_reaches_the_noise_floor() {
     let report = std::fs::read_to_string(art.join("report.md")).expect("report");
     assert!(report.starts_with("<!-- schema: dhcal.report/1 -->"));
     assert!(report.contains("| **Average error** |"));
+    assert!(kinds.contains(&"run".to_string()) && kinds.contains(&"setpoints".to_string()));
+
+    // Closed loop on a geometry-only arm: commands from the calibrated model land where the
+    // truth's do (the noise floor), commands from the nominal model millimetres off.
+    let v = art.join("verification.json");
+    let (nominal, all, truth) = (
+        closed_figures(&closed_run(&v, "nominal")),
+        closed_figures(&closed_run(&v, "all")),
+        closed_figures(&closed_run(&v, "truth")),
+    );
+    assert!(
+        nominal.0 > 5.0 && nominal.1 > 2.0,
+        "nominal closed loop {nominal:?}"
+    );
+    assert!(
+        truth.0 < 0.2 && truth.1 < 0.5,
+        "truth closed loop {truth:?} above the noise"
+    );
+    assert!(
+        all.0 < truth.0 + 0.2 && all.1 < truth.1 + 0.2 && all.2 < truth.2 + 0.5,
+        "calibrated closed loop {all:?} does not reach the truth's {truth:?}"
+    );
 
     // Nothing to do the second time.
     let q = make("calibrate", &session.display().to_string(), &out);
@@ -79,9 +103,46 @@ fn demo_with_backlash_shows_the_papers_pattern() {
     validate_artefacts(&out.join("demo"));
     let demo = summary(&out.join("demo/verification.json"));
 
+    // Closed loop with backlash: commanding with the calibrated model beats commanding with the
+    // nominal one in ISO 9283 pose accuracy and in every Table 6 figure, and the truth's
+    // commands (geometry exactly known) leave only what backlash does.
+    let v = out.join("demo/verification.json");
+    let nominal = closed_figures(&closed_run(&v, "nominal"));
+    let truth = closed_figures(&closed_run(&v, "truth"));
+    for fit in ["normal", "roll", "pitch", "all"] {
+        let c = closed_figures(&closed_run(&v, fit));
+        assert!(
+            c.0 < 0.5 * nominal.0,
+            "fit {fit}: AP {:.2} mm vs nominal {:.2} mm",
+            c.0,
+            nominal.0
+        );
+        assert!(
+            c.1 < 0.8 * nominal.1 && c.2 < nominal.2,
+            "fit {fit}: path error {:.2} mm / centre offset {:.2} mm vs nominal {:.2} / {:.2} mm",
+            c.1,
+            c.2,
+            nominal.1,
+            nominal.2
+        );
+        assert!(
+            c.0 > truth.0 && c.1 > truth.1,
+            "fit {fit} beats the truth: {c:?} vs {truth:?}"
+        );
+    }
+    assert!(truth.0 > 0.5, "backlash leaves no pose error: {truth:?}");
+    let html = std::fs::read_to_string(out.join("demo/report.html")).expect("html");
+    assert!(html.contains("Table 6") && html.contains("<!-- yz -->") && html.contains("<!-- xz -->"));
+    // Before and after, three planes each, plus the path error.
+    assert_eq!(html.matches("<!-- xy -->").count(), 2);
+    let md = std::fs::read_to_string(out.join("demo/report.md")).expect("md");
+    assert!(md.contains("| Ideal | (300.00, 0.00, 200.00) |") && md.contains("### ISO 9283 figures"));
+
     let geo_dir = scratch("demo-geometric");
     let mut sc = demo_scenario();
     sc["effects"] = serde_json::json!({});
+    // Table 4 is all this comparison needs.
+    sc.as_object_mut().expect("object").remove("closed_loop");
     let session = simulate(&geo_dir, &sc);
     let o = make("calibrate", &session.display().to_string(), &geo_dir.join("out"));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
