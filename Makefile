@@ -32,7 +32,7 @@ endif
 include pipelines/calibrate.mk
 include pipelines/render.mk
 
-.PHONY: help build test bench calibrate render clean
+.PHONY: help build test bench calibrate setpoints render clean
 
 help: ## This list.
 	@echo "dhcal make verbs:"
@@ -53,6 +53,7 @@ bench: build ## Benchmarks: 1 GB Nexus CSV ingest (MB/s, peak RSS), then the fit
 calibrate: $(O)/report.md ## Run the whole pipeline on SESSION; writes $(OUT)/<session>/report.md and report.html.
 
 render: $(O)/report.png ## Render report.html in headless Chromium (apt-get install chromium) to $(OUT)/<session>/report.png.
+setpoints: ## Closed loop: each run's joint setpoints from its model (what the arm executes for verification).
 
 clean: ## Remove $(OUT) (never cargo's target/).
 	rm -rf $(OUT)
