@@ -284,6 +284,50 @@ impl Kinematics {
         out.columns[b + 8] = r.column(2).into_owned();
     }
 
+    /// The measured point and only the Jacobian columns `cols` (indices as in
+    /// [`ParamId::index`]), each times its `scale`, into `out`: what an identification needs
+    /// per point, without the columns of parameters it does not solve for. `buf` holds the
+    /// per-link axes between calls (and for [`Kinematics::rotation_axis`]).
+    pub fn columns_trig(
+        &self,
+        q: &[f64],
+        trig: &[[f64; 2]],
+        cols: &[usize],
+        scale: &[f64],
+        buf: &mut PointJacobian,
+        out: &mut [Vector3<f64>],
+    ) -> Vector3<f64> {
+        let n = self.links.len();
+        if buf.axes.len() != n {
+            *buf = PointJacobian::new(n);
+        }
+        let (r, o) = self.walk_trig(q, Some(trig), Some(&mut buf.axes));
+        let p = o + r * self.tool;
+        buf.position = p;
+        for ((&c, s), slot) in cols.iter().zip(scale).zip(out.iter_mut()) {
+            let col = if c < 4 * n {
+                let [u_d, u_th, c_th, u_a, u_al, c_al] = buf.axes[c / 4];
+                match c % 4 {
+                    0 => u_d,
+                    1 => u_th.cross(&(p - c_th)),
+                    2 => u_a,
+                    _ => u_al.cross(&(p - c_al)),
+                }
+            } else if c < 4 * n + 3 {
+                let mut e = Vector3::zeros();
+                e[c - 4 * n] = 1.0;
+                e
+            } else if c < 4 * n + 6 {
+                let w = self.rotation_axis(buf, c).unwrap_or_default();
+                w.cross(&(p - self.base_t))
+            } else {
+                r.column(c - 4 * n - 6).into_owned()
+            };
+            *slot = col * *s;
+        }
+        p
+    }
+
     /// Where parameter `index` (see [`ParamId::index`]) acts along the chain: a rank that
     /// orders the elementary motions from the base outwards, and whether the motion is a
     /// rotation. Two parameters' second derivative depends only on the more proximal one

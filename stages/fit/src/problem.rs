@@ -218,11 +218,8 @@ impl Problem {
             let mut jc = vec![Vector3::zeros(); p];
             let mut kinks = Vec::new();
             for j in a..b {
-                k.jacobian_into_trig(self.q(j), Some(self.t(j)), &mut buf);
-                let r = buf.position - self.targets[j];
-                for (c, (&ci, s)) in cols.iter().zip(&self.scale).enumerate() {
-                    jc[c] = buf.columns[ci] * *s;
-                }
+                let r = k.columns_trig(self.q(j), self.t(j), &cols, &self.scale, &mut buf, &mut jc)
+                    - self.targets[j];
                 let n = r.norm();
                 value += self.objective.loss(n, self.delta);
                 if n < threshold {

@@ -814,8 +814,12 @@ pub fn solve(problem: &Problem, settings: &Settings) -> Outcome {
 /// Minimise from a given start `x0` (clamped into the box).
 pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outcome {
     let free = vec![false; problem.params.len()];
-    solve_pinned(problem, settings, x0, &free, true)
+    solve_pinned(problem, settings, x0, &free, true).0
 }
+
+/// A quadratic model cached at an iterate: value, gradient, Hessian (with the whisper of
+/// damping), kink points.
+type ModelCache = (f64, DVector<f64>, DMatrix<f64>, Vec<Kink>);
 
 /// The engine, with the variables marked in `pinned` held where `x0` has them. With `jumps`,
 /// a crawl along a curved valley towards a bound (three accepted steps in nearly the same
@@ -829,7 +833,7 @@ fn solve_pinned(
     x0: Vec<f64>,
     pinned: &[bool],
     jumps: bool,
-) -> Outcome {
+) -> (Outcome, Option<ModelCache>, bool) {
     let p = problem.params.len();
     let mut x: Vec<f64> = x0.into_iter().map(|v| v.clamp(-1.0, 1.0)).collect();
     let f0 = problem.value(&x);
@@ -839,7 +843,7 @@ fn solve_pinned(
     let mut status = Status::MaxIterations;
     let mut message = format!("stopped after {} iterations", settings.max_iterations);
     if p == 0 {
-        return Outcome {
+        let outcome = Outcome {
             x,
             status: Status::Converged,
             message: "no free parameter: nothing to solve".into(),
@@ -847,9 +851,9 @@ fn solve_pinned(
             objective_final: f0,
             iterations,
         };
+        return (outcome, None, false);
     }
-    type Kinks = Vec<Kink>;
-    let mut model_cache: Option<(f64, DVector<f64>, DMatrix<f64>, Kinks)> = None;
+    let mut model_cache: Option<ModelCache> = None;
     let mut cone_cache: Option<(DVector<f64>, DMatrix<f64>)> = None;
     let cone_allowed =
         problem.objective != Objective::LeastSquares && problem.len() <= settings.cone_max_points;
@@ -1163,12 +1167,18 @@ fn solve_pinned(
                 initial_damping: 1e-6,
                 ..settings.clone()
             };
-            let sub = solve_pinned(problem, &sub_settings, xj, &pin2, false);
+            let (sub, sub_model, sub_kinks) = solve_pinned(problem, &sub_settings, xj, &pin2, false);
             iterations.extend(sub.iterations.iter().cloned());
             if sub.objective_final < f {
                 x = sub.x;
                 f = sub.objective_final;
-                model_cache = None;
+                // The sub-solve's last model is at its answer and covers every variable
+                // (pinning only closes the box): no need to build it again.
+                model_cache = if sub_kinks == use_kinks && !majorize {
+                    sub_model
+                } else {
+                    None
+                };
                 cone_cache = None;
                 last_step = None;
                 mu = mu.min(1e-6);
@@ -1187,12 +1197,13 @@ fn solve_pinned(
             break;
         }
     }
-    Outcome {
+    let outcome = Outcome {
         x,
         status,
         message,
         objective_initial: f0,
         objective_final: f,
         iterations,
-    }
+    };
+    (outcome, model_cache, use_kinks)
 }
