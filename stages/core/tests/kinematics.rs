@@ -253,3 +253,35 @@ fn base_rpy_is_rz_ry_rx() {
     let rz = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), 0.3);
     assert!((robot.base_rotation() - (rz * ry * rx).matrix()).abs().max() < 1e-15);
 }
+
+#[test]
+fn selected_columns_equal_the_full_jacobian_scaled() {
+    let mut rng = Lcg(23);
+    for convention in [Convention::Dh, Convention::Mdh] {
+        for n in 3..=7 {
+            let robot = random_robot(&mut rng, n, convention);
+            let nl = robot.links.len();
+            let k = Kinematics::new(&robot);
+            // Every parameter, in a scrambled order, each with its own scale.
+            let cols: Vec<usize> = (0..ParamId::count(nl)).rev().collect();
+            let scale: Vec<f64> = cols.iter().map(|&c| 0.5 + c as f64).collect();
+            for _ in 0..3 {
+                let q: Vec<f64> = (0..robot.dof()).map(|_| rng.range(-2.5, 2.5)).collect();
+                let trig = dhcal_core::kinematics::joint_trig(&q);
+                let mut full = PointJacobian::new(nl);
+                k.jacobian_into(&q, &mut full);
+                let mut buf = PointJacobian::new(nl);
+                let mut out = vec![Vector3::zeros(); cols.len()];
+                let p = k.columns_trig(&q, &trig, &cols, &scale, &mut buf, &mut out);
+                assert!((p - full.position).norm() < 1e-12);
+                for ((&c, s), got) in cols.iter().zip(&scale).zip(&out) {
+                    let want = full.columns[c] * *s;
+                    assert!(
+                        (got - want).norm() < 1e-12 * want.norm().max(1.0),
+                        "{convention:?} n={n} column {c}"
+                    );
+                }
+            }
+        }
+    }
+}
