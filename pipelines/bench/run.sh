@@ -34,6 +34,7 @@ for s in board box; do
       --json "$OUT/peer_${s}_${n}.json" > /dev/null 2>&1
   done
 done
-DHCAL_BENCH_DATA="$OUT/obs" DHCAL_BENCH_SIZES=33,1000,100000 cargo bench --locked -p dhcal-fit --bench fit
+# Absolute: cargo runs each bench from its package folder.
+DHCAL_BENCH_DATA="$(cd "$OUT/obs" && pwd)" DHCAL_BENCH_SIZES=33,1000,100000 cargo bench --locked -p dhcal-fit --bench fit
 cargo bench --locked -p dhcal-core --bench kinematics
 python3 pipelines/bench/compare.py --out "$OUT" --peers "$PEERS" --fit target/release/dhcal-fit

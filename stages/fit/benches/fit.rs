@@ -44,14 +44,20 @@ fn synthetic(n: usize) -> Vec<Observation> {
         .collect()
 }
 
+/// The peer's points when `DHCAL_BENCH_DATA` names their folder (an absolute path: cargo runs
+/// benches from the package folder), else a seeded synthetic board. A folder that lacks the
+/// file is an error, never a silent switch to other data.
 fn data(sampling: &str, n: usize) -> Vec<Observation> {
     if let Some(dir) = std::env::var_os("DHCAL_BENCH_DATA") {
         let path = PathBuf::from(dir).join(format!("cal_{sampling}_{n}.observations.json"));
-        if path.exists() {
-            return dhcal_core::artefact::read_observations(&path, Some(3))
-                .unwrap()
-                .points;
-        }
+        assert!(
+            path.exists(),
+            "DHCAL_BENCH_DATA is set but {} does not exist (give an absolute path)",
+            path.display()
+        );
+        return dhcal_core::artefact::read_observations(&path, Some(3))
+            .unwrap()
+            .points;
     }
     synthetic(n)
 }

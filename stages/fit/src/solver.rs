@@ -119,6 +119,11 @@ pub struct Outcome {
     pub iterations: Vec<Iteration>,
 }
 
+/// A predicted change of the objective below this fraction of it (either sign) is rounding in
+/// the subproblem's answer, not a sign that the model is wrong: the point is optimal to far
+/// better than any use of the result needs (E is compared at 1e-9).
+const NEGLIGIBLE: f64 = 1e-10;
+
 /// Damping factor after a step the model predicted within 10 %.
 const MU_FAST: f64 = 1e-3;
 
@@ -979,7 +984,7 @@ fn solve_pinned(
         }
         // A clearly negative prediction means the subproblem solve was inaccurate (s = 0 is
         // feasible and better); damp harder and try again rather than call this optimal.
-        if mode != Subproblem::Cone && predicted < -1e-14 * f.abs() && step_norm > 0.0 {
+        if mode != Subproblem::Cone && predicted < -NEGLIGIBLE * f.abs() && step_norm > 0.0 {
             negative_in_a_row += 1;
             // Repeatedly wrong: finish with the exact cone subproblem where affordable.
             if negative_in_a_row >= 3 && settings.subproblem == Subproblem::Auto && cone_allowed {
