@@ -754,7 +754,7 @@ fn qp_step(
         // Kink points the KKT multipliers say should leave zero get their smooth quadratic
         // model instead; a few rounds settle which points sit at their kink.
         let mut at_zero: Vec<bool> = vec![true; kinks.len()];
-        for _ in 0..4 {
+        for _ in 0..(4 + kinks.len()) {
             let mut h2 = h.clone();
             let mut g2 = g.clone();
             let mut zero = Vec::new();
@@ -784,7 +784,17 @@ fn qp_step(
                         at_zero[idx[o]] = false;
                     }
                 }
-                Err(_) => break,
+                // Infeasible with every kink point held at zero (3 equations each): let the
+                // point farthest from its kink go smooth and try again.
+                Err(_) => {
+                    let farthest = (0..kinks.len())
+                        .filter(|&k| at_zero[k])
+                        .max_by(|&a, &b| kinks[a].0.norm().total_cmp(&kinks[b].0.norm()));
+                    match farthest {
+                        Some(k) => at_zero[k] = false,
+                        None => break,
+                    }
+                }
             }
         }
     }
