@@ -784,9 +784,10 @@ fn qp_step(
                         at_zero[idx[o]] = false;
                     }
                 }
-                // Infeasible with every kink point held at zero (3 equations each): let the
-                // point farthest from its kink go smooth and try again.
-                Err(_) => {
+                // Infeasible with every kink point held at zero (3 equations each): with a few
+                // of them (not data fitted exactly everywhere, where only the exact subproblem
+                // gets anywhere), let the point farthest from its kink go smooth and try again.
+                Err(_) if kinks.len() <= 3 => {
                     let farthest = (0..kinks.len())
                         .filter(|&k| at_zero[k])
                         .max_by(|&a, &b| kinks[a].0.norm().total_cmp(&kinks[b].0.norm()));
@@ -795,6 +796,7 @@ fn qp_step(
                         None => break,
                     }
                 }
+                Err(_) => break,
             }
         }
     }
