@@ -275,20 +275,13 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
         let mut position = *pos;
         let mut sigma_m = *sigma;
         if let Some(mk) = &marker {
-            let frames = mk.frames(d.t0 + settings.trim_s, d.t1 - settings.trim_s);
-            if frames.len() < 3 {
-                return Err(Error::input(
-                    inp.mocap.expect("mocap").display().to_string(),
-                    format!(
-                        "marker {} during dwell {} ({:.2}-{:.2} s encoder clock)",
-                        session.markers.end_effector,
-                        k + 1,
-                        d.t0,
-                        d.t1
-                    ),
-                    format!("seen in {} frames; expected at least 3", frames.len()),
-                ));
-            }
+            let frames = mk.dwell_frames(
+                d,
+                k,
+                settings.trim_s,
+                &session.markers.end_effector,
+                &inp.mocap.expect("mocap").display().to_string(),
+            )?;
             let rows: Vec<&[f64]> = frames.iter().map(|p| p.as_slice()).collect();
             let (m, sd) = mean_sd(&rows);
             let m = Vector3::new(m[0], m[1], m[2]);
@@ -363,6 +356,32 @@ impl MarkerTrack {
     pub(crate) fn range(&self, t0: f64, t1: f64) -> std::ops::Range<usize> {
         let (a, b) = (t0 - self.offset_s, t1 - self.offset_s);
         self.times.partition_point(|t| *t < a)..self.times.partition_point(|t| *t <= b)
+    }
+
+    /// The positions seen during dwell `k` (0-based) with `trim_s` cut from both ends; fewer
+    /// than three is an input error naming the marker file, the marker and the dwell.
+    pub(crate) fn dwell_frames(
+        &self,
+        d: &Dwell,
+        k: usize,
+        trim_s: f64,
+        marker: &str,
+        file: &str,
+    ) -> Result<Vec<[f64; 3]>> {
+        let frames = self.frames(d.t0 + trim_s, d.t1 - trim_s);
+        if frames.len() < 3 {
+            return Err(Error::input(
+                file,
+                format!(
+                    "marker {marker} during dwell {} ({:.2}-{:.2} s encoder clock)",
+                    k + 1,
+                    d.t0,
+                    d.t1
+                ),
+                format!("seen in {} frames; expected at least 3", frames.len()),
+            ));
+        }
+        Ok(frames)
     }
 
     /// The positions seen from `t0` to `t1` on the encoder clock.

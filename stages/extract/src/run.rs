@@ -147,20 +147,7 @@ pub fn run_closed_loop(inp: &RunInputs, output: &Path) -> Result<()> {
                 ),
             ));
         }
-        let frames = marker.frames(d.t0 + settings.trim_s, d.t1 - settings.trim_s);
-        if frames.len() < 3 {
-            return Err(Error::input(
-                &mfile,
-                format!(
-                    "marker {} during dwell {} ({:.2}-{:.2} s encoder clock)",
-                    session.markers.end_effector,
-                    k + 1,
-                    d.t0,
-                    d.t1
-                ),
-                format!("seen in {} frames; expected at least 3", frames.len()),
-            ));
-        }
+        let frames = marker.dwell_frames(d, k, settings.trim_s, &session.markers.end_effector, &mfile)?;
         let n = frames.len() as f64;
         let mean = frames.iter().fold([0.0; 3], |a, f| {
             [a[0] + f[0] / n, a[1] + f[1] / n, a[2] + f[2] / n]
