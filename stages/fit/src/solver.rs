@@ -124,6 +124,10 @@ pub struct Outcome {
 /// better than any use of the result needs (E is compared at 1e-9).
 const NEGLIGIBLE: f64 = 1e-10;
 
+/// Valley jumps are tried only when the model's predicted decrease is below this fraction of
+/// the objective.
+const VALLEY_PHASE: f64 = 1e-4;
+
 /// Damping factor after a step the model predicted within 10 %.
 const MU_FAST: f64 = 1e-3;
 
@@ -892,7 +896,7 @@ fn solve_pinned(
     // Far from the optimum (the first round, from nominal) the sum-norm model's missing radial
     // curvature makes it promise more than the whole objective; start with the majorising
     // model and switch to the exact one once an accepted step gains less than a quarter.
-    let mut majorize = settings.initial_damping > 1e-4 && std::env::var_os("DHCAL_NOMM").is_none();
+    let mut majorize = settings.initial_damping > 1e-4;
     let mut jumps_left = 10;
     for it in 1..=settings.max_iterations {
         if f <= 1e-13 * f0 {
@@ -1167,7 +1171,14 @@ fn solve_pinned(
         }
         // Valley jumps: after a steady crawl, or when a rejected step ran its leading variable
         // onto a bound (the valley leads there but curves away from the straight step).
-        let jump = if !jumps || jumps_left == 0 || mode == Subproblem::Cone {
+        // Only once the strong directions have converged (the model promises little): earlier, a
+        // rejected long step is ordinary, and a greedy jump can change basin.
+        let jump = if !jumps
+            || jumps_left == 0
+            || mode == Subproblem::Cone
+            || majorize
+            || predicted > VALLEY_PHASE * f.abs()
+        {
             None
         } else if accepted {
             valley_jump(&crawl, &x, pinned)
