@@ -215,10 +215,12 @@ fn csc_upper(h: &DMatrix<f64>) -> CscMatrix<f64> {
     CscMatrix::new(n, n, colptr, rowval, nzval)
 }
 
-fn settings() -> clarabel::solver::DefaultSettings<f64> {
+/// clarabel's settings; `max_iter` caps the interior-point iterations (a small subproblem that
+/// has not converged in a few dozen is stuck, and its answer is judged by the outer loop anyway).
+fn settings(max_iter: u32) -> clarabel::solver::DefaultSettings<f64> {
     DefaultSettingsBuilder::default()
         .verbose(false)
-        .max_iter(200)
+        .max_iter(max_iter)
         .tol_gap_abs(1e-12)
         .tol_gap_rel(1e-12)
         .tol_feas(1e-12)
@@ -391,7 +393,7 @@ fn box_qp_ipm(
     b.extend(lo.iter().map(|v| -v / alpha));
     let cones = [NonnegativeConeT(2 * p)];
     let q: Vec<f64> = g.iter().map(|v| v / gmax).collect();
-    let mut solver = DefaultSolver::new(&P, &q, &A, &b, &cones, settings()).map_err(|e| e.to_string())?;
+    let mut solver = DefaultSolver::new(&P, &q, &A, &b, &cones, settings(50)).map_err(|e| e.to_string())?;
     solver.solve();
     if std::env::var_os("DHCAL_DEBUG").is_some() {
         eprintln!(
@@ -577,7 +579,7 @@ fn hybrid_step(
         cones.push(SecondOrderConeT(4));
     }
     let A = CscMatrix::new_from_triplets(row, nv, ti, tj, tv);
-    let mut solver = DefaultSolver::new(&P, &q, &A, &b, &cones, settings()).map_err(|e| e.to_string())?;
+    let mut solver = DefaultSolver::new(&P, &q, &A, &b, &cones, settings(50)).map_err(|e| e.to_string())?;
     solver.solve();
     if !solved(solver.solution.status, &solver.solution.x) {
         return Err(format!("clarabel: {:?}", solver.solution.status));
@@ -684,7 +686,7 @@ fn cone_step(
         }
         CscMatrix::zeros((nv, nv))
     };
-    let mut solver = DefaultSolver::new(&P, &q, &A, &b, &cones, settings()).map_err(|e| e.to_string())?;
+    let mut solver = DefaultSolver::new(&P, &q, &A, &b, &cones, settings(200)).map_err(|e| e.to_string())?;
     solver.solve();
     if !solved(solver.solution.status, &solver.solution.x) {
         return Err(format!("clarabel: {:?}", solver.solution.status));
