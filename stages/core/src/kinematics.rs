@@ -32,7 +32,8 @@ pub struct Kinematics {
     links: Vec<LinkK>,
     base_t: Vector3<f64>,
     base_r: Matrix3<f64>,
-    base_rpy: Vector3<f64>,
+    /// World axes of the base roll, pitch and yaw rotations (fixed per model).
+    base_axes: [Vector3<f64>; 3],
     tool: Vector3<f64>,
     dof: usize,
 }
@@ -86,6 +87,18 @@ pub fn joint_trig(q: &[f64]) -> Vec<[f64; 2]> {
         .collect()
 }
 
+/// World axes of the base's roll, pitch and yaw for R = Rz(yaw) Ry(pitch) Rx(roll):
+/// dR/droll = [Rz Ry ex]x R, dR/dpitch = [Rz ey]x R, dR/dyaw = [ez]x R.
+fn base_axes(rpy: &Vector3<f64>) -> [Vector3<f64>; 3] {
+    let (sy, cy) = rpy[2].sin_cos();
+    let (sp, cp) = rpy[1].sin_cos();
+    [
+        Vector3::new(cy * cp, sy * cp, -sp),
+        Vector3::new(-sy, cy, 0.0),
+        Vector3::z(),
+    ]
+}
+
 impl Kinematics {
     /// Prepare `robot` for evaluation.
     pub fn new(robot: &Robot) -> Self {
@@ -107,7 +120,7 @@ impl Kinematics {
                 .collect(),
             base_t: robot.base_xyz,
             base_r: robot.base_rotation(),
-            base_rpy: robot.base_rpy,
+            base_axes: base_axes(&robot.base_rpy),
             tool: robot.tool,
             dof: robot.dof(),
         }
@@ -257,37 +270,15 @@ impl Kinematics {
         let (r, o) = self.walk_trig(q, trig, Some(&mut out.axes));
         let p = o + r * self.tool;
         out.position = p;
-        for (i, ax) in out.axes.iter().enumerate() {
-            let [u_d, u_th, c_th, u_a, u_al, c_al] = *ax;
-            out.columns[4 * i] = u_d;
-            out.columns[4 * i + 1] = u_th.cross(&(p - c_th));
-            out.columns[4 * i + 2] = u_a;
-            out.columns[4 * i + 3] = u_al.cross(&(p - c_al));
+        for (c, slot) in out.columns.iter_mut().enumerate() {
+            *slot = self.column(c, &p, &r, &out.axes);
         }
-        let b = 4 * n;
-        out.columns[b] = Vector3::x();
-        out.columns[b + 1] = Vector3::y();
-        out.columns[b + 2] = Vector3::z();
-        // R = Rz(yaw) Ry(pitch) Rx(roll): dR/droll = [Rz Ry ex]x R, dR/dpitch = [Rz ey]x R,
-        // dR/dyaw = [ez]x R, each acting on p - t.
-        let (sy, cy) = self.base_rpy[2].sin_cos();
-        let (sp, cp) = self.base_rpy[1].sin_cos();
-        let w_roll = Vector3::new(cy * cp, sy * cp, -sp);
-        let w_pitch = Vector3::new(-sy, cy, 0.0);
-        let w_yaw = Vector3::z();
-        let rel = p - self.base_t;
-        out.columns[b + 3] = w_roll.cross(&rel);
-        out.columns[b + 4] = w_pitch.cross(&rel);
-        out.columns[b + 5] = w_yaw.cross(&rel);
-        out.columns[b + 6] = r.column(0).into_owned();
-        out.columns[b + 7] = r.column(1).into_owned();
-        out.columns[b + 8] = r.column(2).into_owned();
     }
 
     /// The measured point and only the Jacobian columns `cols` (indices as in
     /// [`ParamId::index`]), each times its `scale`, into `out`: what an identification needs
     /// per point, without the columns of parameters it does not solve for. `buf` holds the
-    /// per-link axes between calls (and for [`Kinematics::rotation_axis`]).
+    /// per-link axes between calls.
     pub fn columns_trig(
         &self,
         q: &[f64],
@@ -305,80 +296,39 @@ impl Kinematics {
         let p = o + r * self.tool;
         buf.position = p;
         for ((&c, s), slot) in cols.iter().zip(scale).zip(out.iter_mut()) {
-            let col = if c < 4 * n {
-                let [u_d, u_th, c_th, u_a, u_al, c_al] = buf.axes[c / 4];
-                match c % 4 {
-                    0 => u_d,
-                    1 => u_th.cross(&(p - c_th)),
-                    2 => u_a,
-                    _ => u_al.cross(&(p - c_al)),
-                }
-            } else if c < 4 * n + 3 {
-                let mut e = Vector3::zeros();
-                e[c - 4 * n] = 1.0;
-                e
-            } else if c < 4 * n + 6 {
-                let w = self.rotation_axis(buf, c).unwrap_or_default();
-                w.cross(&(p - self.base_t))
-            } else {
-                r.column(c - 4 * n - 6).into_owned()
-            };
-            *slot = col * *s;
+            *slot = self.column(c, &p, &r, &buf.axes) * *s;
         }
         p
     }
 
-    /// Where parameter `index` (see [`ParamId::index`]) acts along the chain: a rank that
-    /// orders the elementary motions from the base outwards, and whether the motion is a
-    /// rotation. Two parameters' second derivative depends only on the more proximal one
-    /// (see [`Kinematics::rotation_axis`]).
-    pub fn chain_rank(&self, index: usize) -> (usize, bool) {
+    /// Column `c` (see [`ParamId::index`]) of the parameter Jacobian at the point `p`, with `r`
+    /// the last link's rotation and `axes` the per-link axes of the same walk.
+    #[inline]
+    fn column(
+        &self,
+        c: usize,
+        p: &Vector3<f64>,
+        r: &Matrix3<f64>,
+        axes: &[[Vector3<f64>; 6]],
+    ) -> Vector3<f64> {
         let n = self.links.len();
-        if index < 4 * n {
-            let (link, field) = (index / 4, index % 4);
-            // field: 0 d, 1 theta, 2 a, 3 alpha. DH: Rz(theta) Tz(d) Tx(a) Rx(alpha);
-            // MDH: Rx(alpha) Tx(a) Rz(theta) Tz(d).
-            let within = match (self.convention, field) {
-                (Convention::Dh, f) => [1, 0, 2, 3][f],
-                (Convention::Mdh, f) => [3, 2, 1, 0][f],
-            };
-            (4 + 4 * link + within, field == 1 || field == 3)
-        } else if index < 4 * n + 6 {
-            // Base: Trans(xyz) Rz(yaw) Ry(pitch) Rx(roll).
-            match index - 4 * n {
-                0..=2 => (0, false),
-                3 => (3, true),
-                4 => (2, true),
-                _ => (1, true),
+        if c < 4 * n {
+            let [u_d, u_th, c_th, u_a, u_al, c_al] = axes[c / 4];
+            match c % 4 {
+                0 => u_d,
+                1 => u_th.cross(&(p - c_th)),
+                2 => u_a,
+                _ => u_al.cross(&(p - c_al)),
             }
+        } else if c < 4 * n + 3 {
+            let mut e = Vector3::zeros();
+            e[c - 4 * n] = 1.0;
+            e
+        } else if c < 4 * n + 6 {
+            // R = Rz(yaw) Ry(pitch) Rx(roll): each rotation acts on p - t about its world axis.
+            self.base_axes[c - 4 * n - 3].cross(&(p - self.base_t))
         } else {
-            (4 + 4 * n, false)
-        }
-    }
-
-    /// The world-frame axis of rotational parameter `index` at the configuration `jac` was
-    /// computed for (`None` for a translation). With it the residual curvature is exact and
-    /// cheap: for parameters `l` (more proximal, see [`Kinematics::chain_rank`]) and `k`,
-    /// `d2 p / dphi_l dphi_k = axis_l x (d p / dphi_k)` when `l` is a rotation, else 0.
-    pub fn rotation_axis(&self, jac: &PointJacobian, index: usize) -> Option<Vector3<f64>> {
-        let n = self.links.len();
-        if index < 4 * n {
-            match index % 4 {
-                1 => Some(jac.axes[index / 4][1]),
-                3 => Some(jac.axes[index / 4][4]),
-                _ => None,
-            }
-        } else if index < 4 * n + 6 {
-            let (sy, cy) = self.base_rpy[2].sin_cos();
-            let (sp, cp) = self.base_rpy[1].sin_cos();
-            match index - 4 * n {
-                3 => Some(Vector3::new(cy * cp, sy * cp, -sp)),
-                4 => Some(Vector3::new(-sy, cy, 0.0)),
-                5 => Some(Vector3::z()),
-                _ => None,
-            }
-        } else {
-            None
+            r.column(c - 4 * n - 6).into_owned()
         }
     }
 

@@ -72,56 +72,6 @@ fn analytic_jacobian_matches_central_differences() {
     }
 }
 
-/// `d2 p / dphi_l dphi_k` from [`Kinematics::chain_rank`] and [`Kinematics::rotation_axis`].
-fn second_derivative(k: &Kinematics, jac: &PointJacobian, a: usize, b: usize) -> Vector3<f64> {
-    let ((ra, rot_a), (rb, rot_b)) = (k.chain_rank(a), k.chain_rank(b));
-    let (prox, prox_rot, dist) = if ra <= rb { (a, rot_a, b) } else { (b, rot_b, a) };
-    if !prox_rot {
-        return Vector3::zeros();
-    }
-    k.rotation_axis(jac, prox)
-        .expect("a rotation has an axis")
-        .cross(&jac.columns[dist])
-}
-
-#[test]
-fn second_derivatives_match_central_differences_of_the_jacobian() {
-    let mut rng = Lcg(11);
-    for convention in [Convention::Dh, Convention::Mdh] {
-        for n in 3..=7 {
-            let robot = random_robot(&mut rng, n, convention);
-            let params = ParamId::all(&robot);
-            let nl = robot.links.len();
-            for _ in 0..3 {
-                let q: Vec<f64> = (0..robot.dof()).map(|_| rng.range(-2.5, 2.5)).collect();
-                let k = Kinematics::new(&robot);
-                let mut jac = PointJacobian::new(nl);
-                k.jacobian_into(&q, &mut jac);
-                for pa in &params {
-                    let h = 1e-6;
-                    let (mut plus, mut minus) = (robot.clone(), robot.clone());
-                    pa.set(&mut plus, pa.get(&robot) + h);
-                    pa.set(&mut minus, pa.get(&robot) - h);
-                    let (mut jp, mut jm) = (PointJacobian::new(nl), PointJacobian::new(nl));
-                    Kinematics::new(&plus).jacobian_into(&q, &mut jp);
-                    Kinematics::new(&minus).jacobian_into(&q, &mut jm);
-                    for pb in &params {
-                        let (a, b) = (pa.index(nl), pb.index(nl));
-                        let fd = (jp.columns[b] - jm.columns[b]) / (2.0 * h);
-                        let an = second_derivative(&k, &jac, a, b);
-                        assert!(
-                            (fd - an).norm() < 1e-7,
-                            "{convention:?} n={n} d2p/d{} d{}: analytic {an:?} vs central difference {fd:?}",
-                            pa.name(&robot),
-                            pb.name(&robot)
-                        );
-                    }
-                }
-            }
-        }
-    }
-}
-
 #[test]
 fn joint_jacobian_matches_central_differences() {
     let mut rng = Lcg(11);
