@@ -233,6 +233,21 @@ pub fn canonical_sign(v: &mut [f64]) {
     }
 }
 
+/// The R factor of a tall matrix (itself when it has no more rows than columns).
+fn r_factor(m: DMatrix<f64>) -> DMatrix<f64> {
+    if m.nrows() <= m.ncols() {
+        m
+    } else {
+        m.qr().r()
+    }
+}
+
+/// The R factor of the columns `cols` of the matrix whose R factor is `r` (as
+/// [`scaled_jacobian`] returns): `J[:, c] = Q R[:, c]`, so no pass over the points is needed.
+pub fn select_columns(r: &DMatrix<f64>, cols: &[usize]) -> DMatrix<f64> {
+    r_factor(r.select_columns(cols))
+}
+
 /// The R factor (P x P, upper triangular) of the column-scaled Jacobian `J S` (3N x P) of
 /// `params` for `robot` at the observed joints, by a streaming QR over blocks of points:
 /// `R = qr([R; J_block]).R`. Since `J = Q R` with orthonormal `Q`, R has the singular values,
@@ -263,12 +278,7 @@ pub fn scaled_jacobian(
                 }
             }
         }
-        if stack.nrows() <= p {
-            r = stack;
-        } else {
-            let qr = stack.qr();
-            r = qr.r();
-        }
+        r = r_factor(stack);
     }
     r
 }

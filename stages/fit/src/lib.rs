@@ -9,7 +9,7 @@ pub mod problem;
 pub mod report;
 pub mod solver;
 
-use dhcal_core::identifiability::{split_dependent, EXACT_TOL};
+use dhcal_core::identifiability::{select_columns, split_dependent, EXACT_TOL};
 use dhcal_core::{Error, Observation, ParamId, Result, Robot};
 use nalgebra::{DMatrix, Vector3};
 
@@ -96,9 +96,12 @@ fn identify(
     opts: &FitOptions,
     notes: &mut Vec<String>,
 ) -> Rounds {
+    // The point data, shared (not copied) by every round's problem.
     let joints: Vec<f64> = points.iter().flat_map(|o| o.joints_rad.iter().copied()).collect();
-    let targets: Vec<Vector3<f64>> = points.iter().map(|o| Vector3::from(o.position_m)).collect();
-    let trig = dhcal_core::kinematics::joint_trig(&joints);
+    let trig: std::sync::Arc<[[f64; 2]]> = dhcal_core::kinematics::joint_trig(&joints).into();
+    let joints: std::sync::Arc<[f64]> = joints.into();
+    let targets: std::sync::Arc<[Vector3<f64>]> =
+        points.iter().map(|o| Vector3::from(o.position_m)).collect();
     let at_bound =
         |r: &Robot, i: usize| (free[i].get(r) - free[i].get(nominal)).abs() >= (1.0 - 1e-3) * bounds[i];
     let mut at = start.clone();
@@ -133,14 +136,7 @@ fn identify(
         // One pass over the points for every free parameter; the candidates' R factor is that
         // of the selected columns of this one (J[:, o] = Q R[:, o]).
         let r_full = scaled_jacobian(&probe, free, bounds, points);
-        let j = {
-            let sub = r_full.select_columns(&order);
-            if sub.nrows() > sub.ncols() {
-                sub.qr().r()
-            } else {
-                sub
-            }
-        };
+        let j = select_columns(&r_full, &order);
         let split = split_dependent(&j, EXACT_TOL);
         let mut solve_idx: Vec<usize>;
         if opts.hold_unidentifiable {

@@ -5,6 +5,8 @@
 //! scaled by their bounds. This module evaluates residuals `r_j = FK(q_j; nominal + S x) - X_j`,
 //! their Jacobians, and the objective models the SCP engine needs.
 
+use std::sync::Arc;
+
 use dhcal_core::{Kinematics, ParamId, PointJacobian, Robot};
 use nalgebra::{DMatrix, DVector, Vector3};
 
@@ -49,6 +51,56 @@ pub struct QuadModel {
     pub value: f64,
     pub gradient: DVector<f64>,
     pub hessian: DMatrix<f64>,
+    /// The residual norms at `x`, for [`KinkStats::has_kink`] without another pass.
+    pub kink: KinkStats,
+}
+
+/// How near the points come to the kink |r| = 0 of the sum-norm loss: the count, smallest,
+/// sum and sum of inverses of the residual norms.
+#[derive(Debug, Clone, Copy)]
+pub struct KinkStats {
+    count: usize,
+    min: f64,
+    sum: f64,
+    inv_sum: f64,
+}
+
+impl Default for KinkStats {
+    fn default() -> Self {
+        KinkStats {
+            count: 0,
+            min: f64::INFINITY,
+            sum: 0.0,
+            inv_sum: 0.0,
+        }
+    }
+}
+
+impl KinkStats {
+    fn add(&mut self, n: f64) {
+        self.count += 1;
+        self.min = self.min.min(n);
+        self.sum += n;
+        self.inv_sum += 1.0 / n;
+    }
+
+    fn merge(&mut self, o: &KinkStats) {
+        self.count += o.count;
+        self.min = self.min.min(o.min);
+        self.sum += o.sum;
+        self.inv_sum += o.inv_sum;
+    }
+
+    /// Whether some point sits at (or next to) the kink: its residual is below 1e-3 of the mean
+    /// residual, or its 1/|r| curvature is more than a tenth of all points' together (so that
+    /// it, not the data, shapes the quadratic model).
+    pub fn has_kink(&self) -> bool {
+        if self.count == 0 {
+            return false;
+        }
+        let mean = self.sum / self.count as f64;
+        self.min < 1e-3 * mean || 1.0 / self.min > 0.1 * self.inv_sum
+    }
 }
 
 /// The identification problem over the parameters being solved for.
@@ -61,11 +113,11 @@ pub struct Problem {
     /// Bound (SI) of each, which is also its scale.
     pub scale: Vec<f64>,
     /// Joint vectors, `dof` values per point, flattened.
-    pub joints: Vec<f64>,
+    pub joints: Arc<[f64]>,
     /// Measured positions.
-    pub targets: Vec<Vector3<f64>>,
+    pub targets: Arc<[Vector3<f64>]>,
     /// `[sin q, cos q]` of every joint value (same layout as `joints`), computed once.
-    pub trig: Vec<[f64; 2]>,
+    pub trig: Arc<[[f64; 2]]>,
     /// Joints per point.
     pub dof: usize,
     /// Loss.
@@ -175,21 +227,19 @@ impl Problem {
         (0.2 * mean).min(*kth)
     }
 
-    /// Whether some point sits at (or next to) the kink of the sum-norm loss: its residual is
-    /// below 1e-3 of the mean residual, or its 1/|r| curvature is more than a tenth of all
-    /// points' together (so that it, not the data, shapes the quadratic model).
+    /// Whether some point sits at (or next to) the kink of the sum-norm loss at `x` (see
+    /// [`KinkStats::has_kink`]); a [`QuadModel`] at `x` already knows (`kink_at`).
     pub fn has_kink(&self, x: &[f64]) -> bool {
-        if self.objective != Objective::SumNorm || self.is_empty() {
-            return false;
+        let mut stats = KinkStats::default();
+        for r in self.residuals(x) {
+            stats.add(r.norm());
         }
-        let n: Vec<f64> = self.residuals(x).iter().map(|r| r.norm()).collect();
-        let mean = n.iter().sum::<f64>() / n.len() as f64;
-        let min = n.iter().copied().fold(f64::INFINITY, f64::min);
-        if min < 1e-3 * mean {
-            return true;
-        }
-        let weights: f64 = n.iter().map(|v| 1.0 / v).sum();
-        1.0 / min > 0.1 * weights
+        self.kink_at(&stats)
+    }
+
+    /// [`KinkStats::has_kink`] for this objective (only sum-norm has a kink).
+    pub fn kink_at(&self, stats: &KinkStats) -> bool {
+        self.objective == Objective::SumNorm && stats.has_kink()
     }
 
     /// Quadratic model over the points with `|r_j| >= threshold`, and the residual and scaled
@@ -217,11 +267,13 @@ impl Problem {
             let mut m = 0;
             let mut jc = vec![Vector3::zeros(); p];
             let mut kinks = Vec::new();
+            let mut stats = KinkStats::default();
             for j in a..b {
                 let r = k.columns_trig(self.q(j), self.t(j), &cols, &self.scale, &mut buf, &mut jc)
                     - self.targets[j];
                 let n = r.norm();
                 value += self.objective.loss(n, self.delta);
+                stats.add(n);
                 if n < threshold {
                     kinks.push((r, nalgebra::Matrix3xX::from_columns(&jc)));
                     continue;
@@ -282,14 +334,16 @@ impl Problem {
                     h[c * p + d] = dot(ca, cb);
                 }
             }
-            (value, g, h, kinks)
+            (value, g, h, kinks, stats)
         });
         let mut value = 0.0;
         let mut gradient = DVector::zeros(p);
         let mut hessian = DMatrix::zeros(p, p);
         let mut kinks = Vec::new();
-        for (v, g, h, k) in partial {
+        let mut kink = KinkStats::default();
+        for (v, g, h, k, st) in partial {
             value += v;
+            kink.merge(&st);
             for c in 0..p {
                 gradient[c] += g[c];
                 for b in c..p {
@@ -308,6 +362,7 @@ impl Problem {
                 value,
                 gradient,
                 hessian,
+                kink,
             },
             kinks,
         )

@@ -328,12 +328,7 @@ pub fn build(
                     .expect("fitted parameters are free")
             })
             .collect();
-        let sub = j_all.select_columns(&idx);
-        if sub.nrows() > sub.ncols() {
-            sub.qr().r()
-        } else {
-            sub
-        }
+        dhcal_core::identifiability::select_columns(&j_all, &idx)
     };
     let fitted_summary = svd_summary(&jf, n);
     // jf is the R factor of the scaled Jacobian: R^T R = J^T J.

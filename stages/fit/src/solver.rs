@@ -131,6 +131,13 @@ const VALLEY_PHASE: f64 = 1e-4;
 /// Damping factor after a step the model predicted within 10 %.
 const MU_FAST: f64 = 1e-3;
 
+/// The unpinned variable with the largest move in `v`.
+fn leading(v: &[f64], pinned: &[bool]) -> Option<usize> {
+    (0..v.len())
+        .filter(|&i| !pinned[i])
+        .max_by(|&a, &b| v[a].abs().total_cmp(&v[b].abs()))
+}
+
 /// A crawl towards a bound: the last three accepted displacements point the same way
 /// (pairwise cosine above 0.9) at a steady pace (within a factor of two) and the variable leading them would need more than four more
 /// such steps to reach its bound. Returns the straight-line extrapolation that puts it there
@@ -161,9 +168,7 @@ fn valley_jump(crawl: &[Vec<f64>], x: &[f64], pinned: &[bool]) -> Option<(Vec<f6
     let mean: Vec<f64> = (0..x.len())
         .map(|i| crawl.iter().map(|c| c[i]).sum::<f64>() / n)
         .collect();
-    let lead = (0..x.len())
-        .filter(|&i| !pinned[i])
-        .max_by(|&a, &b| mean[a].abs().total_cmp(&mean[b].abs()))?;
+    let lead = leading(&mean, pinned)?;
     let target = mean[lead].signum();
     let t = (target - x[lead]) / mean[lead];
     if !(t.is_finite() && t > 4.0) {
@@ -182,9 +187,7 @@ fn valley_jump(crawl: &[Vec<f64>], x: &[f64], pinned: &[bool]) -> Option<(Vec<f6
 /// of the box): along a curved valley the straight step leaves the valley floor, so its end is
 /// kept only for the leading variable, which is pinned there while the rest are re-solved.
 fn valley_step(x: &[f64], step: &[f64], pinned: &[bool]) -> Option<(Vec<f64>, usize)> {
-    let lead = (0..x.len())
-        .filter(|&i| !pinned[i])
-        .max_by(|&a, &b| step[a].abs().total_cmp(&step[b].abs()))?;
+    let lead = leading(step, pinned)?;
     if step[lead].abs() < 0.1 {
         return None;
     }
@@ -841,8 +844,8 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
 }
 
 /// A quadratic model cached at an iterate: value, gradient, Hessian (with the whisper of
-/// damping), kink points.
-type ModelCache = (f64, DVector<f64>, DMatrix<f64>, Vec<Kink>);
+/// damping), kink points, and whether a point sits at its kink there.
+type ModelCache = (f64, DVector<f64>, DMatrix<f64>, Vec<Kink>, bool);
 
 /// The engine, with the variables marked in `pinned` held where `x0` has them. With `jumps`,
 /// a crawl along a curved valley towards a bound (three accepted steps in nearly the same
@@ -932,9 +935,6 @@ fn solve_pinned(
                         0.0
                     };
                     let (m, kinks) = problem.quad_model_split(&x, threshold, majorize);
-                    if std::env::var_os("DHCAL_DEBUG").is_some() {
-                        eprintln!("model build");
-                    }
                     // A whisper of Levenberg damping keeps the QP strictly convex along exact
                     // null directions (which then do not drift) without changing its answer
                     // elsewhere.
@@ -943,9 +943,9 @@ fn solve_pinned(
                     for i in 0..h.ncols() {
                         h[(i, i)] += lambda;
                     }
-                    model_cache = Some((m.value, m.gradient, h, kinks));
+                    model_cache = Some((m.value, m.gradient, h, kinks, problem.kink_at(&m.kink)));
                 }
-                let (_, g, h, kinks) = model_cache.as_ref().expect("model");
+                let (_, g, h, kinks, _) = model_cache.as_ref().expect("model");
                 let mut hd = h.clone();
                 for i in 0..hd.ncols() {
                     hd[(i, i)] += mu * h[(i, i)].max(f64::MIN_POSITIVE);
@@ -994,6 +994,9 @@ fn solve_pinned(
             }
         };
         let step_norm = step.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        // Whether a point sits at its kink at x: known from the model built there, if any.
+        let has_kink =
+            |cache: &Option<ModelCache>| cache.as_ref().map_or_else(|| problem.has_kink(&x), |m| m.4);
         if std::env::var_os("DHCAL_DEBUG").is_some() {
             eprintln!(
                 "it {it} mode {mode:?} f {f:.12e} pred {predicted:.3e} |s| {step_norm:.3e} mu {mu:.1e} x {:?} kinks {}", x.iter().map(|v| (v * 1e4).round() / 1e4).collect::<Vec<_>>(),
@@ -1038,7 +1041,7 @@ fn solve_pinned(
         }
         // Auto: the smooth model first (fast); at its optimum, if a point sits (nearly) at its
         // kink |r| = 0, where that model is blind, finish with the kink points as exact cones.
-        if small && settings.subproblem == Subproblem::Auto && !use_kinks && problem.has_kink(&x) {
+        if small && settings.subproblem == Subproblem::Auto && !use_kinks && has_kink(&model_cache) {
             use_kinks = true;
             model_cache = None;
             undamp_resets = 0;
@@ -1081,7 +1084,7 @@ fn solve_pinned(
         });
         // A rejected smooth step next to a point at its kink: the 1/|r| curvature of that
         // point is what misleads the model; from now on treat such points exactly.
-        if !accepted && !use_kinks && settings.subproblem == Subproblem::Auto && problem.has_kink(&x) {
+        if !accepted && !use_kinks && settings.subproblem == Subproblem::Auto && has_kink(&model_cache) {
             use_kinks = true;
             model_cache = None;
         }
