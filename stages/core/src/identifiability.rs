@@ -259,28 +259,111 @@ pub fn scaled_jacobian(
     scale: &[f64],
     points: &[Observation],
 ) -> DMatrix<f64> {
-    const BLOCK: usize = 512;
+    let joints: Vec<f64> = points.iter().flat_map(|o| o.joints_rad.iter().copied()).collect();
+    let trig = crate::kinematics::joint_trig(&joints);
+    scaled_jacobian_trig(robot, params, scale, &joints, &trig)
+}
+
+/// Points whose Jacobian rows are absorbed at once (192 rows of up to a few dozen columns:
+/// the block stays in L1 cache while it is reduced).
+const QR_BLOCK: usize = 64;
+
+/// Points per unit of parallel work; fixed, so the result does not depend on the core count.
+const QR_CHUNK: usize = 2048;
+
+/// [`scaled_jacobian`] on the joint values of every point in a row (`joints`, `dof` per point
+/// as the robot has) and their `[sin, cos]` (see [`crate::kinematics::joint_trig`]). Chunks
+/// of points are reduced on their own threads and their R factors merged in chunk order.
+pub fn scaled_jacobian_trig(
+    robot: &Robot,
+    params: &[ParamId],
+    scale: &[f64],
+    joints: &[f64],
+    trig: &[[f64; 2]],
+) -> DMatrix<f64> {
     let p = params.len();
-    let k = crate::Kinematics::new(robot);
+    let dof = robot.dof().max(1);
+    let n = if robot.dof() == 0 { 0 } else { joints.len() / dof };
     let nl = robot.links.len();
-    let mut buf = crate::PointJacobian::new(nl);
-    let mut r = DMatrix::<f64>::zeros(0, p);
-    for block in points.chunks(BLOCK) {
-        let rows = r.nrows();
-        let mut stack = DMatrix::<f64>::zeros(rows + 3 * block.len(), p);
-        stack.view_mut((0, 0), (rows, p)).copy_from(&r);
-        for (b, o) in block.iter().enumerate() {
-            k.jacobian_into(&o.joints_rad, &mut buf);
-            for (c, (q, s)) in params.iter().zip(scale).enumerate() {
-                let col = buf.columns[q.index(nl)] * *s;
-                for a in 0..3 {
-                    stack[(rows + 3 * b + a, c)] = col[a];
+    let cols: Vec<usize> = params.iter().map(|q| q.index(nl)).collect();
+    let k = crate::Kinematics::new(robot);
+    let chunks = crate::par::chunk_ranges(n, QR_CHUNK);
+    let parts = crate::par::par_map(&chunks, |&(a, b)| {
+        let mut tri = Triangle::new(p);
+        let mut buf = crate::PointJacobian::new(nl);
+        let mut out = vec![nalgebra::Vector3::zeros(); p];
+        let mut block = vec![0.0; 3 * QR_BLOCK * p];
+        for start in (a..b).step_by(QR_BLOCK) {
+            let end = (start + QR_BLOCK).min(b);
+            let m = 3 * (end - start);
+            for (row, i) in (start..end).enumerate() {
+                let q = &joints[i * dof..(i + 1) * dof];
+                let t = &trig[i * dof..(i + 1) * dof];
+                k.columns_trig(q, t, &cols, scale, &mut buf, &mut out);
+                for (c, v) in out.iter().enumerate() {
+                    block[c * m + 3 * row..c * m + 3 * row + 3].copy_from_slice(v.as_slice());
+                }
+            }
+            tri.absorb(&mut block[..m * p], m);
+        }
+        tri
+    });
+    let mut total = Triangle::new(p);
+    let mut rows = vec![0.0; p * p];
+    for part in parts {
+        // An R factor is a block of P rows like any other.
+        for c in 0..p {
+            for r in 0..p {
+                rows[c * p + r] = part.r[r * p + c];
+            }
+        }
+        total.absorb(&mut rows, p);
+    }
+    DMatrix::from_row_slice(p, p, &total.r)
+}
+
+/// The upper-triangular factor of a streaming Householder QR, P x P row-major.
+struct Triangle {
+    p: usize,
+    r: Vec<f64>,
+}
+
+impl Triangle {
+    fn new(p: usize) -> Self {
+        Triangle {
+            p,
+            r: vec![0.0; p * p],
+        }
+    }
+
+    /// `R <- R factor of [R; B]` for the `m` rows of `b` (column-major, `b[c * m + i]`, left
+    /// overwritten). Column k's reflector only touches row k of R (R is zero below its
+    /// diagonal) and column k of B, so each step costs O(m (P - k)).
+    fn absorb(&mut self, b: &mut [f64], m: usize) {
+        let p = self.p;
+        for k in 0..p {
+            let (head, tail) = b.split_at_mut((k + 1) * m);
+            let v = &head[k * m..];
+            let sigma = crate::par::dot(v, v);
+            if sigma == 0.0 {
+                continue;
+            }
+            let x0 = self.r[k * p + k];
+            let norm = (x0 * x0 + sigma).sqrt();
+            let alpha = if x0 > 0.0 { -norm } else { norm };
+            let v0 = x0 - alpha;
+            let tau = 2.0 / (v0 * v0 + sigma);
+            self.r[k * p + k] = alpha;
+            for (j, bj) in tail.chunks_exact_mut(m).enumerate() {
+                let rkj = &mut self.r[k * p + k + 1 + j];
+                let f = tau * (v0 * *rkj + crate::par::dot(v, bj));
+                *rkj -= f * v0;
+                for (x, y) in bj.iter_mut().zip(v) {
+                    *x -= f * y;
                 }
             }
         }
-        r = r_factor(stack);
     }
-    r
 }
 
 #[cfg(test)]

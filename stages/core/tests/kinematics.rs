@@ -235,3 +235,61 @@ fn selected_columns_equal_the_full_jacobian_scaled() {
         }
     }
 }
+
+#[test]
+fn streaming_r_factor_matches_the_stacked_jacobian() {
+    // More points than one parallel chunk (2048) and not a multiple of the 64-point block, so
+    // block, chunk and merge boundaries are all crossed; a 6-DOF arm with base and tool free.
+    let mut rng = Lcg(41);
+    let robot = random_robot(&mut rng, 6, Convention::Mdh);
+    let params = ParamId::all(&robot);
+    let scale: Vec<f64> = (0..params.len()).map(|i| 0.01 * (1.0 + i as f64)).collect();
+    let n = 2048 + 777;
+    let points: Vec<dhcal_core::Observation> = (0..n)
+        .map(|i| dhcal_core::Observation {
+            id: format!("p{i}"),
+            joints_rad: (0..robot.dof()).map(|_| rng.range(-2.5, 2.5)).collect(),
+            position_m: [0.0; 3],
+            sigma_m: None,
+            extra: Default::default(),
+        })
+        .collect();
+    let r = dhcal_core::identifiability::scaled_jacobian(&robot, &params, &scale, &points);
+    let p = params.len();
+    assert_eq!(r.shape(), (p, p));
+    for i in 0..p {
+        for j in 0..i {
+            assert_eq!(r[(i, j)], 0.0, "R is upper triangular");
+        }
+    }
+    // The dense stacked J S.
+    let k = Kinematics::new(&robot);
+    let nl = robot.links.len();
+    let mut jac = PointJacobian::new(nl);
+    let mut j = nalgebra::DMatrix::<f64>::zeros(3 * n, p);
+    for (row, o) in points.iter().enumerate() {
+        k.jacobian_into(&o.joints_rad, &mut jac);
+        for (c, (q, s)) in params.iter().zip(&scale).enumerate() {
+            let col = jac.columns[q.index(nl)] * *s;
+            for a in 0..3 {
+                j[(3 * row + a, c)] = col[a];
+            }
+        }
+    }
+    // R^T R = J^T J, and the singular values agree, to rounding.
+    let gram = j.tr_mul(&j);
+    let rtr = r.tr_mul(&r);
+    let big = gram.abs().max();
+    assert!((rtr - &gram).abs().max() < 1e-12 * big);
+    let mut sv_r: Vec<f64> = r.singular_values().iter().copied().collect();
+    let mut sv_j: Vec<f64> = j.singular_values().iter().copied().collect();
+    sv_r.sort_by(f64::total_cmp);
+    sv_j.sort_by(f64::total_cmp);
+    let smax = sv_j[p - 1];
+    for (a, b) in sv_r.iter().zip(&sv_j) {
+        assert!((a - b).abs() < 1e-12 * smax, "{a} vs {b}");
+    }
+    // Exact null directions stay at rounding level: the base and first-link parameters of
+    // this arm include dependent ones, which must not look identifiable.
+    assert!(sv_r[0] < 1e-10 * smax, "smallest singular value {:e}", sv_r[0] / smax);
+}

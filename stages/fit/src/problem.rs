@@ -7,6 +7,7 @@
 
 use std::sync::Arc;
 
+use dhcal_core::par::dot;
 use dhcal_core::{Kinematics, ParamId, PointJacobian, Robot};
 use nalgebra::{DMatrix, DVector, Vector3};
 
@@ -164,6 +165,18 @@ impl Problem {
         (0..self.len())
             .map(|j| k.position_trig(self.q(j), self.t(j)) - self.targets[j])
             .collect()
+    }
+
+    /// Distance |X_j - X'_j| of every point at `x` (m), in point order.
+    pub fn distances(&self, x: &[f64]) -> Vec<f64> {
+        let k = Kinematics::new(&self.robot_at(x));
+        let chunks: Vec<(usize, usize)> = chunk_ranges(self.len());
+        par_map(&chunks, |&(a, b)| {
+            (a..b)
+                .map(|j| (k.position_trig(self.q(j), self.t(j)) - self.targets[j]).norm())
+                .collect::<Vec<f64>>()
+        })
+        .concat()
     }
 
     /// Objective value at `x`.
@@ -369,51 +382,9 @@ impl Problem {
     }
 }
 
-/// Dot product in four independent lanes (the compiler vectorises it), summed in a fixed order.
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let mut acc = [0.0f64; 4];
-    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for l in 0..4 {
-            acc[l] += x[l] * y[l];
-        }
-    }
-    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
-    for (x, y) in ra.iter().zip(rb) {
-        s += x * y;
-    }
-    s
-}
-
 /// Split `0..n` into fixed-size chunks.
 pub fn chunk_ranges(n: usize) -> Vec<(usize, usize)> {
-    (0..n.div_ceil(CHUNK))
-        .map(|c| (c * CHUNK, ((c + 1) * CHUNK).min(n)))
-        .collect()
+    dhcal_core::par::chunk_ranges(n, CHUNK)
 }
 
-/// Map `f` over `items` on up to two scoped threads, results in item order (so reductions over
-/// them are deterministic).
-pub fn par_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
-    // Asked once: the answer reads cgroup files, a syscall storm per call otherwise.
-    static THREADS: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
-    let threads = *THREADS.get_or_init(|| std::thread::available_parallelism().map_or(1, |n| n.get()).min(8));
-    if items.len() < 2 || threads < 2 {
-        return items.iter().map(&f).collect();
-    }
-    let per = items.len().div_ceil(threads);
-    std::thread::scope(|s| {
-        let handles: Vec<_> = items
-            .chunks(per)
-            .map(|part| {
-                let f = &f;
-                s.spawn(move || part.iter().map(f).collect::<Vec<R>>())
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().expect("worker panicked"))
-            .collect()
-    })
-}
+pub use dhcal_core::par::par_map;
