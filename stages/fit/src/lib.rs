@@ -9,7 +9,7 @@ pub mod problem;
 pub mod report;
 pub mod solver;
 
-use dhcal_core::identifiability::{select_columns, split_dependent, EXACT_TOL};
+use dhcal_core::identifiability::{scaled_jacobian_trig, select_columns, split_dependent, EXACT_TOL};
 use dhcal_core::{Error, Observation, ParamId, Result, Robot};
 use nalgebra::{DMatrix, Vector3};
 
@@ -67,7 +67,9 @@ pub use dhcal_core::identifiability::scaled_jacobian;
 /// identifiability decision is taken.
 const PROBE: f64 = 0.3;
 
-/// Above twice this many points the fit starts on a subsample of about this many.
+/// Above twice this many points the fit starts on a subsample of about this many. (Smaller is
+/// faster on the subsample but lands at a random end of the paper arm's nearly flat d2/d3
+/// valley more often, which the full data then has to cross: slower overall.)
 const SUBSAMPLE: usize = 4000;
 
 /// What a run of identifiability rounds ends with.
@@ -81,6 +83,16 @@ struct Rounds {
     /// R factor of the scaled Jacobian of every free parameter at `at`, when the last round
     /// computed it there.
     r_final: Option<DMatrix<f64>>,
+    /// The decision the rounds settled on.
+    decision: Decision,
+}
+
+/// What a round decides: the free parameters solved for and those pinned at a bound (indices
+/// into the free list, ascending).
+#[derive(Debug, Clone, PartialEq)]
+struct Decision {
+    solve: Vec<usize>,
+    pinned: Vec<usize>,
 }
 
 /// Identifiability rounds on `points` from `start` (nominal, or a solution on a subsample when
@@ -92,10 +104,11 @@ fn identify(
     bounds: &[f64],
     points: &[Observation],
     start: &Robot,
-    warm: bool,
+    prior: Option<&Decision>,
     opts: &FitOptions,
     notes: &mut Vec<String>,
 ) -> Rounds {
+    let warm = prior.is_some();
     // The point data, shared (not copied) by every round's problem.
     let joints: Vec<f64> = points.iter().flat_map(|o| o.joints_rad.iter().copied()).collect();
     let trig: std::sync::Arc<[[f64; 2]]> = dhcal_core::kinematics::joint_trig(&joints).into();
@@ -133,52 +146,70 @@ fn identify(
         } else {
             at.clone()
         };
-        // One pass over the points for every free parameter; the candidates' R factor is that
-        // of the selected columns of this one (J[:, o] = Q R[:, o]).
-        let r_full = scaled_jacobian(&probe, free, bounds, points);
-        let j = select_columns(&r_full, &order);
-        let split = split_dependent(&j, EXACT_TOL);
-        let mut solve_idx: Vec<usize>;
-        if opts.hold_unidentifiable {
-            solve_idx = split.kept.iter().map(|&k| order[k]).collect();
-            held = Vec::new();
-            for h in &split.held {
-                let i = order[h.column];
-                if !h.zero_effect && at_bound(&at, i) && (rounds > 1 || warm) {
-                    pinned.push(i);
-                    notes.push(format!(
-                        "{} pinned at its bound: the data sees it only together with other parameters, \
-                         which carry the rest of the combination",
-                        free[i].name(nominal)
-                    ));
-                } else {
-                    let kept_o: Vec<usize> = split.kept.clone();
-                    held.push(report::HeldParam::new(&at, &params_o, &bounds_o, &kept_o, h));
-                }
+        // Warm (from a subsample's solution): the subsample's decision is taken over as it
+        // stands and the next round checks it at the full solution, one pass over every point
+        // fewer. The held parameters are at nominal there already.
+        let (solve_idx, split) = if let (1, Some(d)) = (rounds, prior) {
+            pinned = d.pinned.clone();
+            for &i in &pinned {
+                notes.push(format!(
+                    "{} pinned at its bound: the data sees it only together with other parameters, \
+                     which carry the rest of the combination",
+                    free[i].name(nominal)
+                ));
             }
+            held = Vec::new();
+            previous = Some((d.solve.clone(), d.pinned.clone()));
+            (d.solve.clone(), None)
         } else {
-            solve_idx = split.kept.iter().map(|&k| order[k]).collect();
-            held = Vec::new();
-            for h in &split.held {
-                if h.zero_effect {
-                    held.push(report::HeldParam::new(&at, &params_o, &bounds_o, &split.kept, h));
-                } else {
-                    solve_idx.push(order[h.column]);
+            // One pass over the points for every free parameter; the candidates' R factor is that
+            // of the selected columns of this one (J[:, o] = Q R[:, o]).
+            let r_full = scaled_jacobian_trig(&probe, free, bounds, &joints, &trig);
+            let j = select_columns(&r_full, &order);
+            let split = split_dependent(&j, EXACT_TOL);
+            let mut solve_idx: Vec<usize>;
+            if opts.hold_unidentifiable {
+                solve_idx = split.kept.iter().map(|&k| order[k]).collect();
+                held = Vec::new();
+                for h in &split.held {
+                    let i = order[h.column];
+                    if !h.zero_effect && at_bound(&at, i) && (rounds > 1 || warm) {
+                        pinned.push(i);
+                        notes.push(format!(
+                            "{} pinned at its bound: the data sees it only together with other parameters, \
+                             which carry the rest of the combination",
+                            free[i].name(nominal)
+                        ));
+                    } else {
+                        let kept_o: Vec<usize> = split.kept.clone();
+                        held.push(report::HeldParam::new(&at, &params_o, &bounds_o, &kept_o, h));
+                    }
+                }
+            } else {
+                solve_idx = split.kept.iter().map(|&k| order[k]).collect();
+                held = Vec::new();
+                for h in &split.held {
+                    if h.zero_effect {
+                        held.push(report::HeldParam::new(&at, &params_o, &bounds_o, &split.kept, h));
+                    } else {
+                        solve_idx.push(order[h.column]);
+                    }
                 }
             }
-        }
-        solve_idx.sort_unstable();
-        pinned.sort_unstable();
-        // The same decision as the round before, taken at its solution: that solution stands,
-        // and the analysis at it (`r_full`) goes to the report.
-        let key = (solve_idx.clone(), pinned.clone());
-        if previous.as_ref() == Some(&key) {
-            if let Some((problem, outcome)) = last.take() {
-                r_final = Some(r_full);
-                break (problem, outcome);
+            solve_idx.sort_unstable();
+            pinned.sort_unstable();
+            // The same decision as the round before, taken at its solution: that solution stands,
+            // and the analysis at it (`r_full`) goes to the report.
+            let key = (solve_idx.clone(), pinned.clone());
+            if previous.as_ref() == Some(&key) {
+                if let Some((problem, outcome)) = last.take() {
+                    r_final = Some(r_full);
+                    break (problem, outcome);
+                }
             }
-        }
-        previous = Some(key);
+            previous = Some(key);
+            (solve_idx, Some(split))
+        };
         // The anchor: nominal with pinned parameters on their bounds (exactly).
         let mut anchor = nominal.clone();
         for &i in &pinned {
@@ -204,7 +235,8 @@ fn identify(
             .iter()
             .map(|&i| (free[i].get(&at) - free[i].get(nominal)) / bounds[i])
             .collect();
-        for h in &split.held {
+        for h in split.iter().flat_map(|s| &s.held) {
+            let split = split.as_ref().expect("held columns come from a split");
             let i = order[h.column];
             let xh = (free[i].get(&at) - free[i].get(nominal)) / bounds[i];
             if h.zero_effect || pinned.contains(&i) || xh == 0.0 || !opts.hold_unidentifiable {
@@ -234,15 +266,39 @@ fn identify(
         }
         last = Some((problem, outcome));
     };
+    let (solve, _) = previous.expect("every round decides");
     Rounds {
         problem,
         outcome,
         at,
         held,
+        decision: Decision {
+            solve,
+            pinned: pinned.clone(),
+        },
         pinned,
         history,
         r_final,
     }
+}
+
+/// Where the rounds on `points` start: nominal for a small set; for a large one the solution
+/// (and decision) on an evenly spread subsample of about `SUBSAMPLE` points (every k-th), whose
+/// optimum is next to the full one, so that the full data are passed over a few times only.
+fn warm_start(
+    nominal: &Robot,
+    free: &[ParamId],
+    bounds: &[f64],
+    points: &[Observation],
+    opts: &FitOptions,
+) -> (Robot, Option<Decision>) {
+    if points.len() <= 2 * SUBSAMPLE {
+        return (nominal.clone(), None);
+    }
+    let stride = points.len().div_ceil(SUBSAMPLE);
+    let sub: Vec<Observation> = points.iter().step_by(stride).cloned().collect();
+    let r = identify(nominal, free, bounds, &sub, nominal, None, opts, &mut Vec::new());
+    (r.at, Some(r.decision))
 }
 
 /// Run the whole identification.
@@ -268,27 +324,8 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
     //   off its bound is solved for instead. Without this, holding the group at nominal would
     //   cap the combination the data sees at one parameter's bound, and the bounded optimum of
     //   Eq. 4 would be missed; with it the problem stays non-degenerate.
-    // Large sets: solve on an evenly spread subsample first (every k-th point, about
-    // SUBSAMPLE points), whose optimum is next to the full one, then finish on every point from
-    // there: the full data are then passed over a handful of times only.
-    let (start, warm) = if points.len() > 2 * SUBSAMPLE {
-        let stride = points.len().div_ceil(SUBSAMPLE);
-        let sub: Vec<Observation> = points.iter().step_by(stride).cloned().collect();
-        let mut sub_notes = Vec::new();
-        let r = identify(
-            nominal,
-            &free,
-            &bounds,
-            &sub,
-            nominal,
-            false,
-            opts,
-            &mut sub_notes,
-        );
-        (r.at, true)
-    } else {
-        (nominal.clone(), false)
-    };
+    // Large sets start from a subsample's solution and decision (see `warm_start`).
+    let (start, prior) = warm_start(nominal, &free, &bounds, points, opts);
     let Rounds {
         problem,
         mut outcome,
@@ -297,22 +334,23 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
         pinned,
         history,
         r_final,
-    } = identify(nominal, &free, &bounds, points, &start, warm, opts, &mut notes);
+        ..
+    } = identify(
+        nominal,
+        &free,
+        &bounds,
+        points,
+        &start,
+        prior.as_ref(),
+        opts,
+        &mut notes,
+    );
     for h in &held {
         notes.push(format!("held at nominal: {} ({})", h.name, h.reason));
     }
     let calibrated = at;
     outcome.iterations = history;
-    outcome.objective_initial = {
-        let p0 = Problem {
-            nominal: nominal.clone(),
-            params: vec![],
-            scale: vec![],
-            ..problem.clone()
-        };
-        p0.value(&[])
-    };
-
+    // (`objective_initial`, at nominal, is the report's: it has the distances there anyway.)
     // 3. Analyse at the solution.
     let mut report = report::build(
         nominal,

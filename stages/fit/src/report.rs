@@ -8,8 +8,8 @@ use std::collections::BTreeMap;
 
 use dhcal_core::artefact::Provenance;
 use dhcal_core::identifiability::{split_dependent, svd_summary, Held, EXACT_TOL, WEAK_RELATIVE};
-use dhcal_core::{Kinematics, Observation, ParamId, Robot};
-use nalgebra::{DMatrix, Vector3};
+use dhcal_core::{Observation, ParamId, Robot};
+use nalgebra::DMatrix;
 use serde::Serialize;
 
 use crate::problem::{Objective, Problem};
@@ -225,14 +225,6 @@ pub struct FitReport {
     pub provenance: Option<Provenance>,
 }
 
-fn distances(robot: &Robot, points: &[Observation]) -> Vec<f64> {
-    let k = Kinematics::new(robot);
-    points
-        .iter()
-        .map(|o| (k.position(&o.joints_rad) - Vector3::from(o.position_m)).norm())
-        .collect()
-}
-
 fn stats(d: &[f64]) -> ErrorStats {
     let n = d.len().max(1) as f64;
     ErrorStats {
@@ -257,13 +249,32 @@ pub fn build(
     opts: &FitOptions,
     notes: &mut Vec<String>,
 ) -> FitReport {
-    let before = distances(nominal, points);
-    let after = distances(calibrated, points);
+    // The same points and trig tables as the solve, at nominal and at the solution.
+    let at_nominal = Problem {
+        nominal: nominal.clone(),
+        params: vec![],
+        scale: vec![],
+        ..problem.clone()
+    };
+    let before = at_nominal.distances(&[]);
+    let objective_before: f64 = before
+        .iter()
+        .map(|&d| problem.objective.loss(d, problem.delta))
+        .sum();
+    let after = problem.distances(&outcome.x);
     let n = points.len();
 
     // Identifiability at the solution, over every free parameter.
     // (The rounds usually end with this very factor in hand.)
-    let j_all = r_at_solution.unwrap_or_else(|| crate::scaled_jacobian(calibrated, free, bounds, points));
+    let j_all = r_at_solution.unwrap_or_else(|| {
+        dhcal_core::identifiability::scaled_jacobian_trig(
+            calibrated,
+            free,
+            bounds,
+            &problem.joints,
+            &problem.trig,
+        )
+    });
     let summary = svd_summary(&j_all, n);
     let split = split_dependent(&j_all, EXACT_TOL);
     let null_space: Vec<BTreeMap<String, f64>> = split
@@ -390,7 +401,7 @@ pub fn build(
         status: outcome.status,
         message: outcome.message.clone(),
         points: n,
-        objective_before: outcome.objective_initial,
+        objective_before,
         objective_after: outcome.objective_final,
         e_before_m: before.iter().sum(),
         e_after_m: after.iter().sum(),

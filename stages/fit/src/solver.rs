@@ -185,18 +185,37 @@ fn valley_jump(crawl: &[Vec<f64>], x: &[f64], pinned: &[bool]) -> Option<(Vec<f6
 
 /// A rejected long step (its leading variable, the largest component, moves at least a tenth
 /// of the box): along a curved valley the straight step leaves the valley floor, so its end is
-/// kept only for the leading variable, which is pinned there while the rest are re-solved.
-fn valley_step(x: &[f64], step: &[f64], pinned: &[bool]) -> Option<(Vec<f64>, usize)> {
-    let lead = leading(step, pinned)?;
+/// kept only for the leading variable, which is pinned while the rest are re-solved. Two
+/// places to pin it, tried in this order: the bound the step heads for (a weak valley often
+/// runs all the way to it, and one sub-solve there replaces a crawl of several), then the
+/// step's own end.
+fn valley_step(x: &[f64], step: &[f64], pinned: &[bool]) -> Vec<(Vec<f64>, usize)> {
+    let Some(lead) = leading(step, pinned) else {
+        return vec![];
+    };
     if step[lead].abs() < 0.1 {
-        return None;
+        return vec![];
     }
-    let xj: Vec<f64> = x
+    let end: Vec<f64> = x
         .iter()
         .zip(step)
         .map(|(a, b)| (a + b).clamp(-1.0, 1.0))
         .collect();
-    Some((xj, lead))
+    let mut out = Vec::new();
+    let bound = step[lead].signum();
+    if end[lead] != bound {
+        // Along the step's line (the valley's tangent) to where the leading variable hits it.
+        let t = (bound - x[lead]) / step[lead];
+        let mut at_bound: Vec<f64> = x
+            .iter()
+            .zip(step)
+            .map(|(a, b)| (a + t * b).clamp(-1.0, 1.0))
+            .collect();
+        at_bound[lead] = bound;
+        out.push((at_bound, lead));
+    }
+    out.push((end, lead));
+    out
 }
 
 /// Build an upper-triangular CSC matrix from a dense symmetric one.
@@ -539,6 +558,9 @@ fn hybrid_step(
     lo: &[f64],
     hi: &[f64],
 ) -> Result<Vec<f64>, String> {
+    if std::env::var_os("DHCAL_DEBUG").is_some() {
+        eprintln!("   clarabel hybrid nk={}", kinks.len());
+    }
     // (Its KKT fast paths were already tried by `qp_step`, the only caller.)
     if kinks.is_empty() {
         return box_qp(h, g, lo, hi);
@@ -747,12 +769,26 @@ fn qp_step(
         }
     }
     let none = vec![0i8; p];
-    let candidates: Vec<&Vec<i8>> = if guess.iter().all(|&v| v == 0) {
-        vec![&none]
-    } else {
-        vec![&*guess, &none]
-    };
-    for cand in candidates {
+    // Faces to try: the last step's, the one the iterate is on (bounds it touches, and pinned
+    // variables), and none.
+    let here: Vec<i8> = (0..p)
+        .map(|i| {
+            if lo[i] == 0.0 {
+                -1
+            } else if hi[i] == 0.0 {
+                1
+            } else {
+                0
+            }
+        })
+        .collect();
+    let mut candidates: Vec<Vec<i8>> = Vec::new();
+    for c in [guess.clone(), here, none.clone()] {
+        if !candidates.contains(&c) {
+            candidates.push(c);
+        }
+    }
+    for cand in &candidates {
         if cand.iter().all(|&v| v == 0) && kinks.is_empty() {
             if let Some(s) = newton_inside(h, g, lo, hi) {
                 *guess = none.clone();
@@ -1178,21 +1214,23 @@ fn solve_pinned(
         // onto a bound (the valley leads there but curves away from the straight step).
         // Only once the strong directions have converged (the model promises little): earlier, a
         // rejected long step is ordinary, and a greedy jump can change basin.
-        let jump = if !jumps
+        let jumps_to: Vec<(Vec<f64>, usize)> = if !jumps
             || jumps_left == 0
             || mode == Subproblem::Cone
             || majorize
             || predicted > VALLEY_PHASE * f.abs()
         {
-            None
+            vec![]
         } else if accepted {
-            valley_jump(&crawl, &x, pinned)
+            valley_jump(&crawl, &x, pinned).into_iter().collect()
         } else {
             valley_step(&x, &step, pinned)
         };
-        if let Some((xj, lead)) = jump {
+        if !jumps_to.is_empty() {
             jumps_left -= 1;
             crawl.clear();
+        }
+        for (xj, lead) in jumps_to {
             let mut pin2 = pinned.to_vec();
             pin2[lead] = true;
             let sub_settings = Settings {
@@ -1216,6 +1254,7 @@ fn solve_pinned(
                 last_step = None;
                 mu = mu.min(1e-6);
                 history.push(f);
+                break;
             }
         }
         if rho < 0.25 && mode == Subproblem::Cone {
