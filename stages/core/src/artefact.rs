@@ -229,6 +229,18 @@ impl Provenance {
         );
     }
 
+    /// Record an input by role whose bytes' sha256 (lowercase hex, [`sha256_hex`]) the caller
+    /// computed, e.g. on another thread while it decoded them.
+    pub fn input_hashed(&mut self, role: &str, path: &Path, sha256: String) {
+        self.inputs.insert(
+            role.to_string(),
+            InputRef {
+                file: portable_name(path),
+                sha256,
+            },
+        );
+    }
+
     /// Record an input by role, hashing the file.
     pub fn input_file(&mut self, role: &str, path: &Path) -> Result<()> {
         let sha256 = sha256_file(path)?;

@@ -81,6 +81,158 @@ impl From<CoreObservations> for Observations {
     }
 }
 
+/// Decode a `dhcal.observations/1` document's contract fields, a large one on several threads
+/// (see [`split_decode`]); any document that does not decode that way, including every bad one,
+/// goes through [`crate::artefact::decode_json`], whose errors name the file, line and field.
+pub fn decode_core(file: &str, bytes: &[u8]) -> Result<Observations> {
+    let pieces = crate::par::threads().min(bytes.len() / SPLIT_MIN_BYTES);
+    if pieces >= 2 {
+        if let Some(doc) = split_decode(bytes, pieces) {
+            return Ok(doc.into());
+        }
+    }
+    crate::artefact::decode_json::<CoreObservations>(file, bytes, SCHEMA).map(Into::into)
+}
+
+/// Bytes of document per thread below which splitting does not pay.
+const SPLIT_MIN_BYTES: usize = 1 << 20;
+
+/// Decode a large document in pieces: the top-level `points` array is cut at element
+/// boundaries (`,` then `{"id"`, found near evenly spaced offsets) and every piece is parsed by
+/// serde_json as an array of its own, on its own thread; the rest of the document is parsed with
+/// the array emptied. Sound without a full scan: if `[A]`, `[B]` and `[C` + `]...` each parse,
+/// then the original `[A,B,C]...` is exactly their elements in order (a cut that fell inside a
+/// string or a nested value leaves a piece that does not parse). Up to `pieces` pieces;
+/// `None` when anything fails, and the caller then decodes the document whole.
+pub fn split_decode(bytes: &[u8], pieces: usize) -> Option<CoreObservations> {
+    let open = top_level_array(bytes, b"points")?;
+    let body = bytes.len() - open;
+    if pieces < 2 {
+        return None;
+    }
+    // Cut points: commas just before an element's `{"id"`, searched forward from even offsets.
+    let mut cuts = vec![open];
+    for i in 1..pieces {
+        let from = (open + body * i / pieces).max(cuts[cuts.len() - 1] + 1);
+        let c = next_cut(bytes, from)?;
+        if c > *cuts.last()? {
+            cuts.push(c);
+        }
+    }
+    if cuts.len() < 2 {
+        return None;
+    }
+    let spans: Vec<(usize, Option<usize>)> = (0..cuts.len())
+        .map(|k| (cuts[k], cuts.get(k + 1).copied()))
+        .collect();
+    // Each piece: its points, and for the last one where the array ends (just past its `]`).
+    let parsed = crate::par::par_map(&spans, |&(from, to)| -> Option<(Vec<CorePoint>, usize)> {
+        let mut buf = Vec::with_capacity(to.unwrap_or(bytes.len()) - from + 1);
+        buf.push(b'[');
+        match to {
+            Some(to) => {
+                buf.extend_from_slice(&bytes[from + 1..to]);
+                buf.push(b']');
+                serde_json::from_slice::<Vec<CorePoint>>(&buf)
+                    .ok()
+                    .map(|v| (v, 0))
+            }
+            None => {
+                buf.extend_from_slice(&bytes[from + 1..]);
+                let mut stream = serde_json::Deserializer::from_slice(&buf).into_iter::<Vec<CorePoint>>();
+                let v = stream.next()?.ok()?;
+                // buf[b] is bytes[from + b] past the first byte.
+                Some((v, from + stream.byte_offset()))
+            }
+        }
+    });
+    let mut points = Vec::new();
+    let mut close = 0;
+    for p in parsed {
+        let (v, end) = p?;
+        points.extend(v);
+        close = close.max(end);
+    }
+    // The rest of the document, with the array emptied: `..."points": [` + `]...`.
+    if close < open + 2 || bytes[close - 1] != b']' {
+        return None;
+    }
+    let mut head = Vec::with_capacity(open + 1 + bytes.len() - close + 1);
+    head.extend_from_slice(&bytes[..open + 1]);
+    head.extend_from_slice(&bytes[close - 1..]);
+    let mut doc: CoreObservations = serde_json::from_slice(&head).ok()?;
+    if !doc.points.is_empty() || doc.schema != SCHEMA {
+        return None;
+    }
+    doc.points = points;
+    Some(doc)
+}
+
+/// Offset of the `[` opening the value of `key` in the top-level object, by a structural scan
+/// of the document up to it (strings with escapes, nesting depth). `None` if the document is not
+/// an object or the key is missing or its value is not an array.
+fn top_level_array(bytes: &[u8], key: &[u8]) -> Option<usize> {
+    let mut i = 0;
+    let mut depth = 0usize;
+    let mut expect_key = false;
+    let mut matched = false;
+    while i < bytes.len() {
+        match bytes[i] {
+            b'"' => {
+                let start = i + 1;
+                i += 1;
+                while i < bytes.len() && bytes[i] != b'"' {
+                    i += if bytes[i] == b'\\' { 2 } else { 1 };
+                }
+                if depth == 1 && expect_key {
+                    matched = bytes.get(start..i) == Some(key);
+                    expect_key = false;
+                }
+            }
+            b'{' | b'[' => {
+                if depth == 1 && matched {
+                    return (bytes[i] == b'[').then_some(i);
+                }
+                depth += 1;
+                expect_key = depth == 1 && bytes[i] == b'{';
+            }
+            b'}' | b']' => depth = depth.checked_sub(1)?,
+            b',' if depth == 1 => {
+                expect_key = true;
+                matched = false;
+            }
+            c if depth == 1 && matched && !c.is_ascii_whitespace() && c != b':' => return None,
+            _ => {}
+        }
+        i += 1;
+    }
+    None
+}
+
+/// The first `,` at or after `from` that is followed (after whitespace) by `{` and `"id"`.
+fn next_cut(bytes: &[u8], from: usize) -> Option<usize> {
+    let skip_ws = |mut j: usize| {
+        while j < bytes.len() && bytes[j].is_ascii_whitespace() {
+            j += 1;
+        }
+        j
+    };
+    let mut i = from;
+    while i < bytes.len() {
+        if bytes[i] == b',' {
+            let j = skip_ws(i + 1);
+            if bytes.get(j) == Some(&b'{') {
+                let k = skip_ws(j + 1);
+                if bytes.get(k..k + 4) == Some(b"\"id\"") {
+                    return Some(i);
+                }
+            }
+        }
+        i += 1;
+    }
+    None
+}
+
 impl Observations {
     /// New empty document in the base frame.
     pub fn new(points: Vec<Observation>) -> Self {

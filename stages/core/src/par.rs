@@ -13,10 +13,11 @@ pub fn threads() -> usize {
 /// Map `f` over `items` on up to [`threads`] scoped threads, results in item order (so
 /// reductions over them are deterministic).
 pub fn par_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
-    let threads = threads();
-    if items.len() < 2 || threads < 2 {
+    // (One item never asks for the thread count, which costs a cgroup read the first time.)
+    if items.len() < 2 || threads() < 2 {
         return items.iter().map(&f).collect();
     }
+    let threads = threads();
     let per = items.len().div_ceil(threads);
     std::thread::scope(|s| {
         let handles: Vec<_> = items

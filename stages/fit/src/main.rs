@@ -106,14 +106,14 @@ fn run(args: Args) -> Result<()> {
         dhcal_core::robot::SCHEMA,
     )?;
     let robot = dhcal_core::Robot::from_doc(robot_doc, &args.robot.display().to_string())?;
-    let obs_bytes = artefact::read_input(&args.observations)?;
+    let obs_bytes = std::sync::Arc::new(artefact::read_input(&args.observations)?);
+    // The provenance hash of a large input is worth a core of its own while it is decoded.
+    let hasher = {
+        let bytes = obs_bytes.clone();
+        std::thread::spawn(move || artefact::sha256_hex(&bytes))
+    };
     // The fit needs only the contract's fields of each point.
-    let obs: dhcal_core::Observations = artefact::decode_json::<dhcal_core::observations::CoreObservations>(
-        &args.observations.display().to_string(),
-        &obs_bytes,
-        dhcal_core::observations::SCHEMA,
-    )?
-    .into();
+    let obs = dhcal_core::observations::decode_core(&args.observations.display().to_string(), &obs_bytes)?;
     obs.validate(&args.observations.display().to_string(), Some(robot.dof()))?;
 
     let opts = FitOptions {
@@ -143,7 +143,8 @@ fn run(args: Args) -> Result<()> {
 
     let mut prov = Provenance::new("dhcal-fit");
     prov.input_bytes("robot", &args.robot, &robot_bytes);
-    prov.input_bytes("observations", &args.observations, &obs_bytes);
+    let obs_sha = hasher.join().expect("the hashing thread does not panic");
+    prov.input_hashed("observations", &args.observations, obs_sha);
     prov.parameters = serde_json::json!({
         "objective": opts.objective,
         "huber_delta_m": opts.huber_delta_m,

@@ -1,0 +1,132 @@
+//! The split (multi-threaded) decode of `dhcal.observations/1` against the plain serde decode:
+//! the same points whatever the number of pieces, even when a cut candidate sits inside a string
+//! or a nested value, and every bad document left to the plain decoder and its error message.
+
+use dhcal_core::observations::{decode_core, split_decode, CoreObservations, SCHEMA};
+
+/// A document of `n` points with the awkward things a cut can meet: ids with `,{"id"` and
+/// escaped quotes inside, extra fields holding arrays of objects, `sigma_m` on some points,
+/// and fields after the array.
+fn document(n: usize) -> String {
+    let mut s = format!("{{\n \"schema\": \"{SCHEMA}\",\n \"frame\": \"base\",\n \"note\": \"a [tricky] {{header}}\",\n \"points\": [\n");
+    for i in 0..n {
+        if i > 0 {
+            s.push_str(",\n");
+        }
+        let id = match i % 7 {
+            0 => format!("p{i}"),
+            1 => format!("p{i}, {{\\\"id\\\": \\\"x\\\"}}"),
+            2 => format!("q\\\\{i}\\\""),
+            _ => format!("cavity-{i}"),
+        };
+        let q = [
+            0.1 * (i % 13) as f64 - 0.6,
+            -0.3 + 1e-3 * i as f64,
+            1.0 / (1.0 + i as f64),
+        ];
+        let p = [0.4 + 1e-6 * i as f64, -0.2, 0.5 + (i as f64).sin() * 0.1];
+        s.push_str(&format!(
+            "  {{\"id\": \"{id}\", \"joints_rad\": [{:?}, {:?}, {:?}], \"position_m\": [{:?}, {:?}, {:?}]",
+            q[0], q[1], q[2], p[0], p[1], p[2]
+        ));
+        if i % 3 == 0 {
+            s.push_str(&format!(", \"sigma_m\": {:?}", 2.8e-4 + 1e-9 * i as f64));
+        }
+        if i % 5 == 0 {
+            s.push_str(", \"samples\": [{\"id\": \"s1\", \"x\": [1, 2]}, {\"id\": \"s2\", \"x\": []}]");
+        }
+        s.push('}');
+    }
+    s.push_str("\n ],\n \"provenance\": {\"stage\": \"test\", \"points\": [1, 2, 3]}\n}\n");
+    s
+}
+
+fn same(a: &CoreObservations, b: &CoreObservations) {
+    assert_eq!(a.schema, b.schema);
+    assert_eq!(a.frame, b.frame);
+    assert_eq!(a.points.len(), b.points.len());
+    for (x, y) in a.points.iter().zip(&b.points) {
+        assert_eq!(x.id, y.id);
+        assert_eq!(x.joints_rad, y.joints_rad);
+        assert_eq!(x.position_m, y.position_m);
+        assert_eq!(x.sigma_m, y.sigma_m);
+    }
+}
+
+#[test]
+fn split_decode_equals_the_plain_decode() {
+    let doc = document(5000);
+    let plain: CoreObservations = serde_json::from_str(&doc).unwrap();
+    assert_eq!(plain.points.len(), 5000);
+    let mut split_any = false;
+    for pieces in 2..=9 {
+        if let Some(split) = split_decode(doc.as_bytes(), pieces) {
+            same(&split, &plain);
+            split_any = true;
+        }
+    }
+    assert!(split_any, "the document was never decoded in pieces");
+    // And through the public entry point, whatever the machine's core count.
+    let obs = decode_core("t.json", doc.as_bytes()).unwrap();
+    assert_eq!(obs.points.len(), 5000);
+    assert_eq!(obs.points[1].id, plain.points[1].id);
+}
+
+#[test]
+fn a_cut_inside_a_string_or_a_nested_value_is_never_taken() {
+    // Every point's id holds `, {"id"`, every point has nested records: whichever candidates
+    // the cuts land on, the answer is either the plain decode or None.
+    let mut doc = String::from("{\"schema\": \"dhcal.observations/1\", \"frame\": \"base\", \"points\": [");
+    for i in 0..3000 {
+        if i > 0 {
+            doc.push(',');
+        }
+        doc.push_str(&format!(
+            "{{\"samples\": [{{\"id\": 1}},{{\"id\": 2}}], \"id\": \"a,{{\\\"id\\\": {i}\", \"joints_rad\": [0.1, 0.2], \"position_m\": [1.0, 2.0, {i}.5]}}"
+        ));
+    }
+    doc.push_str("]}");
+    let plain: CoreObservations = serde_json::from_str(&doc).unwrap();
+    for pieces in 2..=9 {
+        if let Some(split) = split_decode(doc.as_bytes(), pieces) {
+            same(&split, &plain);
+        }
+    }
+}
+
+#[test]
+fn bad_documents_are_left_to_the_plain_decoder() {
+    let good = document(3000);
+    let cut = good.len() * 3 / 4;
+    let at = cut + good[cut..].find("\"position_m\": [").unwrap() + 15;
+    // A bad number late in the array, a duplicate points key, a wrong schema, a missing
+    // closing bracket.
+    let bad_number = format!(
+        "{}0.1.2{}",
+        &good[..at],
+        &good[at + good[at..].find(',').unwrap()..]
+    );
+    let duplicate = good.replacen("\"provenance\"", "\"points\": [], \"provenance\"", 1);
+    let wrong_schema = good.replacen("dhcal.observations/1", "dhcal.observations/2", 1);
+    let truncated = &good[..good.len() - 20];
+    for (what, doc) in [
+        ("bad number", bad_number.as_str()),
+        ("duplicate", duplicate.as_str()),
+        ("schema", wrong_schema.as_str()),
+        ("truncated", truncated),
+    ] {
+        for pieces in 2..=4 {
+            assert!(
+                split_decode(doc.as_bytes(), pieces).is_none(),
+                "{what}: {pieces} pieces"
+            );
+        }
+        let err = decode_core("bad.json", doc.as_bytes()).unwrap_err().to_string();
+        assert!(err.contains("bad.json"), "{what}: {err}");
+    }
+    let err = decode_core("bad.json", bad_number.as_bytes())
+        .unwrap_err()
+        .to_string();
+    let line = bad_number[..at].lines().count();
+    assert!(err.contains(&format!("line {line}")), "{err}");
+}
