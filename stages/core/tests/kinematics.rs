@@ -291,5 +291,9 @@ fn streaming_r_factor_matches_the_stacked_jacobian() {
     }
     // Exact null directions stay at rounding level: the base and first-link parameters of
     // this arm include dependent ones, which must not look identifiable.
-    assert!(sv_r[0] < 1e-10 * smax, "smallest singular value {:e}", sv_r[0] / smax);
+    assert!(
+        sv_r[0] < 1e-10 * smax,
+        "smallest singular value {:e}",
+        sv_r[0] / smax
+    );
 }
