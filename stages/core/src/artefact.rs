@@ -145,11 +145,15 @@ pub fn read_json<T: DeserializeOwned>(path: &Path, expected: &str) -> Result<T> 
     decode_json(&path.display().to_string(), &bytes, expected)
 }
 
-/// Pretty JSON with a trailing newline. Field order is the struct's; maps are `BTreeMap`s; floats
-/// are printed shortest-round-trip, so equal values give equal bytes on every machine.
+/// JSON in dhcal's artefact layout ([`crate::layout`]: indented, one record per line) with a
+/// trailing newline. Field order is the struct's; maps are `BTreeMap`s; floats are printed
+/// shortest-round-trip, so equal values give equal bytes on every machine.
 pub fn to_json_bytes<T: Serialize>(value: &T) -> Result<Vec<u8>> {
-    let mut out =
-        serde_json::to_vec_pretty(value).map_err(|e| Error::Failed(format!("cannot encode JSON: {e}")))?;
+    let mut out = Vec::with_capacity(4096);
+    let mut ser = serde_json::Serializer::with_formatter(&mut out, crate::layout::Layout::default());
+    value
+        .serialize(&mut ser)
+        .map_err(|e| Error::Failed(format!("cannot encode JSON: {e}")))?;
     out.push(b'\n');
     Ok(out)
 }

@@ -29,6 +29,7 @@ pub mod identifiability;
 pub mod ik;
 pub mod iso9283;
 pub mod kinematics;
+pub mod layout;
 pub mod mcap_io;
 pub mod observations;
 pub mod par;
