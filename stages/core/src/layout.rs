@@ -63,16 +63,21 @@ impl Layout {
         if top.holds == Holds::Unknown {
             top.holds = if container { Holds::Records } else { Holds::Values };
         }
-        if top.inline || top.holds == Holds::Values {
-            if !first {
-                w.write_all(b", ")?;
+        let one_line = top.inline || top.holds == Holds::Values;
+        Self::separator(w, one_line, first, level)
+    }
+
+    /// Before a member: `, ` between members on one line; `,` and a new line otherwise.
+    fn separator<W: ?Sized + Write>(w: &mut W, one_line: bool, first: bool, level: usize) -> io::Result<()> {
+        match (one_line, first) {
+            (true, true) => Ok(()),
+            (true, false) => w.write_all(b", "),
+            (false, first) => {
+                if !first {
+                    w.write_all(b",")?;
+                }
+                Self::newline(w, level)
             }
-            Ok(())
-        } else {
-            if !first {
-                w.write_all(b",")?;
-            }
-            Self::newline(w, level)
         }
     }
 
@@ -171,17 +176,8 @@ impl Formatter for Layout {
         let level = self.level();
         let top = self.stack.last_mut().expect("a key is inside an object");
         top.has = true;
-        if top.inline {
-            if !first {
-                w.write_all(b", ")?;
-            }
-            Ok(())
-        } else {
-            if !first {
-                w.write_all(b",")?;
-            }
-            Self::newline(w, level)
-        }
+        let one_line = top.inline;
+        Self::separator(w, one_line, first, level)
     }
 
     fn end_object_key<W: ?Sized + Write>(&mut self, _w: &mut W) -> io::Result<()> {
