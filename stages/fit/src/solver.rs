@@ -138,11 +138,21 @@ fn leading(v: &[f64], pinned: &[bool]) -> Option<usize> {
         .max_by(|&a, &b| v[a].abs().total_cmp(&v[b].abs()))
 }
 
-/// A crawl towards a bound: the last three accepted displacements point the same way
-/// (pairwise cosine above 0.9) at a steady pace (within a factor of two) and the variable leading them would need more than four more
-/// such steps to reach its bound. Returns the straight-line extrapolation that puts it there
-/// (clamped into the box) and its index.
-fn valley_jump(crawl: &[Vec<f64>], x: &[f64], pinned: &[bool]) -> Option<(Vec<f64>, usize)> {
+/// A crawl along a valley: the last three accepted displacements point the same way
+/// (pairwise cosine above 0.9) at a steady pace (within a factor of two). The leading
+/// variable is sent to where the objective along the crawl says the valley bottoms out: the
+/// vertex of the parabola through the objective at the last three accepted points (`trail`,
+/// as a function of that variable) when it is convex and lies ahead inside the box, else the
+/// bound ahead — unless a jump to that bound already failed (`failed`). Only a target more than
+/// four such steps away counts. Returns the straight-line extrapolation that puts the leading
+/// variable there (clamped into the box) and its index.
+fn valley_jump(
+    crawl: &[Vec<f64>],
+    trail: &[(Vec<f64>, f64)],
+    x: &[f64],
+    pinned: &[bool],
+    failed: &[(usize, f64)],
+) -> Option<(Vec<f64>, usize)> {
     if crawl.len() < 3 {
         return None;
     }
@@ -169,7 +179,26 @@ fn valley_jump(crawl: &[Vec<f64>], x: &[f64], pinned: &[bool]) -> Option<(Vec<f6
         .map(|i| crawl.iter().map(|c| c[i]).sum::<f64>() / n)
         .collect();
     let lead = leading(&mean, pinned)?;
-    let target = mean[lead].signum();
+    let ahead = mean[lead].signum();
+    let mut target = ahead;
+    if let [.., (x1, f1), (x2, f2), (x3, f3)] = trail {
+        let (t1, t2, t3) = (x1[lead], x2[lead], x3[lead]);
+        if (t2 - t1) * ahead > 0.0 && (t3 - t2) * ahead > 0.0 {
+            // f = a (t - v)^2 + c through the three points: divided differences.
+            let s1 = (f2 - f1) / (t2 - t1);
+            let s2 = (f3 - f2) / (t3 - t2);
+            let curvature = (s2 - s1) / (t3 - t1);
+            if curvature > 0.0 {
+                let vertex = 0.5 * (t1 + t2) - s1 / (2.0 * curvature);
+                if (vertex - x[lead]) * ahead > 0.0 && vertex.abs() < 1.0 {
+                    target = vertex;
+                }
+            }
+        }
+    }
+    if target.abs() == 1.0 && failed.contains(&(lead, target)) {
+        return None;
+    }
     let t = (target - x[lead]) / mean[lead];
     if !(t.is_finite() && t > 4.0) {
         return None;
@@ -934,6 +963,9 @@ fn solve_pinned(
     let mut negative_in_a_row = 0;
     let mut use_kinks = false;
     let mut crawl: Vec<Vec<f64>> = Vec::new();
+    // The accepted points of the crawl with their objective, and the bounds a jump failed at.
+    let mut trail: Vec<(Vec<f64>, f64)> = Vec::new();
+    let mut failed: Vec<(usize, f64)> = Vec::new();
     // Far from the optimum (the first round, from nominal) the sum-norm model's missing radial
     // curvature makes it promise more than the whole objective; start with the majorising
     // model and switch to the exact one once an accepted step gains less than a quarter.
@@ -1189,6 +1221,10 @@ fn solve_pinned(
             if crawl.len() > 3 {
                 crawl.remove(0);
             }
+            trail.push((x.clone(), f));
+            if trail.len() > 3 {
+                trail.remove(0);
+            }
             history.push(f);
             // A flat valley (a weak direction ending on a bound, or kinks) after 100 steps: the objective is
             // settled to 1e-8 of itself over ten accepted steps, even if the parameters along
@@ -1222,15 +1258,22 @@ fn solve_pinned(
         {
             vec![]
         } else if accepted {
-            valley_jump(&crawl, &x, pinned).into_iter().collect()
+            valley_jump(&crawl, &trail, &x, pinned, &failed)
+                .into_iter()
+                .collect()
         } else {
             valley_step(&x, &step, pinned)
+                .into_iter()
+                .filter(|(xj, lead)| !failed.contains(&(*lead, xj[*lead])))
+                .collect()
         };
         if !jumps_to.is_empty() {
             jumps_left -= 1;
             crawl.clear();
+            trail.clear();
         }
         for (xj, lead) in jumps_to {
+            let target = (lead, xj[lead]);
             let mut pin2 = pinned.to_vec();
             pin2[lead] = true;
             let sub_settings = Settings {
@@ -1256,6 +1299,9 @@ fn solve_pinned(
                 history.push(f);
                 break;
             }
+            if target.1.abs() == 1.0 {
+                failed.push(target);
+            }
         }
         if rho < 0.25 && mode == Subproblem::Cone {
             radius = 0.25 * step_norm;
@@ -1278,4 +1324,44 @@ fn solve_pinned(
         iterations,
     };
     (outcome, model_cache, use_kinks)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A steady crawl of variable 0 from -0.8 upwards, 0.02 a step, with variable 1 following.
+    fn crawl_along(f: impl Fn(f64) -> f64) -> (Vec<Vec<f64>>, Vec<(Vec<f64>, f64)>, Vec<f64>) {
+        let xs: Vec<Vec<f64>> = (0..4)
+            .map(|k| vec![-0.8 + 0.02 * k as f64, 0.1 + 0.001 * k as f64])
+            .collect();
+        let crawl = (1..4)
+            .map(|k| xs[k].iter().zip(&xs[k - 1]).map(|(a, b)| a - b).collect())
+            .collect();
+        let trail = xs[1..].iter().map(|x| (x.clone(), f(x[0]))).collect();
+        (crawl, trail, xs[3].clone())
+    }
+
+    #[test]
+    fn a_crawl_jumps_to_the_valley_bottom_or_the_bound() {
+        let pinned = [false, false];
+        // Convex along the crawl with its bottom at 0.3: jump there, the follower extrapolated.
+        let (crawl, trail, x) = crawl_along(|t| (t - 0.3).powi(2));
+        let (xj, lead) = valley_jump(&crawl, &trail, &x, &pinned, &[]).expect("a jump");
+        assert_eq!(lead, 0);
+        assert!((xj[0] - 0.3).abs() < 1e-9, "{xj:?}");
+        assert!((xj[1] - (0.103 + 0.05 * (0.3 + 0.74))).abs() < 1e-9, "{xj:?}");
+        // Still falling at the bound: the bound; once a jump there failed, no jump.
+        let (crawl, trail, x) = crawl_along(|t| (t - 3.0).powi(2));
+        let (xj, _) = valley_jump(&crawl, &trail, &x, &pinned, &[]).expect("a jump");
+        assert_eq!(xj[0], 1.0);
+        assert!(valley_jump(&crawl, &trail, &x, &pinned, &[(0, 1.0)]).is_none());
+        // The bottom just ahead (fewer than four steps): keep stepping.
+        let (crawl, trail, x) = crawl_along(|t| (t + 0.7).powi(2));
+        assert!(valley_jump(&crawl, &trail, &x, &pinned, &[]).is_none());
+        // A pinned leader does not lead.
+        let (crawl, trail, x) = crawl_along(|t| (t - 0.3).powi(2));
+        let (_, lead) = valley_jump(&crawl, &trail, &x, &[true, false], &[]).expect("a jump");
+        assert_eq!(lead, 1);
+    }
 }
