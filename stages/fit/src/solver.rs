@@ -1330,8 +1330,11 @@ fn solve_pinned(
 mod tests {
     use super::*;
 
+    /// Displacements, accepted points with their objective, and the current point.
+    type Crawl = (Vec<Vec<f64>>, Vec<(Vec<f64>, f64)>, Vec<f64>);
+
     /// A steady crawl of variable 0 from -0.8 upwards, 0.02 a step, with variable 1 following.
-    fn crawl_along(f: impl Fn(f64) -> f64) -> (Vec<Vec<f64>>, Vec<(Vec<f64>, f64)>, Vec<f64>) {
+    fn crawl_along(f: impl Fn(f64) -> f64) -> Crawl {
         let xs: Vec<Vec<f64>> = (0..4)
             .map(|k| vec![-0.8 + 0.02 * k as f64, 0.1 + 0.001 * k as f64])
             .collect();
