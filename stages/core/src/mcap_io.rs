@@ -84,6 +84,11 @@ pub fn time_ns(time_s: f64) -> u64 {
     (time_s * 1e9).round().max(0.0) as u64
 }
 
+/// A message as [`StreamWriter::write`] encodes it, appended to `out`.
+pub fn encode<T: Serialize>(msg: &T, out: &mut Vec<u8>) -> Result<()> {
+    serde_json::to_writer(out, msg).map_err(|e| Error::Failed(format!("cannot encode message: {e}")))
+}
+
 /// Writes one stream into an MCAP file.
 pub struct StreamWriter<W: Write + Seek> {
     mcap: mcap::Writer<W>,
@@ -143,6 +148,14 @@ impl<W: Write + Seek> StreamWriter<W> {
         self.buf.clear();
         serde_json::to_writer(&mut self.buf, msg)
             .map_err(|e| Error::Failed(format!("cannot encode message: {e}")))?;
+        let buf = std::mem::take(&mut self.buf);
+        let out = self.write_encoded(log_time_ns, &buf);
+        self.buf = buf;
+        out
+    }
+
+    /// Write one message already encoded as JSON (by [`encode`], e.g. on another thread).
+    pub fn write_encoded(&mut self, log_time_ns: u64, json: &[u8]) -> Result<()> {
         let header = mcap::records::MessageHeader {
             channel_id: self.channel,
             sequence: self.sequence,
@@ -151,7 +164,7 @@ impl<W: Write + Seek> StreamWriter<W> {
         };
         self.sequence = self.sequence.wrapping_add(1);
         self.mcap
-            .write_to_known_channel(&header, &self.buf)
+            .write_to_known_channel(&header, json)
             .map_err(|e| Error::Failed(format!("{}: cannot write MCAP: {e}", self.target)))
     }
 

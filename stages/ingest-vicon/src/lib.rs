@@ -151,6 +151,16 @@ pub fn run_ros2(
     Ok(n)
 }
 
+/// Frames handed from the reader thread to the writer at a time.
+const BATCH: usize = 256;
+
+/// A batch of encoded messages: their log times and byte ranges in one buffer.
+#[derive(Default)]
+struct Encoded {
+    bytes: Vec<u8>,
+    messages: Vec<(u64, std::ops::Range<usize>)>,
+}
+
 /// Ingest `input` into `output`; returns the number of frames written.
 pub fn run(input: &Path, output: &Path, quiet: bool) -> Result<usize> {
     artefact::check_output_not_input(output, &[input])?;
@@ -159,7 +169,7 @@ pub fn run(input: &Path, output: &Path, quiet: bool) -> Result<usize> {
             "--input must be a file: its sha256 goes into the provenance before the frames are read",
         ));
     }
-    let mut src = formats::open_markers(input)?;
+    let src = formats::open_markers(input)?;
     let format = match input
         .extension()
         .and_then(|e| e.to_str())
@@ -191,20 +201,59 @@ pub fn run(input: &Path, output: &Path, quiet: bool) -> Result<usize> {
         time_s: 0.0,
         positions_m: Vec::with_capacity(header.markers.len()),
     };
-    let mut gaps = vec![0u64; header.markers.len()];
-    for frame in src.by_ref() {
-        let frame = frame?;
-        for (g, p) in gaps.iter_mut().zip(&frame.positions_m) {
-            *g += u64::from(p.is_none());
+    // Two stages on two threads: parsing the recording and encoding its messages, then
+    // compressing and writing them (each about half the work). Messages pass in order, in
+    // batches; the bytes are those of a single-threaded run. A read error ends the reader and
+    // comes out here in its place.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Result<Encoded>>(8);
+    let nm = header.markers.len();
+    let reader_header = header.clone();
+    let gaps = std::thread::scope(|s| -> Result<Vec<u64>> {
+        let reader = s.spawn(move || {
+            let mut gaps = vec![0u64; nm];
+            let mut batch = Encoded::default();
+            for frame in src {
+                let frame = match frame {
+                    Ok(f) => f,
+                    Err(e) => {
+                        let _ = tx.send(Err(e));
+                        return gaps;
+                    }
+                };
+                for (g, p) in gaps.iter_mut().zip(&frame.positions_m) {
+                    *g += u64::from(p.is_none());
+                }
+                msg.time_s = frame.time_s(&reader_header);
+                msg.frame = frame.frame;
+                msg.sub_frame = frame.sub_frame;
+                msg.positions_m = frame.positions_m;
+                let start = batch.bytes.len();
+                if let Err(e) = mcap_io::encode(&msg, &mut batch.bytes) {
+                    let _ = tx.send(Err(e));
+                    return gaps;
+                }
+                batch
+                    .messages
+                    .push((mcap_io::time_ns(msg.time_s), start..batch.bytes.len()));
+                if batch.messages.len() == BATCH && tx.send(Ok(std::mem::take(&mut batch))).is_err() {
+                    return gaps;
+                }
+            }
+            if !batch.messages.is_empty() {
+                let _ = tx.send(Ok(batch));
+            }
+            gaps
+        });
+        for batch in rx {
+            let batch = batch?;
+            for (t, range) in &batch.messages {
+                w.write_encoded(*t, &batch.bytes[range.clone()])?;
+                n += 1;
+                progress.tick();
+            }
         }
-        msg.time_s = frame.time_s(&header);
-        msg.frame = frame.frame;
-        msg.sub_frame = frame.sub_frame;
-        msg.positions_m = frame.positions_m;
-        w.write(mcap_io::time_ns(msg.time_s), &msg)?;
-        n += 1;
-        progress.tick();
-    }
+        Ok(reader.join().expect("the reader thread does not panic"))
+    })?;
     progress.finish();
     w.write_metadata("dhcal.gaps", gap_record(&header.markers, &gaps, n))?;
     w.finish()?.commit()?;

@@ -85,7 +85,7 @@ impl<R: std::io::Read> MarkerSource for C3dReader<R> {
 /// Open a marker recording by its extension: `.csv` and `.txt` are Nexus exports (comma- or
 /// tab-delimited), `.c3d` is C3D. `-` reads standard input and tells the two apart by content
 /// ([`markers_from_reader`]).
-pub fn open_markers(path: &Path) -> Result<Box<dyn MarkerSource>> {
+pub fn open_markers(path: &Path) -> Result<Box<dyn MarkerSource + Send>> {
     if path.as_os_str() == "-" {
         return markers_from_reader("<stdin>", std::io::BufReader::new(std::io::stdin()));
     }
@@ -108,10 +108,10 @@ pub fn open_markers(path: &Path) -> Result<Box<dyn MarkerSource>> {
 /// A marker recording from any reader, C3D or Nexus export told apart by the first two bytes
 /// (a C3D file starts with its parameter block number, a small binary number, and the key
 /// byte 0x50); `file_label` names it in messages.
-pub fn markers_from_reader<R: std::io::BufRead + 'static>(
+pub fn markers_from_reader<R: std::io::BufRead + Send + 'static>(
     file_label: &str,
     mut r: R,
-) -> Result<Box<dyn MarkerSource>> {
+) -> Result<Box<dyn MarkerSource + Send>> {
     let head = r.fill_buf().map_err(|e| Error::io(file_label, e))?;
     let is_c3d = head.len() >= 2 && head[1] == 0x50 && (2..0x20).contains(&head[0]);
     if is_c3d {
