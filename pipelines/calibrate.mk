@@ -11,6 +11,7 @@
 #   observations       -> fit-<fit>/calibrated.robot.json + fit.json dhcal-fit
 #   verification recs  -> verification.observations.json            dhcal-extract --merge
 #   targets + a run's model -> <run>/setpoints.json   dhcal-compensate   (closed loop, RUNS)
+#   a run's mocap      -> <run>/base.json             dhcal-table --base-only (no board needed)
 #   run's recordings + setpoints -> <run>/run.json    dhcal-extract --run
 #   models (+ runs)    -> verification.json           dhcal-verify
 #   everything         -> report.md + report.html     dhcal-report
@@ -64,9 +65,14 @@ $(O)/%/setpoints.json: $(CL_TARGETS) $$(RUN_ROBOT_$$*) $$(ROBOT) $(BIN)/dhcal-co
 # them files that "ought to exist", so make chains a simulated run's raw files through them.
 setpoints: $(foreach r,$(RUNS),$(O)/$(r)/setpoints.json)
 
-$(O)/%/run.json: $(O)/%/joints.mcap $(O)/%/cavities.json $(O)/%/mocap.mcap $(O)/%/setpoints.json $$(ROBOT) $(SESSION_JSON) $(BIN)/dhcal-extract
+# A run needs the base frame only: its registration leaves the board out, so the board may be
+# out of view or away while the arm runs.
+$(O)/%/base.json: $(O)/%/mocap.mcap $(SESSION_JSON) $(BIN)/dhcal-table
+	$(BIN)/dhcal-table --base-only --mocap $< --session $(SESSION_JSON) --output $@
+
+$(O)/%/run.json: $(O)/%/joints.mcap $(O)/%/base.json $(O)/%/mocap.mcap $(O)/%/setpoints.json $$(ROBOT) $(SESSION_JSON) $(BIN)/dhcal-extract
 	$(BIN)/dhcal-extract --session $(SESSION_JSON) --run $* --robot $(ROBOT) --setpoints $(O)/$*/setpoints.json \
-	  --joints $(O)/$*/joints.mcap --cavities $(O)/$*/cavities.json --mocap $(O)/$*/mocap.mcap --output $@
+	  --joints $(O)/$*/joints.mcap --cavities $(O)/$*/base.json --mocap $(O)/$*/mocap.mcap --output $@
 
 # Both pages come from one run: a grouped target (&:), so make runs the recipe once for both.
 $(O)/report.md $(O)/report.html &: $(O)/verification.json $$(foreach f,$$(FITS),$(O)/fit-$$(f)/fit.json) $$(ROBOT) $(TRUTH) $(SESSION_JSON) $(BIN)/dhcal-report

@@ -83,7 +83,8 @@ pub fn simulate(dir: &Path, scenario: &Value) -> PathBuf {
 
 /// A geometric-only variant of the demo (no backlash) with shorter dwells and a small closed
 /// loop (runs commanded with the nominal, the `all` and the truth model; 3 pose cycles, 2 laps
-/// of the circle), for fast tests.
+/// of the circle; the board taken away for the runs, whose registration is the base's alone),
+/// for fast tests.
 pub fn small_geometric() -> Value {
     let mut s = demo_scenario();
     s["effects"] = serde_json::json!({});
@@ -91,6 +92,7 @@ pub fn small_geometric() -> Value {
     s["closed_loop"]["fits"] = serde_json::json!(["all"]);
     s["closed_loop"]["pose_cycles"] = 3.into();
     s["closed_loop"]["path_cycles"] = 2.into();
+    s["closed_loop"]["board_in_view"] = false.into();
     s
 }
 

@@ -1,6 +1,7 @@
 //! Bad input through make: a truncated CSV, a missing marker column, a missing dwell and an
 //! unknown schema version each fail with exit code 2 from the stage, a message naming the file
-//! and the line or field, and no artefact (nor temporary file) left behind.
+//! and the line or field, and no artefact (nor temporary file) left behind. Also the runs'
+//! base-only registration: made without the board, refused where cavities are needed.
 
 use std::path::{Path, PathBuf};
 
@@ -312,4 +313,73 @@ fn verify_refuses_a_run_with_one_cycle_or_of_another_kind() {
         &one.replace("\"frames\": 5", "\"frames\": \"five\""),
     );
     assert!(err.contains("field.run.json") && err.contains("frames"), "{err}");
+}
+
+#[test]
+fn runs_register_the_base_alone_and_calibration_refuses_that() {
+    // The small session's runs are recorded with the board taken away.
+    let (dir, s) = session("base-only");
+    let out = dir.join("out");
+    let art = out.join("session");
+    for goal in ["cl-all/base.json", "normal/joints.mcap", "normal/mocap.mcap"] {
+        let o = make(
+            &art.join(goal).display().to_string(),
+            &s.display().to_string(),
+            &out,
+        );
+        assert!(
+            o.status.success(),
+            "make {goal} failed:\n{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+    let base: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(art.join("cl-all/base.json")).unwrap()).unwrap();
+    assert!(base.get("board").is_none(), "{base}");
+    let regs = base["registrations"].as_array().unwrap();
+    assert_eq!(regs.len(), 1);
+    assert_eq!(regs[0]["from"], "base");
+    assert_eq!(base["cavities"].as_array().unwrap().len(), 0);
+    assert!(validate_artefacts(&art.join("cl-all")).contains(&"cavities".to_string()));
+    // One stage with `--flag value` pairs: its exit code and stderr.
+    let stage = |name: &str, args: &[(&str, PathBuf)]| {
+        let mut c = std::process::Command::new(bin_dir().join(name));
+        for (flag, value) in args {
+            c.arg(flag).arg(value);
+        }
+        let o = c.output().unwrap();
+        (o.status.code(), String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    // The board really is out of that recording: registering it fails, naming a board marker.
+    let (code, err) = stage(
+        "dhcal-table",
+        &[
+            ("--board", s.join("board.json")),
+            ("--mocap", art.join("cl-all/mocap.mcap")),
+            ("--session", s.join("session.json")),
+            ("--output", dir.join("with-board.json")),
+        ],
+    );
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("missing: the recording has no marker"), "{err}");
+    assert!(!dir.join("with-board.json").exists());
+    // A calibration recording cannot use a base-only registration: there are no cavities.
+    let (code, err) = stage(
+        "dhcal-extract",
+        &[
+            ("--session", s.join("session.json")),
+            ("--recording", PathBuf::from("normal")),
+            ("--robot", s.join("robot.json")),
+            ("--joints", art.join("normal/joints.mcap")),
+            ("--cavities", art.join("cl-all/base.json")),
+            ("--mocap", art.join("normal/mocap.mcap")),
+            ("--output", dir.join("obs.json")),
+        ],
+    );
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("base.json") && err.contains("base-only registration"),
+        "{err}"
+    );
+    assert!(!dir.join("obs.json").exists());
 }

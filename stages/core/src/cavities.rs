@@ -72,7 +72,9 @@ pub struct Cavities {
     pub schema: String,
     /// Frame of the cavity positions: always `base`.
     pub frame: String,
-    pub board: String,
+    /// The board's name; absent for a base-only registration (no cavities).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub board: Option<String>,
     pub registrations: Vec<Registration>,
     pub markers: BTreeMap<String, MarkerMean>,
     pub cavities: Vec<BaseCavity>,

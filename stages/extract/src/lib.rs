@@ -180,6 +180,14 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
     let (times, qs, dof, dwells, jfile) = (&log.times, &log.qs, log.dof, &log.dwells, &log.file);
 
     // What the dwells should be, in order.
+    if rec.use_ == Use::Calibration && cav.board.is_none() {
+        return Err(Error::input(
+            &cfile,
+            "field board",
+            "a base-only registration (dhcal-table --base-only) has no cavities; a calibration recording \
+             needs the board's: register it with --board",
+        ));
+    }
     let expected: Vec<(String, Vector3<f64>, Option<f64>)> = match rec.use_ {
         Use::Calibration => rec
             .visits

@@ -85,6 +85,14 @@ pub struct ClosedLoopSpec {
     /// Board placement during the runs (default: the first recording's).
     #[serde(default)]
     pub board_pose: Option<Pose>,
+    /// Whether the board's markers are in the runs' recordings (default true); the runs'
+    /// registration needs only the base's.
+    #[serde(default = "yes")]
+    pub board_in_view: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 fn hundred() -> f64 {
@@ -401,9 +409,11 @@ pub fn execute(x: &Execute) -> Result<Vec<PathBuf>> {
         .unwrap_or_else(|| sc.recordings[0].board_pose.clone());
     let (r_bb, t_bb) = board_pose.rt();
     let board = crate::board_doc(&sc.board);
+    let in_view = sc.closed_loop.as_ref().is_none_or(|c| c.board_in_view);
     let board_markers: Vec<(String, Vector3<f64>)> = board
         .markers
         .iter()
+        .filter(|_| in_view)
         .map(|mk| (mk.name.clone(), r_bb * Vector3::from(mk.position_m) + t_bb))
         .collect();
     let mut rng = Rng::new(run_seed(sc.seed, x.run));

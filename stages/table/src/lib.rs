@@ -108,15 +108,25 @@ fn register(
     })
 }
 
-/// Run the stage.
-pub fn run(board_path: &Path, mocap_path: &Path, session_path: &Path, output: &Path) -> Result<()> {
-    artefact::check_output_not_input(output, &[board_path, mocap_path, session_path])?;
-    let board = Board::read(board_path)?;
+/// Run the stage. Without a board (`board_path` `None`, `--base-only`) only the robot base is
+/// registered: what a closed-loop run needs to put the tool marker in the base frame, with the
+/// board out of view or away; the document then has no cavities.
+pub fn run(board_path: Option<&Path>, mocap_path: &Path, session_path: &Path, output: &Path) -> Result<()> {
+    let mut inputs = vec![mocap_path, session_path];
+    inputs.extend(board_path);
+    artefact::check_output_not_input(output, &inputs)?;
+    let board = board_path.map(Board::read).transpose()?;
     let session = Session::read(session_path)?;
     let mocap_file = mocap_path.display().to_string();
     let reader: StreamReader<_, MarkerMsg> = StreamReader::open(mocap_path, Stream::Markers)?;
     let names = reader.names("markers")?;
-    let wanted: Vec<&NamedPoint> = board.markers.iter().chain(&session.markers.base).collect();
+    let board_markers: &[NamedPoint] = board.as_ref().map_or(&[], |b| &b.markers);
+    let wanted: Vec<&NamedPoint> = board_markers.iter().chain(&session.markers.base).collect();
+    let which = if board.is_some() {
+        "every board and base marker"
+    } else {
+        "every base marker of session.json (a base-only registration)"
+    };
     let mut cols = Vec::new();
     for m in &wanted {
         let i = names.iter().position(|n| *n == m.name).ok_or_else(|| {
@@ -124,7 +134,7 @@ pub fn run(board_path: &Path, mocap_path: &Path, session_path: &Path, output: &P
                 &mocap_file,
                 format!("marker {}", m.name),
                 format!(
-                    "missing: the recording has no marker {:?} (it has {}); expected every board and base marker",
+                    "missing: the recording has no marker {:?} (it has {}); expected {which}",
                     m.name,
                     names.join(", ")
                 ),
@@ -199,37 +209,49 @@ pub fn run(board_path: &Path, mocap_path: &Path, session_path: &Path, output: &P
             },
         );
     }
-    let reg_board = register(&mocap_file, "board", &board.markers, &means, tol)?;
     let reg_base = register(&mocap_file, "base", &session.markers.base, &means, tol)?;
-    let (rb, tb) = (reg_board.r(), reg_board.t());
-    // Registration noise moves every cavity by about the RMS residual over sqrt(markers).
-    let reg_sigma = |r: &Registration, n: usize| r.rms_residual_m / (n as f64).sqrt();
-    let sigma = (board.cavity_sigma_m.powi(2)
-        + reg_sigma(&reg_board, board.markers.len()).powi(2)
-        + reg_sigma(&reg_base, session.markers.base.len()).powi(2))
-    .sqrt();
-    let cavities = board
-        .cavities
-        .iter()
-        .map(|c| {
-            let v = rb * Vector3::from(c.position_m) + tb;
-            BaseCavity {
-                id: c.id.clone(),
-                position_m: reg_base.inverse_apply(&v).into(),
-                sigma_m: sigma,
-            }
-        })
-        .collect();
+    let mut registrations = Vec::new();
+    let mut cavities = Vec::new();
+    if let Some(board) = &board {
+        let reg_board = register(&mocap_file, "board", &board.markers, &means, tol)?;
+        let (rb, tb) = (reg_board.r(), reg_board.t());
+        // Registration noise moves every cavity by about the RMS residual over sqrt(markers).
+        let reg_sigma = |r: &Registration, n: usize| r.rms_residual_m / (n as f64).sqrt();
+        let sigma = (board.cavity_sigma_m.powi(2)
+            + reg_sigma(&reg_board, board.markers.len()).powi(2)
+            + reg_sigma(&reg_base, session.markers.base.len()).powi(2))
+        .sqrt();
+        cavities = board
+            .cavities
+            .iter()
+            .map(|c| {
+                let v = rb * Vector3::from(c.position_m) + tb;
+                BaseCavity {
+                    id: c.id.clone(),
+                    position_m: reg_base.inverse_apply(&v).into(),
+                    sigma_m: sigma,
+                }
+            })
+            .collect();
+        registrations.push(reg_board);
+    }
+    registrations.push(reg_base);
     let mut prov = Provenance::new("dhcal-table");
-    prov.input_file("board", board_path)?;
+    if let Some(b) = board_path {
+        prov.input_file("board", b)?;
+    }
     prov.input_file("mocap", mocap_path)?;
     prov.input_file("session", session_path)?;
-    prov.parameters = serde_json::json!({ "max_residual_m": tol });
+    prov.parameters = if board.is_some() {
+        serde_json::json!({ "max_residual_m": tol })
+    } else {
+        serde_json::json!({ "max_residual_m": tol, "base_only": true })
+    };
     let doc = Cavities {
         schema: SCHEMA.to_string(),
         frame: "base".to_string(),
-        board: board.name.clone(),
-        registrations: vec![reg_board, reg_base],
+        board: board.as_ref().map(|b| b.name.clone()),
+        registrations,
         markers: means,
         cavities,
         provenance: prov,
