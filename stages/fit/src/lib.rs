@@ -67,6 +67,9 @@ pub use dhcal_core::identifiability::scaled_jacobian;
 /// identifiability decision is taken.
 const PROBE: f64 = 0.3;
 
+/// Above twice this many points the first identifiability decision looks at about this many.
+const PROBE_POINTS: usize = 256;
+
 /// Above twice this many points the fit starts on a subsample of about this many. (Smaller is
 /// faster on the subsample but lands at a random end of the paper arm's nearly flat d2/d3
 /// valley more often, which the full data then has to cross: slower overall.)
@@ -164,7 +167,22 @@ fn identify(
         } else {
             // One pass over the points for every free parameter; the candidates' R factor is that
             // of the selected columns of this one (J[:, o] = Q R[:, o]).
-            let r_full = scaled_jacobian_trig(&probe, free, bounds, &joints, &trig);
+            // The first decision (at the probe, not at a solution) looks at an evenly spread
+            // subset of the points: exact dependencies are geometric, not statistical, and the
+            // next round checks the decision on every point at the solution anyway.
+            let r_full = if rounds == 1 && !warm && points.len() > 2 * PROBE_POINTS {
+                let stride = points.len().div_ceil(PROBE_POINTS);
+                let dof = nominal.dof();
+                let mut j = Vec::new();
+                let mut t = Vec::new();
+                for k in (0..points.len()).step_by(stride) {
+                    j.extend_from_slice(&joints[k * dof..(k + 1) * dof]);
+                    t.extend_from_slice(&trig[k * dof..(k + 1) * dof]);
+                }
+                scaled_jacobian_trig(&probe, free, bounds, &j, &t)
+            } else {
+                scaled_jacobian_trig(&probe, free, bounds, &joints, &trig)
+            };
             let j = select_columns(&r_full, &order);
             let split = split_dependent(&j, EXACT_TOL);
             let mut solve_idx: Vec<usize>;
