@@ -912,6 +912,23 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
 /// damping), kink points, and whether a point sits at its kink there.
 type ModelCache = (f64, DVector<f64>, DMatrix<f64>, Vec<Kink>, bool);
 
+/// The cache of a model just built.
+fn model_cache_of(
+    problem: &Problem,
+    settings: &Settings,
+    m: crate::problem::QuadModel,
+    kinks: Vec<Kink>,
+) -> ModelCache {
+    // A whisper of Levenberg damping keeps the QP strictly convex along exact null directions
+    // (which then do not drift) without changing its answer elsewhere.
+    let mut h = m.hessian;
+    let lambda = settings.damping * h.diagonal().max().max(f64::MIN_POSITIVE);
+    for i in 0..h.ncols() {
+        h[(i, i)] += lambda;
+    }
+    (m.value, m.gradient, h, kinks, problem.kink_at(&m.kink))
+}
+
 /// The engine, with the variables marked in `pinned` held where `x0` has them. With `jumps`,
 /// a crawl along a curved valley towards a bound (three accepted steps in nearly the same
 /// direction, the bound still more than four such steps away) is cut short: the leading
@@ -927,7 +944,22 @@ fn solve_pinned(
 ) -> (Outcome, Option<ModelCache>, bool) {
     let p = problem.params.len();
     let mut x: Vec<f64> = x0.into_iter().map(|v| v.clamp(-1.0, 1.0)).collect();
-    let f0 = problem.value(&x);
+    // Far from the optimum (the first round, from nominal) the sum-norm model's missing radial
+    // curvature makes it promise more than the whole objective; start with the majorising
+    // model and switch to the exact one once an accepted step gains less than a quarter.
+    let mut majorize = settings.initial_damping > 1e-4;
+    // The quadratic engine's first model, built now: its value is the objective at x (to the
+    // bit), one pass over the points fewer than evaluating it apart.
+    let mut model_cache: Option<ModelCache> = None;
+    let f0 = if p > 0 && settings.subproblem != Subproblem::Cone {
+        let (m, kinks) = problem.quad_model_split(&x, 0.0, majorize);
+        let cache = model_cache_of(problem, settings, m, kinks);
+        let v = cache.0;
+        model_cache = Some(cache);
+        v
+    } else {
+        problem.value(&x)
+    };
     let mut f = f0;
     let mut radius = settings.initial_radius;
     let mut iterations = Vec::new();
@@ -944,7 +976,6 @@ fn solve_pinned(
         };
         return (outcome, None, false);
     }
-    let mut model_cache: Option<ModelCache> = None;
     let mut cone_cache: Option<(DVector<f64>, DMatrix<f64>)> = None;
     let cone_allowed =
         problem.objective != Objective::LeastSquares && problem.len() <= settings.cone_max_points;
@@ -966,10 +997,6 @@ fn solve_pinned(
     // The accepted points of the crawl with their objective, and the bounds a jump failed at.
     let mut trail: Vec<(Vec<f64>, f64)> = Vec::new();
     let mut failed: Vec<(usize, f64)> = Vec::new();
-    // Far from the optimum (the first round, from nominal) the sum-norm model's missing radial
-    // curvature makes it promise more than the whole objective; start with the majorising
-    // model and switch to the exact one once an accepted step gains less than a quarter.
-    let mut majorize = settings.initial_damping > 1e-4;
     let mut jumps_left = 10;
     for it in 1..=settings.max_iterations {
         if f <= 1e-13 * f0 {
@@ -1003,15 +1030,7 @@ fn solve_pinned(
                         0.0
                     };
                     let (m, kinks) = problem.quad_model_split(&x, threshold, majorize);
-                    // A whisper of Levenberg damping keeps the QP strictly convex along exact
-                    // null directions (which then do not drift) without changing its answer
-                    // elsewhere.
-                    let mut h = m.hessian;
-                    let lambda = settings.damping * h.diagonal().max().max(f64::MIN_POSITIVE);
-                    for i in 0..h.ncols() {
-                        h[(i, i)] += lambda;
-                    }
-                    model_cache = Some((m.value, m.gradient, h, kinks, problem.kink_at(&m.kink)));
+                    model_cache = Some(model_cache_of(problem, settings, m, kinks));
                 }
                 let (_, g, h, kinks, _) = model_cache.as_ref().expect("model");
                 let mut hd = h.clone();
