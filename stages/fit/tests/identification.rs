@@ -2,7 +2,9 @@
 //! "normal" as the truth and 0.28 mm Vicon noise must be predicted at the noise floor on
 //! held-out points; bounds hold exactly; the identifiability analysis finds the three exact
 //! null directions of links 3-4 and the weak d2/d3 direction; a 6-DOF arm with a tool offset
-//! calibrates too; the sum-norm optimum is a local minimum; cone and quadratic subproblems agree.
+//! and 7-DOF DH and modified-DH arms with the base pose free calibrate to the noise floor too,
+//! with the base/first-link null directions named; the sum-norm optimum is a local minimum;
+//! cone and quadratic subproblems agree.
 
 use dhcal_core::robot::{Convention, JointKind, Link, Robot};
 use dhcal_core::{Kinematics, Observation};
@@ -276,4 +278,89 @@ fn six_dof_arm_with_tool_offset() {
     assert!(mean_error_mm(&nominal, &held_out) > 3.0);
     assert!(after <= noise_floor_mm(), "6-DOF held-out mean {after} mm");
     assert!(!f.report.identifiability.null_space.is_empty());
+}
+
+#[test]
+fn seven_dof_arms_with_the_base_free() {
+    use JointKind::*;
+    // A KUKA LBR iiwa-like 7-DOF arm, standard DH, and a 7-DOF modified-DH arm; the base pose is
+    // free as well (a user who does not trust the base registration), the tool offset held.
+    let iiwa = robot(
+        "iiwa-like",
+        Convention::Dh,
+        vec![
+            link("j1", Revolute, 0.36, 0.0, 0.0, -90.0),
+            link("j2", Revolute, 0.0, 0.0, 0.0, 90.0),
+            link("j3", Revolute, 0.42, 0.0, 0.0, 90.0),
+            link("j4", Revolute, 0.0, 0.0, 0.0, -90.0),
+            link("j5", Revolute, 0.4, 0.0, 0.0, -90.0),
+            link("j6", Revolute, 0.0, 0.0, 0.0, 90.0),
+            link("j7", Revolute, 0.126, 0.0, 0.0, 0.0),
+        ],
+        Vector3::new(0.02, 0.0, 0.05),
+    );
+    let mdh = robot(
+        "mdh-7",
+        Convention::Mdh,
+        vec![
+            link("j1", Revolute, 0.3, 0.0, 0.0, 0.0),
+            link("j2", Revolute, 0.0, 0.0, 0.05, -90.0),
+            link("j3", Revolute, 0.35, 0.0, 0.0, 90.0),
+            link("j4", Revolute, 0.0, 0.0, 0.04, 90.0),
+            link("j5", Revolute, 0.3, 0.0, -0.04, -90.0),
+            link("j6", Revolute, 0.0, 0.0, 0.0, 90.0),
+            link("j7", Revolute, 0.1, 0.0, 0.0, -90.0),
+        ],
+        Vector3::new(0.0, 0.03, 0.08),
+    );
+    for (k, nominal) in [iiwa, mdh].into_iter().enumerate() {
+        let mut nominal = nominal;
+        nominal.has_base = true;
+        let mut truth = nominal.clone();
+        let mut rng = Rng(70 + k as u64);
+        for p in dhcal_fit::problem::default_free(&nominal) {
+            let b = dhcal_fit::problem::default_bound(p);
+            p.set(&mut truth, p.get(&nominal) + b * rng.range(-0.6, 0.6));
+        }
+        truth.base_xyz = Vector3::new(0.004, -0.003, 0.002);
+        truth.base_rpy = Vector3::new(0.3f64, -0.4, 0.5).map(f64::to_radians);
+        let ranges = [
+            (-2.0, 2.0),
+            (-1.2, 1.2),
+            (-2.0, 2.0),
+            (-1.8, 1.8),
+            (-2.0, 2.0),
+            (-1.8, 1.8),
+            (-2.5, 2.5),
+        ];
+        let cal = sample(&truth, 600, &mut rng, &ranges);
+        let held_out = sample(&truth, 400, &mut rng, &ranges);
+        let opts = FitOptions {
+            free: vec!["base.*".into()],
+            ..FitOptions::default()
+        };
+        let f = fit(&nominal, &cal, &opts).unwrap();
+        let before = mean_error_mm(&nominal, &held_out);
+        let after = mean_error_mm(&f.calibrated, &held_out);
+        assert!(before > 3.0, "{}: nominal error {before} mm", nominal.name);
+        assert!(
+            after <= noise_floor_mm(),
+            "{}: held-out mean {after} mm > {} mm",
+            nominal.name,
+            noise_floor_mm()
+        );
+        // What position data cannot see is named: the base height trades with the first
+        // link's offset along the first axis, the base yaw with the first joint's zero.
+        let null = &f.report.identifiability.null_space;
+        let named = |a: &str, b: &str| null.iter().any(|d| d.contains_key(a) && d.contains_key(b));
+        assert!(named("base.z_m", "j1.d_m"), "{}: {null:?}", nominal.name);
+        assert!(
+            named("base.yaw_deg", "j1.theta_deg"),
+            "{}: {null:?}",
+            nominal.name
+        );
+        for p in &f.report.parameters {
+            assert!(p.deviation.abs() <= p.bound, "{} beyond its bound", p.name);
+        }
+    }
 }
