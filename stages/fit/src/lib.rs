@@ -75,18 +75,25 @@ const PROBE_POINTS: usize = 256;
 /// valley more often, which the full data then has to cross: slower overall.)
 const SUBSAMPLE: usize = 4000;
 
+/// The note for a parameter pinned at its bound.
+fn pinned_note(name: &str) -> String {
+    format!(
+        "{name} pinned at its bound: the data sees it only together with other parameters, \
+         which carry the rest of the combination"
+    )
+}
+
 /// What a run of identifiability rounds ends with.
 struct Rounds {
     problem: Problem,
     outcome: solver::Outcome,
     at: Robot,
     held: Vec<report::HeldParam>,
-    pinned: Vec<usize>,
     history: Vec<solver::Iteration>,
     /// R factor of the scaled Jacobian of every free parameter at `at`, when the last round
     /// computed it there.
     r_final: Option<DMatrix<f64>>,
-    /// The decision the rounds settled on.
+    /// The decision the rounds settled on (its `pinned` are those of `at`).
     decision: Decision,
 }
 
@@ -123,7 +130,7 @@ fn identify(
     let mut at = start.clone();
     let mut held: Vec<report::HeldParam>;
     let mut pinned: Vec<usize> = Vec::new();
-    let mut previous: Option<(Vec<usize>, Vec<usize>)> = None;
+    let mut previous: Option<Decision> = None;
     let mut rounds = 0;
     let mut history: Vec<solver::Iteration> = Vec::new();
     let mut last: Option<(Problem, solver::Outcome)> = None;
@@ -155,14 +162,10 @@ fn identify(
         let (solve_idx, split) = if let (1, Some(d)) = (rounds, prior) {
             pinned = d.pinned.clone();
             for &i in &pinned {
-                notes.push(format!(
-                    "{} pinned at its bound: the data sees it only together with other parameters, \
-                     which carry the rest of the combination",
-                    free[i].name(nominal)
-                ));
+                notes.push(pinned_note(&free[i].name(nominal)));
             }
             held = Vec::new();
-            previous = Some((d.solve.clone(), d.pinned.clone()));
+            previous = Some(d.clone());
             (d.solve.clone(), None)
         } else {
             // One pass over the points for every free parameter; the candidates' R factor is that
@@ -193,11 +196,7 @@ fn identify(
                     let i = order[h.column];
                     if !h.zero_effect && at_bound(&at, i) && (rounds > 1 || warm) {
                         pinned.push(i);
-                        notes.push(format!(
-                            "{} pinned at its bound: the data sees it only together with other parameters, \
-                             which carry the rest of the combination",
-                            free[i].name(nominal)
-                        ));
+                        notes.push(pinned_note(&free[i].name(nominal)));
                     } else {
                         let kept_o: Vec<usize> = split.kept.clone();
                         held.push(report::HeldParam::new(&at, &params_o, &bounds_o, &kept_o, h));
@@ -218,7 +217,10 @@ fn identify(
             pinned.sort_unstable();
             // The same decision as the round before, taken at its solution: that solution stands,
             // and the analysis at it (`r_full`) goes to the report.
-            let key = (solve_idx.clone(), pinned.clone());
+            let key = Decision {
+                solve: solve_idx.clone(),
+                pinned: pinned.clone(),
+            };
             if previous.as_ref() == Some(&key) {
                 if let Some((problem, outcome)) = last.take() {
                     r_final = Some(r_full);
@@ -253,16 +255,18 @@ fn identify(
             .iter()
             .map(|&i| (free[i].get(&at) - free[i].get(nominal)) / bounds[i])
             .collect();
-        for h in split.iter().flat_map(|s| &s.held) {
-            let split = split.as_ref().expect("held columns come from a split");
-            let i = order[h.column];
-            let xh = (free[i].get(&at) - free[i].get(nominal)) / bounds[i];
-            if h.zero_effect || pinned.contains(&i) || xh == 0.0 || !opts.hold_unidentifiable {
-                continue;
-            }
-            for (k, c) in split.kept.iter().zip(&h.combination) {
-                if let Some(pos) = solve_idx.iter().position(|&s| s == order[*k]) {
-                    x0[pos] += c * xh;
+        // (A warm first round has no split: the held parameters are at nominal already.)
+        if let Some(split) = &split {
+            for h in &split.held {
+                let i = order[h.column];
+                let xh = (free[i].get(&at) - free[i].get(nominal)) / bounds[i];
+                if h.zero_effect || pinned.contains(&i) || xh == 0.0 || !opts.hold_unidentifiable {
+                    continue;
+                }
+                for (k, c) in split.kept.iter().zip(&h.combination) {
+                    if let Some(pos) = solve_idx.iter().position(|&s| s == order[*k]) {
+                        x0[pos] += c * xh;
+                    }
                 }
             }
         }
@@ -284,17 +288,12 @@ fn identify(
         }
         last = Some((problem, outcome));
     };
-    let (solve, _) = previous.expect("every round decides");
     Rounds {
         problem,
         outcome,
         at,
         held,
-        decision: Decision {
-            solve,
-            pinned: pinned.clone(),
-        },
-        pinned,
+        decision: previous.expect("every round decides"),
         history,
         r_final,
     }
@@ -349,10 +348,9 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
         mut outcome,
         at,
         held,
-        pinned,
+        decision,
         history,
         r_final,
-        ..
     } = identify(
         nominal,
         &free,
@@ -383,7 +381,7 @@ pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result
         opts,
         &mut notes,
     );
-    report.identifiability.pinned_at_bound = pinned.iter().map(|&i| free[i].name(nominal)).collect();
+    report.identifiability.pinned_at_bound = decision.pinned.iter().map(|&i| free[i].name(nominal)).collect();
     Ok(Fit {
         calibrated,
         status: outcome.status,

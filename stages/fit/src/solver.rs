@@ -138,30 +138,43 @@ fn leading(v: &[f64], pinned: &[bool]) -> Option<usize> {
         .max_by(|&a, &b| v[a].abs().total_cmp(&v[b].abs()))
 }
 
-/// A crawl along a valley: the last three accepted displacements point the same way
-/// (pairwise cosine above 0.9) at a steady pace (within a factor of two). The leading
-/// variable is sent to where the objective along the crawl says the valley bottoms out: the
-/// vertex of the parabola through the objective at the last three accepted points (`trail`,
-/// as a function of that variable) when it is convex and lies ahead inside the box, else the
-/// bound ahead — unless a jump to that bound already failed (`failed`). Only a target more than
-/// four such steps away counts. Returns the straight-line extrapolation that puts the leading
-/// variable there (clamped into the box) and its index.
+/// Euclidean norm.
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|a| a * a).sum::<f64>().sqrt()
+}
+
+/// Cosine of the angle between `a` and `b`; `None` when either is zero.
+fn cosine(a: &[f64], b: &[f64]) -> Option<f64> {
+    let dot: f64 = a.iter().zip(b).map(|(u, v)| u * v).sum();
+    let (na, nb) = (norm(a), norm(b));
+    (na > 0.0 && nb > 0.0).then(|| dot / (na * nb))
+}
+
+/// A crawl along a valley: the last four accepted points (`trail`, with their objective; the
+/// last is the current iterate) make three displacements that point the same way (pairwise
+/// cosine above 0.9) at a steady pace (within a factor of two). The leading variable is sent
+/// to where the objective along the crawl says the valley bottoms out: the vertex of the
+/// parabola through the objective at the last three points (as a function of that variable)
+/// when it is convex and lies ahead inside the box, else the bound ahead — unless a jump to
+/// that bound already failed (`failed`). Only a target more than four such steps away counts.
+/// Returns the straight-line extrapolation that puts the leading variable there (clamped into
+/// the box) and its index.
 fn valley_jump(
-    crawl: &[Vec<f64>],
     trail: &[(Vec<f64>, f64)],
-    x: &[f64],
     pinned: &[bool],
     failed: &[(usize, f64)],
 ) -> Option<(Vec<f64>, usize)> {
-    if crawl.len() < 3 {
+    if trail.len() < 4 {
         return None;
     }
-    let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
+    let crawl: Vec<Vec<f64>> = trail
+        .windows(2)
+        .map(|w| w[1].0.iter().zip(&w[0].0).map(|(a, b)| a - b).collect())
+        .collect();
+    let x = &trail[trail.len() - 1].0;
     for a in 0..crawl.len() {
         for b in a + 1..crawl.len() {
-            let dot: f64 = crawl[a].iter().zip(&crawl[b]).map(|(u, v)| u * v).sum();
-            let (na, nb) = (norm(&crawl[a]), norm(&crawl[b]));
-            if !(na > 0.0 && nb > 0.0 && dot / (na * nb) > 0.9) {
+            if !cosine(&crawl[a], &crawl[b]).is_some_and(|c| c > 0.9) {
                 return None;
             }
         }
@@ -325,6 +338,14 @@ fn active_set_qp(
             _ => 0.0,
         })
         .collect();
+    // Component i of the model's gradient H s + g.
+    let grad = |i: usize, s: &[f64]| {
+        let mut gi = g[i];
+        for (k, sk) in s.iter().enumerate() {
+            gi += h[(i, k)] * sk;
+        }
+        gi
+    };
     for _ in 0..(10 * p + 10) {
         let free: Vec<usize> = (0..p).filter(|&i| side[i] == 0).collect();
         // Newton step on the face: H_FF dF = -(H s + g)_F.
@@ -334,11 +355,7 @@ fn active_set_qp(
             let mut hf = DMatrix::<f64>::zeros(nf, nf);
             let mut rf = DVector::<f64>::zeros(nf);
             for (a, &i) in free.iter().enumerate() {
-                let mut gi = g[i];
-                for (k, sk) in s.iter().enumerate() {
-                    gi += h[(i, k)] * sk;
-                }
-                rf[a] = -gi / d[i];
+                rf[a] = -grad(i, &s) / d[i];
                 for (b, &k) in free.iter().enumerate() {
                     hf[(a, b)] = h[(i, k)] / (d[i] * d[k]);
                 }
@@ -383,12 +400,8 @@ fn active_set_qp(
             if side[i] == 0 {
                 continue;
             }
-            let mut gi = g[i];
-            for (k, sk) in s.iter().enumerate() {
-                gi += h[(i, k)] * sk;
-            }
             // At a lower bound the multiplier is the gradient and must be >= 0.
-            let wrong = -f64::from(side[i]) * gi / d[i];
+            let wrong = -f64::from(side[i]) * grad(i, &s) / d[i];
             if wrong < 0.0 && worst.is_none_or(|(_, w)| wrong < w) {
                 worst = Some((i, wrong));
             }
@@ -993,8 +1006,8 @@ fn solve_pinned(
     let mut last_step: Option<Vec<f64>> = None;
     let mut negative_in_a_row = 0;
     let mut use_kinks = false;
-    let mut crawl: Vec<Vec<f64>> = Vec::new();
-    // The accepted points of the crawl with their objective, and the bounds a jump failed at.
+    // The last accepted points (and the one the first of them stepped from) with their
+    // objective, and the bounds a jump failed at.
     let mut trail: Vec<(Vec<f64>, f64)> = Vec::new();
     let mut failed: Vec<(usize, f64)> = Vec::new();
     let mut jumps_left = 10;
@@ -1204,7 +1217,9 @@ fn solve_pinned(
             if majorize && actual < 0.25 * f {
                 majorize = false;
             }
-            let x_before = x.clone();
+            if trail.is_empty() {
+                trail.push((x.clone(), f));
+            }
             x = trial;
             f = f_trial;
             model_cache = None;
@@ -1213,10 +1228,7 @@ fn solve_pinned(
             // creeping along a curved valley the local model cannot see; try doubling the step
             // along it while the objective keeps falling (one evaluation per try).
             if let Some(prev) = &last_step {
-                let dot: f64 = prev.iter().zip(&step).map(|(a, b)| a * b).sum();
-                let na: f64 = prev.iter().map(|a| a * a).sum::<f64>().sqrt();
-                let nb: f64 = step.iter().map(|a| a * a).sum::<f64>().sqrt();
-                if na > 0.0 && nb > 0.0 && dot / (na * nb) > 0.95 {
+                if cosine(prev, &step).is_some_and(|c| c > 0.95) {
                     let mut scale = 1.0;
                     loop {
                         scale *= 2.0;
@@ -1236,12 +1248,8 @@ fn solve_pinned(
                 }
             }
             last_step = Some(step.clone());
-            crawl.push(x.iter().zip(&x_before).map(|(a, b)| a - b).collect());
-            if crawl.len() > 3 {
-                crawl.remove(0);
-            }
             trail.push((x.clone(), f));
-            if trail.len() > 3 {
+            if trail.len() > 4 {
                 trail.remove(0);
             }
             history.push(f);
@@ -1277,9 +1285,7 @@ fn solve_pinned(
         {
             vec![]
         } else if accepted {
-            valley_jump(&crawl, &trail, &x, pinned, &failed)
-                .into_iter()
-                .collect()
+            valley_jump(&trail, pinned, &failed).into_iter().collect()
         } else {
             valley_step(&x, &step, pinned)
                 .into_iter()
@@ -1288,7 +1294,6 @@ fn solve_pinned(
         };
         if !jumps_to.is_empty() {
             jumps_left -= 1;
-            crawl.clear();
             trail.clear();
         }
         for (xj, lead) in jumps_to {
@@ -1349,41 +1354,38 @@ fn solve_pinned(
 mod tests {
     use super::*;
 
-    /// Displacements, accepted points with their objective, and the current point.
-    type Crawl = (Vec<Vec<f64>>, Vec<(Vec<f64>, f64)>, Vec<f64>);
-
-    /// A steady crawl of variable 0 from -0.8 upwards, 0.02 a step, with variable 1 following.
-    fn crawl_along(f: impl Fn(f64) -> f64) -> Crawl {
-        let xs: Vec<Vec<f64>> = (0..4)
+    /// A steady crawl of variable 0 from -0.8 upwards, 0.02 a step, with variable 1 following:
+    /// four accepted points with their objective.
+    fn crawl_along(f: impl Fn(f64) -> f64) -> Vec<(Vec<f64>, f64)> {
+        (0..4)
             .map(|k| vec![-0.8 + 0.02 * k as f64, 0.1 + 0.001 * k as f64])
-            .collect();
-        let crawl = (1..4)
-            .map(|k| xs[k].iter().zip(&xs[k - 1]).map(|(a, b)| a - b).collect())
-            .collect();
-        let trail = xs[1..].iter().map(|x| (x.clone(), f(x[0]))).collect();
-        (crawl, trail, xs[3].clone())
+            .map(|x| {
+                let v = f(x[0]);
+                (x, v)
+            })
+            .collect()
     }
 
     #[test]
     fn a_crawl_jumps_to_the_valley_bottom_or_the_bound() {
         let pinned = [false, false];
         // Convex along the crawl with its bottom at 0.3: jump there, the follower extrapolated.
-        let (crawl, trail, x) = crawl_along(|t| (t - 0.3).powi(2));
-        let (xj, lead) = valley_jump(&crawl, &trail, &x, &pinned, &[]).expect("a jump");
+        let trail = crawl_along(|t| (t - 0.3).powi(2));
+        let (xj, lead) = valley_jump(&trail, &pinned, &[]).expect("a jump");
         assert_eq!(lead, 0);
         assert!((xj[0] - 0.3).abs() < 1e-9, "{xj:?}");
         assert!((xj[1] - (0.103 + 0.05 * (0.3 + 0.74))).abs() < 1e-9, "{xj:?}");
         // Still falling at the bound: the bound; once a jump there failed, no jump.
-        let (crawl, trail, x) = crawl_along(|t| (t - 3.0).powi(2));
-        let (xj, _) = valley_jump(&crawl, &trail, &x, &pinned, &[]).expect("a jump");
+        let trail = crawl_along(|t| (t - 3.0).powi(2));
+        let (xj, _) = valley_jump(&trail, &pinned, &[]).expect("a jump");
         assert_eq!(xj[0], 1.0);
-        assert!(valley_jump(&crawl, &trail, &x, &pinned, &[(0, 1.0)]).is_none());
+        assert!(valley_jump(&trail, &pinned, &[(0, 1.0)]).is_none());
         // The bottom just ahead (fewer than four steps): keep stepping.
-        let (crawl, trail, x) = crawl_along(|t| (t + 0.7).powi(2));
-        assert!(valley_jump(&crawl, &trail, &x, &pinned, &[]).is_none());
+        let trail = crawl_along(|t| (t + 0.7).powi(2));
+        assert!(valley_jump(&trail, &pinned, &[]).is_none());
         // A pinned leader does not lead.
-        let (crawl, trail, x) = crawl_along(|t| (t - 0.3).powi(2));
-        let (_, lead) = valley_jump(&crawl, &trail, &x, &[true, false], &[]).expect("a jump");
+        let trail = crawl_along(|t| (t - 0.3).powi(2));
+        let (_, lead) = valley_jump(&trail, &[true, false], &[]).expect("a jump");
         assert_eq!(lead, 1);
     }
 }
