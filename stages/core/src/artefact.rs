@@ -224,13 +224,7 @@ impl Provenance {
 
     /// Record an input by role, hashing its bytes.
     pub fn input_bytes(&mut self, role: &str, path: &Path, bytes: &[u8]) {
-        self.inputs.insert(
-            role.to_string(),
-            InputRef {
-                file: portable_name(path),
-                sha256: sha256_hex(bytes),
-            },
-        );
+        self.input_hashed(role, path, sha256_hex(bytes));
     }
 
     /// Record an input by role whose bytes' sha256 (lowercase hex, [`sha256_hex`]) the caller
@@ -247,14 +241,7 @@ impl Provenance {
 
     /// Record an input by role, hashing the file.
     pub fn input_file(&mut self, role: &str, path: &Path) -> Result<()> {
-        let sha256 = sha256_file(path)?;
-        self.inputs.insert(
-            role.to_string(),
-            InputRef {
-                file: portable_name(path),
-                sha256,
-            },
-        );
+        self.input_hashed(role, path, sha256_file(path)?);
         Ok(())
     }
 }

@@ -146,8 +146,7 @@ impl<W: Write + Seek> StreamWriter<W> {
     /// Append one message with `log_time` = `log_time_ns`.
     pub fn write<T: Serialize>(&mut self, log_time_ns: u64, msg: &T) -> Result<()> {
         self.buf.clear();
-        serde_json::to_writer(&mut self.buf, msg)
-            .map_err(|e| Error::Failed(format!("cannot encode message: {e}")))?;
+        encode(msg, &mut self.buf)?;
         let buf = std::mem::take(&mut self.buf);
         let out = self.write_encoded(log_time_ns, &buf);
         self.buf = buf;

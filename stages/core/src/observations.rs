@@ -111,16 +111,11 @@ pub fn split_decode(bytes: &[u8], pieces: usize) -> Option<CoreObservations> {
         return None;
     }
     // Cut points: commas just before an element's `{"id"`, searched forward from even offsets.
+    // (Each search starts past the cut before, so the cuts ascend.)
     let mut cuts = vec![open];
     for i in 1..pieces {
         let from = (open + body * i / pieces).max(cuts[cuts.len() - 1] + 1);
-        let c = next_cut(bytes, from)?;
-        if c > *cuts.last()? {
-            cuts.push(c);
-        }
-    }
-    if cuts.len() < 2 {
-        return None;
+        cuts.push(next_cut(bytes, from)?);
     }
     let spans: Vec<(usize, Option<usize>)> = (0..cuts.len())
         .map(|k| (cuts[k], cuts.get(k + 1).copied()))

@@ -206,11 +206,10 @@ pub fn run(input: &Path, output: &Path, quiet: bool) -> Result<usize> {
     // batches; the bytes are those of a single-threaded run. A read error ends the reader and
     // comes out here in its place.
     let (tx, rx) = std::sync::mpsc::sync_channel::<Result<Encoded>>(8);
-    let nm = header.markers.len();
-    let reader_header = header.clone();
+    let reader_header = &header;
     let gaps = std::thread::scope(|s| -> Result<Vec<u64>> {
         let reader = s.spawn(move || {
-            let mut gaps = vec![0u64; nm];
+            let mut gaps = vec![0u64; reader_header.markers.len()];
             let mut batch = Encoded::default();
             for frame in src {
                 let frame = match frame {
@@ -223,7 +222,7 @@ pub fn run(input: &Path, output: &Path, quiet: bool) -> Result<usize> {
                 for (g, p) in gaps.iter_mut().zip(&frame.positions_m) {
                     *g += u64::from(p.is_none());
                 }
-                msg.time_s = frame.time_s(&reader_header);
+                msg.time_s = frame.time_s(reader_header);
                 msg.frame = frame.frame;
                 msg.sub_frame = frame.sub_frame;
                 msg.positions_m = frame.positions_m;
