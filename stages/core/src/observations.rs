@@ -85,11 +85,9 @@ impl From<CoreObservations> for Observations {
 /// (see [`split_decode`]); any document that does not decode that way, including every bad one,
 /// goes through [`crate::artefact::decode_json`], whose errors name the file, line and field.
 pub fn decode_core(file: &str, bytes: &[u8]) -> Result<Observations> {
-    let pieces = crate::par::threads().min(bytes.len() / SPLIT_MIN_BYTES);
-    if pieces >= 2 {
-        if let Some(doc) = split_decode(bytes, pieces) {
-            return Ok(doc.into());
-        }
+    let pieces = crate::par::threads().min(bytes.len() / SPLIT_MIN_BYTES).max(1);
+    if let Some(doc) = split_decode(bytes, pieces) {
+        return Ok(doc.into());
     }
     crate::artefact::decode_json::<CoreObservations>(file, bytes, SCHEMA).map(Into::into)
 }
@@ -97,17 +95,18 @@ pub fn decode_core(file: &str, bytes: &[u8]) -> Result<Observations> {
 /// Bytes of document per thread below which splitting does not pay.
 const SPLIT_MIN_BYTES: usize = 1 << 20;
 
-/// Decode a large document in pieces: the top-level `points` array is cut at element
-/// boundaries (`,` then `{"id"`, found near evenly spaced offsets) and every piece is parsed by
-/// serde_json as an array of its own, on its own thread; the rest of the document is parsed with
-/// the array emptied. Sound without a full scan: if `[A]`, `[B]` and `[C` + `]...` each parse,
-/// then the original `[A,B,C]...` is exactly their elements in order (a cut that fell inside a
-/// string or a nested value leaves a piece that does not parse). Up to `pieces` pieces;
-/// `None` when anything fails, and the caller then decodes the document whole.
+/// Decode a document in pieces: the top-level `points` array is cut at element boundaries
+/// (`,` then `{"id"`, found near evenly spaced offsets) and every piece is read on its own
+/// thread, by the strict scanner of [`crate::points_scan`] when its points are plain and
+/// otherwise by serde_json as an array of its own; the rest of the document is parsed with the
+/// array emptied. Sound without a full scan: if `[A]`, `[B]` and `[C` + `]...` each parse, then
+/// the original `[A,B,C]...` is exactly their elements in order (a cut that fell inside a string
+/// or a nested value leaves a piece that does not parse). Up to `pieces` pieces (one reads the
+/// array whole); `None` when anything fails, and the caller then decodes the document whole.
 pub fn split_decode(bytes: &[u8], pieces: usize) -> Option<CoreObservations> {
     let open = top_level_array(bytes, b"points")?;
     let body = bytes.len() - open;
-    if pieces < 2 {
+    if pieces < 1 {
         return None;
     }
     // Cut points: commas just before an element's `{"id"`, searched forward from even offsets.
@@ -122,6 +121,10 @@ pub fn split_decode(bytes: &[u8], pieces: usize) -> Option<CoreObservations> {
         .collect();
     // Each piece: its points, and for the last one where the array ends (just past its `]`).
     let parsed = crate::par::par_map(&spans, |&(from, to)| -> Option<(Vec<CorePoint>, usize)> {
+        // Plain points are read by the strict scanner; anything else by serde_json.
+        if let Some(fast) = crate::points_scan::scan_points(bytes, from, to) {
+            return Some(fast);
+        }
         let mut buf = Vec::with_capacity(to.unwrap_or(bytes.len()) - from + 1);
         buf.push(b'[');
         match to {

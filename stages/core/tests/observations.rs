@@ -1,8 +1,10 @@
 //! The split (multi-threaded) decode of `dhcal.observations/1` against the plain serde decode:
 //! the same points whatever the number of pieces, even when a cut candidate sits inside a string
 //! or a nested value, and every bad document left to the plain decoder and its error message.
+//! Plain points (the shape dhcal writes) go through the strict scanner, with the same result.
 
 use dhcal_core::observations::{decode_core, split_decode, CoreObservations, SCHEMA};
+use dhcal_core::points_scan::scan_points;
 
 /// A document of `n` points with the awkward things a cut can meet: ids with `,{"id"` and
 /// escaped quotes inside, extra fields holding arrays of objects, `sigma_m` on some points,
@@ -129,4 +131,41 @@ fn bad_documents_are_left_to_the_plain_decoder() {
         .to_string();
     let line = bad_number[..at].lines().count();
     assert!(err.contains(&format!("line {line}")), "{err}");
+}
+
+#[test]
+fn plain_points_are_scanned_to_the_same_values() {
+    // The shape the stages and the converters write: id, joints, position, sometimes sigma.
+    let mut doc = format!("{{\"schema\": \"{SCHEMA}\", \"frame\": \"base\", \"points\": [\n");
+    for i in 0..4000 {
+        let t = i as f64;
+        doc.push_str(&format!(
+            "{}  {{\"id\": \"p{i:06}\", \"joints_rad\": [{:?}, {:?}, {}], \"position_m\": [{:?}, {:e}, {:?}]{}}}",
+            if i > 0 { ",\n" } else { "" },
+            (t * 0.37).sin(),
+            -(t * 1e-4).exp(),
+            i % 3,
+            0.4 + t.cos() * 1e-3,
+            -0.2 - t * 1e-7,
+            1.0 / (3.0 + t),
+            match i % 4 {
+                0 => ", \"sigma_m\": 2.8e-4".to_string(),
+                1 => ", \"sigma_m\": null".to_string(),
+                _ => String::new(),
+            }
+        ));
+    }
+    doc.push_str("\n]}\n");
+    let plain: CoreObservations = serde_json::from_str(&doc).unwrap();
+    let open = doc.find('[').unwrap();
+    let (scanned, end) = scan_points(doc.as_bytes(), open, None).expect("plain points are scanned");
+    assert_eq!(&doc[end..], "}\n");
+    let whole = CoreObservations {
+        points: scanned,
+        ..plain.clone()
+    };
+    same(&whole, &plain);
+    for pieces in 1..=9 {
+        same(&split_decode(doc.as_bytes(), pieces).expect("decodes"), &plain);
+    }
 }
