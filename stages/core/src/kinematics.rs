@@ -99,6 +99,215 @@ fn base_axes(rpy: &Vector3<f64>) -> [Vector3<f64>; 3] {
     ]
 }
 
+/// Points evaluated together by [`Kinematics::columns_lanes`].
+pub const LANES: usize = 4;
+
+/// One value per lane.
+pub type Lane = [f64; LANES];
+
+/// A 3-vector per lane, component-major: `v[axis][lane]`.
+pub type Lane3 = [Lane; 3];
+
+#[inline(always)]
+fn lmap(f: impl Fn(usize) -> f64) -> Lane {
+    let mut v = [0.0; LANES];
+    for (l, x) in v.iter_mut().enumerate() {
+        *x = f(l);
+    }
+    v
+}
+
+/// A [`Lane3`] from its elements `f(axis, lane)`.
+#[inline(always)]
+fn l3(f: impl Fn(usize, usize) -> f64) -> Lane3 {
+    let mut v = [[0.0; LANES]; 3];
+    for (a, row) in v.iter_mut().enumerate() {
+        for (l, x) in row.iter_mut().enumerate() {
+            *x = f(a, l);
+        }
+    }
+    v
+}
+
+#[inline(always)]
+fn l3_axpy(acc: &Lane3, v: &Lane3, s: &Lane) -> Lane3 {
+    l3(|a, l| acc[a][l] + v[a][l] * s[l])
+}
+
+#[inline(always)]
+fn l3_axpy_s(acc: &Lane3, v: &Lane3, s: f64) -> Lane3 {
+    l3(|a, l| acc[a][l] + v[a][l] * s)
+}
+
+/// `u x (p - c)` per lane, in nalgebra's component order.
+#[inline(always)]
+fn l3_cross_from(u: &Lane3, p: &Lane3, c: &Lane3) -> Lane3 {
+    let d = l3(|a, l| p[a][l] - c[a][l]);
+    let (i, j) = ([1, 2, 0], [2, 0, 1]);
+    l3(|a, l| u[i[a]][l] * d[j[a]][l] - u[j[a]][l] * d[i[a]][l])
+}
+
+/// Lane `ln` of `v` as a vector.
+#[inline(always)]
+pub fn lane(v: &Lane3, ln: usize) -> Vector3<f64> {
+    Vector3::new(v[0][ln], v[1][ln], v[2][ln])
+}
+
+/// Scratch of [`Kinematics::columns_lanes`]: the per-link screw axes of four walks.
+#[derive(Debug, Clone)]
+pub struct LaneBuf {
+    axes: Vec<[Lane3; 6]>,
+}
+
+impl LaneBuf {
+    /// A buffer for a model with `n_links` links.
+    pub fn new(n_links: usize) -> Self {
+        LaneBuf {
+            axes: vec![[[[0.0; LANES]; 3]; 6]; n_links],
+        }
+    }
+}
+
+impl Kinematics {
+    /// The chain walk of [`LANES`] points, storing the per-link axes in `axes` when given.
+    #[inline(always)]
+    fn walk_lanes(
+        &self,
+        q: &[f64],
+        trig: &[[f64; 2]],
+        mut axes: Option<&mut [[Lane3; 6]]>,
+    ) -> ([Lane3; 3], Lane3) {
+        let dof = self.dof;
+        assert!(
+            q.len() == LANES * dof && trig.len() == LANES * dof,
+            "LANES joint vectors"
+        );
+        let bc = |c: usize| -> Lane3 { l3(|a, _| self.base_r[(a, c)]) };
+        let mut r: [Lane3; 3] = [bc(0), bc(1), bc(2)];
+        let mut o: Lane3 = l3(|a, _| self.base_t[a]);
+        let mut k = 0;
+        for (i, l) in self.links.iter().enumerate() {
+            let mut d = [l.d; LANES];
+            let (s, c): (Lane, Lane) = match l.joint {
+                JointKind::Revolute => {
+                    let kk = k;
+                    let t = |ln: usize| trig[ln * dof + kk];
+                    k += 1;
+                    (
+                        lmap(|ln| l.sin_theta * t(ln)[1] + l.cos_theta * t(ln)[0]),
+                        lmap(|ln| l.cos_theta * t(ln)[1] - l.sin_theta * t(ln)[0]),
+                    )
+                }
+                JointKind::Prismatic => {
+                    d = lmap(|ln| l.d + q[ln * dof + k]);
+                    k += 1;
+                    ([l.sin_theta; LANES], [l.cos_theta; LANES])
+                }
+                JointKind::Fixed => ([l.sin_theta; LANES], [l.cos_theta; LANES]),
+            };
+            // Rz(c, s) then Rx(cos alpha, sin alpha) on the columns, as mul_rz / mul_rx.
+            let rz = |r: &mut [Lane3; 3]| {
+                let (c0, c1) = (r[0], r[1]);
+                r[0] = l3(|a, ln| c0[a][ln] * c[ln] + c1[a][ln] * s[ln]);
+                r[1] = l3(|a, ln| c1[a][ln] * c[ln] - c0[a][ln] * s[ln]);
+            };
+            let (ca, sa) = (l.cos_alpha, l.sin_alpha);
+            let rx = |r: &mut [Lane3; 3]| {
+                let (c1, c2) = (r[1], r[2]);
+                r[1] = l3(|a, ln| c1[a][ln] * ca + c2[a][ln] * sa);
+                r[2] = l3(|a, ln| c2[a][ln] * ca - c1[a][ln] * sa);
+            };
+            match self.convention {
+                Convention::Dh => {
+                    let z_prev = r[2];
+                    let o_prev = o;
+                    o = l3_axpy(&o, &z_prev, &d);
+                    rz(&mut r);
+                    let x_i = r[0];
+                    o = l3_axpy_s(&o, &x_i, l.a);
+                    rx(&mut r);
+                    if let Some(ax) = axes.as_deref_mut() {
+                        ax[i] = [z_prev, z_prev, o_prev, x_i, x_i, o];
+                    }
+                }
+                Convention::Mdh => {
+                    let x_prev = r[0];
+                    let o_prev = o;
+                    rx(&mut r);
+                    o = l3_axpy_s(&o, &x_prev, l.a);
+                    rz(&mut r);
+                    let z_i = r[2];
+                    o = l3_axpy(&o, &z_i, &d);
+                    if let Some(ax) = axes.as_deref_mut() {
+                        ax[i] = [z_i, z_i, o, x_prev, x_prev, o_prev];
+                    }
+                }
+            }
+        }
+        (r, o)
+    }
+
+    /// `o + R t`, in nalgebra's order: `((r0 t0 + r1 t1) + r2 t2)`, then added to `o`.
+    #[inline(always)]
+    fn tool_lanes(&self, r: &[Lane3; 3], o: &Lane3) -> Lane3 {
+        let t = self.tool;
+        let rt: Lane3 = l3(|a, ln| r[0][a][ln] * t[0] + r[1][a][ln] * t[1] + r[2][a][ln] * t[2]);
+        l3(|a, ln| o[a][ln] + rt[a][ln])
+    }
+
+    /// [`Kinematics::position_trig`] for [`LANES`] points at once (same values, bit for bit).
+    pub fn position_lanes(&self, q: &[f64], trig: &[[f64; 2]]) -> Lane3 {
+        let (r, o) = self.walk_lanes(q, trig, None);
+        self.tool_lanes(&r, &o)
+    }
+
+    /// [`Kinematics::columns_trig`] for [`LANES`] points at once, structure of arrays (every
+    /// lane does exactly the scalar path's arithmetic, so the values are the same bit for bit;
+    /// the lanes let the compiler use vector registers). `q` and `trig` hold the points' joint
+    /// values and `[sin q, cos q]` one after the other (`LANES * dof` each); `out[k]` receives
+    /// column `cols[k]` times `scale[k]`. Returns the measured points.
+    pub fn columns_lanes(
+        &self,
+        q: &[f64],
+        trig: &[[f64; 2]],
+        cols: &[usize],
+        scale: &[f64],
+        buf: &mut LaneBuf,
+        out: &mut [Lane3],
+    ) -> Lane3 {
+        let n = self.links.len();
+        if buf.axes.len() != n {
+            *buf = LaneBuf::new(n);
+        }
+        let (r, o) = self.walk_lanes(q, trig, Some(&mut buf.axes));
+        let p = self.tool_lanes(&r, &o);
+        for ((&c, &sc), slot) in cols.iter().zip(scale).zip(out.iter_mut()) {
+            let v: Lane3 = if c < 4 * n {
+                let ax = &buf.axes[c / 4];
+                match c % 4 {
+                    0 => ax[0],
+                    1 => l3_cross_from(&ax[1], &p, &ax[2]),
+                    2 => ax[3],
+                    _ => l3_cross_from(&ax[4], &p, &ax[5]),
+                }
+            } else if c < 4 * n + 3 {
+                let mut e = [[0.0; LANES]; 3];
+                e[c - 4 * n] = [1.0; LANES];
+                e
+            } else if c < 4 * n + 6 {
+                let u = self.base_axes[c - 4 * n - 3];
+                let ul: Lane3 = l3(|a, _| u[a]);
+                let bt: Lane3 = l3(|a, _| self.base_t[a]);
+                l3_cross_from(&ul, &p, &bt)
+            } else {
+                r[c - 4 * n - 6]
+            };
+            *slot = l3(|a, ln| v[a][ln] * sc);
+        }
+        p
+    }
+}
+
 impl Kinematics {
     /// Prepare `robot` for evaluation.
     pub fn new(robot: &Robot) -> Self {

@@ -1,6 +1,7 @@
 //! Kinematics tests: the analytic parameter Jacobian against central finite differences for DH
 //! and MDH arms of 3 to 7 joints (with base and tool), and the paper's arm against its
-//! appendix Eqs. (10)-(13) multiplied out as plain 4x4 matrices.
+//! appendix Eqs. (10)-(13) multiplied out as plain 4x4 matrices; the four-lane kernel against
+//! the scalar walk, bit for bit.
 
 use dhcal_core::robot::{Convention, JointKind, Link, Robot};
 use dhcal_core::{Kinematics, ParamId, PointJacobian};
@@ -204,30 +205,53 @@ fn base_rpy_is_rz_ry_rx() {
     assert!((robot.base_rotation() - (rz * ry * rx).matrix()).abs().max() < 1e-15);
 }
 
+/// The selected, scaled columns equal the full Jacobian's; and the four-lane kernel gives the
+/// scalar walk's values bit for bit.
 #[test]
 fn selected_columns_equal_the_full_jacobian_scaled() {
+    use dhcal_core::kinematics::{joint_trig, lane, LaneBuf, LANES};
     let mut rng = Lcg(23);
     for convention in [Convention::Dh, Convention::Mdh] {
         for n in 3..=7 {
             let robot = random_robot(&mut rng, n, convention);
             let nl = robot.links.len();
+            let dof = robot.dof();
             let k = Kinematics::new(&robot);
             // Every parameter, in a scrambled order, each with its own scale.
             let cols: Vec<usize> = (0..ParamId::count(nl)).rev().collect();
             let scale: Vec<f64> = cols.iter().map(|&c| 0.5 + c as f64).collect();
-            for _ in 0..3 {
-                let q: Vec<f64> = (0..robot.dof()).map(|_| rng.range(-2.5, 2.5)).collect();
-                let trig = dhcal_core::kinematics::joint_trig(&q);
+            let qs: Vec<f64> = (0..LANES * dof).map(|_| rng.range(-2.5, 2.5)).collect();
+            let trigs = joint_trig(&qs);
+            let mut lanes = LaneBuf::new(nl);
+            let mut lane_out = vec![[[0.0; LANES]; 3]; cols.len()];
+            let lane_p = k.columns_lanes(&qs, &trigs, &cols, &scale, &mut lanes, &mut lane_out);
+            let lane_pos = k.position_lanes(&qs, &trigs);
+            for ln in 0..LANES {
+                let (q, trig) = (&qs[ln * dof..(ln + 1) * dof], &trigs[ln * dof..(ln + 1) * dof]);
                 let mut full = PointJacobian::new(nl);
-                k.jacobian_into(&q, &mut full);
+                k.jacobian_into(q, &mut full);
                 let mut buf = PointJacobian::new(nl);
                 let mut out = vec![Vector3::zeros(); cols.len()];
-                let p = k.columns_trig(&q, &trig, &cols, &scale, &mut buf, &mut out);
+                let p = k.columns_trig(q, trig, &cols, &scale, &mut buf, &mut out);
                 assert!((p - full.position).norm() < 1e-12);
                 for ((&c, s), got) in cols.iter().zip(&scale).zip(&out) {
                     let want = full.columns[c] * *s;
                     assert!(
                         (got - want).norm() < 1e-12 * want.norm().max(1.0),
+                        "{convention:?} n={n} column {c}"
+                    );
+                }
+                let bits = |v: Vector3<f64>| v.map(f64::to_bits);
+                assert_eq!(bits(lane(&lane_p, ln)), bits(p), "{convention:?} n={n} lane {ln}");
+                assert_eq!(
+                    bits(lane(&lane_pos, ln)),
+                    bits(p),
+                    "{convention:?} n={n} lane {ln}"
+                );
+                for (c, (got, want)) in lane_out.iter().zip(&out).enumerate() {
+                    assert_eq!(
+                        bits(lane(got, ln)),
+                        bits(*want),
                         "{convention:?} n={n} column {c}"
                     );
                 }

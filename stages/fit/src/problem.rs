@@ -7,6 +7,7 @@
 
 use std::sync::Arc;
 
+use dhcal_core::kinematics::{lane, LaneBuf, LANES};
 use dhcal_core::par::dot;
 use dhcal_core::{Kinematics, ParamId, PointJacobian, Robot};
 use nalgebra::{DMatrix, DVector, Vector3};
@@ -159,6 +160,23 @@ impl Problem {
         &self.trig[j * self.dof..(j + 1) * self.dof]
     }
 
+    /// `f(|r_j|)` for the points `a..b` in order, four at a time through the lane kernel.
+    #[inline]
+    fn each_distance(&self, k: &Kinematics, a: usize, b: usize, mut f: impl FnMut(f64)) {
+        let mut j = a;
+        while j + LANES <= b {
+            let span = j * self.dof..(j + LANES) * self.dof;
+            let pos = k.position_lanes(&self.joints[span.clone()], &self.trig[span]);
+            for ln in 0..LANES {
+                f((lane(&pos, ln) - self.targets[j + ln]).norm());
+            }
+            j += LANES;
+        }
+        for j in j..b {
+            f((k.position_trig(self.q(j), self.t(j)) - self.targets[j]).norm());
+        }
+    }
+
     /// Residual vectors at `x`.
     pub fn residuals(&self, x: &[f64]) -> Vec<Vector3<f64>> {
         let k = Kinematics::new(&self.robot_at(x));
@@ -172,9 +190,9 @@ impl Problem {
         let k = Kinematics::new(&self.robot_at(x));
         let chunks: Vec<(usize, usize)> = chunk_ranges(self.len());
         par_map(&chunks, |&(a, b)| {
-            (a..b)
-                .map(|j| (k.position_trig(self.q(j), self.t(j)) - self.targets[j]).norm())
-                .collect::<Vec<f64>>()
+            let mut out = Vec::with_capacity(b - a);
+            self.each_distance(&k, a, b, |n| out.push(n));
+            out
         })
         .concat()
     }
@@ -185,10 +203,7 @@ impl Problem {
         let chunks: Vec<(usize, usize)> = chunk_ranges(self.len());
         let partial = par_map(&chunks, |&(a, b)| {
             let mut s = 0.0;
-            for j in a..b {
-                let n = (k.position_trig(self.q(j), self.t(j)) - self.targets[j]).norm();
-                s += self.objective.loss(n, self.delta);
-            }
+            self.each_distance(&k, a, b, |n| s += self.objective.loss(n, self.delta));
             s
         });
         partial.into_iter().sum()
@@ -278,66 +293,111 @@ impl Problem {
             let rows_max = 3 * (b - a);
             let mut at = vec![0.0; rows_max * p];
             let mut m = 0;
-            let mut jc = vec![Vector3::zeros(); p];
+            let mut jc = vec![[[0.0; LANES]; 3]; p];
+            let mut lanes = LaneBuf::new(nl);
             let mut kinks = Vec::new();
             let mut stats = KinkStats::default();
-            for j in a..b {
-                let r = k.columns_trig(self.q(j), self.t(j), &cols, &self.scale, &mut buf, &mut jc)
-                    - self.targets[j];
-                let n = r.norm();
-                value += self.objective.loss(n, self.delta);
-                stats.add(n);
-                if n < threshold {
-                    kinks.push((r, nalgebra::Matrix3xX::from_columns(&jc)));
-                    continue;
-                }
-                // Weight matrix W = w (I - u u^T) (projected) or w I, and the loss gradient gr.
-                let (w, projected, gr) = match self.objective {
-                    Objective::LeastSquares => (2.0, false, r * 2.0),
-                    Objective::SumNorm => {
-                        let nn = n.max(1e-12);
-                        (1.0 / nn, true, r / nn)
-                    }
-                    Objective::Huber => {
-                        if n <= self.delta {
-                            (1.0, false, r)
-                        } else {
-                            let nn = n.max(1e-12);
-                            (self.delta / nn, true, r * (self.delta / nn))
+            let mut one = vec![Vector3::zeros(); p];
+            // Four points at a time through the lane kernel, the rest one by one (as lane 0).
+            let mut j = a;
+            while j < b {
+                let group = (b - j).min(LANES);
+                let pos = if group == LANES {
+                    let span = j * self.dof..(j + LANES) * self.dof;
+                    k.columns_lanes(
+                        &self.joints[span.clone()],
+                        &self.trig[span],
+                        &cols,
+                        &self.scale,
+                        &mut lanes,
+                        &mut jc,
+                    )
+                } else {
+                    let x = k.columns_trig(self.q(j), self.t(j), &cols, &self.scale, &mut buf, &mut one);
+                    for (dst, src) in jc.iter_mut().zip(&one) {
+                        for ax in 0..3 {
+                            dst[ax][0] = src[ax];
                         }
                     }
+                    let mut pos = [[0.0; LANES]; 3];
+                    for ax in 0..3 {
+                        pos[ax][0] = x[ax];
+                    }
+                    pos
                 };
-                for c in 0..p {
-                    g[c] += jc[c].dot(&gr);
-                }
-                let sw = w.sqrt();
-                if projected && !majorize && n > 0.0 {
-                    let u = r / n;
-                    // The coordinate axis least aligned with u gives a well-conditioned normal.
-                    let (ax, ay, az) = (u.x.abs(), u.y.abs(), u.z.abs());
-                    let pick = if ax <= ay && ax <= az {
-                        Vector3::x()
-                    } else if ay <= az {
-                        Vector3::y()
-                    } else {
-                        Vector3::z()
-                    };
-                    let e1 = u.cross(&pick).normalize() * sw;
-                    let e2 = u.cross(&e1);
-                    for (c, col) in jc.iter().enumerate() {
-                        at[c * rows_max + m] = e1.dot(col);
-                        at[c * rows_max + m + 1] = e2.dot(col);
+                let used = if group == LANES { LANES } else { 1 };
+                let mut rows = [Rows::Kink; LANES];
+                let mut gr = [Vector3::zeros(); LANES];
+                for ln in 0..used {
+                    let r = lane(&pos, ln) - self.targets[j + ln];
+                    let n = r.norm();
+                    value += self.objective.loss(n, self.delta);
+                    stats.add(n);
+                    if n < threshold {
+                        let cols_here = jc.iter().map(|c| lane(c, ln));
+                        kinks.push((
+                            r,
+                            nalgebra::Matrix3xX::from_iterator(p, cols_here.flat_map(|v| [v.x, v.y, v.z])),
+                        ));
+                        continue;
                     }
-                    m += 2;
+                    (rows[ln], gr[ln]) = self.weights(r, n, majorize);
+                }
+                // The loss gradient, point by point in order.
+                for (gc, col) in g.iter_mut().zip(&jc) {
+                    for (ln, gl) in gr.iter().enumerate().take(used) {
+                        if !matches!(rows[ln], Rows::Kink) {
+                            *gc += col[0][ln] * gl.x + col[1][ln] * gl.y + col[2][ln] * gl.z;
+                        }
+                    }
+                }
+                if used == LANES && rows.iter().all(|r| matches!(r, Rows::Two(..))) {
+                    // The common case: two rows per point, all four points at once.
+                    let mut e1 = [[0.0; LANES]; 3];
+                    let mut e2 = [[0.0; LANES]; 3];
+                    for (ln, r) in rows.iter().enumerate() {
+                        if let Rows::Two(u, v) = r {
+                            for ax in 0..3 {
+                                e1[ax][ln] = u[ax];
+                                e2[ax][ln] = v[ax];
+                            }
+                        }
+                    }
+                    for (c, col) in jc.iter().enumerate() {
+                        let out = &mut at[c * rows_max + m..c * rows_max + m + 2 * LANES];
+                        for ln in 0..LANES {
+                            out[2 * ln] =
+                                e1[0][ln] * col[0][ln] + e1[1][ln] * col[1][ln] + e1[2][ln] * col[2][ln];
+                            out[2 * ln + 1] =
+                                e2[0][ln] * col[0][ln] + e2[1][ln] * col[1][ln] + e2[2][ln] * col[2][ln];
+                        }
+                    }
+                    m += 2 * LANES;
                 } else {
-                    for (c, col) in jc.iter().enumerate() {
-                        let base = c * rows_max + m;
-                        at[base] = sw * col.x;
-                        at[base + 1] = sw * col.y;
-                        at[base + 2] = sw * col.z;
+                    for (ln, r) in rows.iter().enumerate().take(used) {
+                        match r {
+                            Rows::Kink => {}
+                            Rows::Two(e1, e2) => {
+                                for (c, col) in jc.iter().enumerate() {
+                                    let v = lane(col, ln);
+                                    at[c * rows_max + m] = e1.dot(&v);
+                                    at[c * rows_max + m + 1] = e2.dot(&v);
+                                }
+                                m += 2;
+                            }
+                            Rows::Three(sw) => {
+                                for (c, col) in jc.iter().enumerate() {
+                                    let base = c * rows_max + m;
+                                    for ax in 0..3 {
+                                        at[base + ax] = sw * col[ax][ln];
+                                    }
+                                }
+                                m += 3;
+                            }
+                        }
                     }
-                    m += 3;
                 }
+                j += used;
             }
             let mut h = vec![0.0; p * p];
             for c in 0..p {
@@ -379,6 +439,57 @@ impl Problem {
             },
             kinks,
         )
+    }
+}
+
+/// The rows a point adds to the model's square root `A` (see [`Problem::quad_model_split`]).
+#[derive(Debug, Clone, Copy)]
+enum Rows {
+    /// Treated exactly, outside the quadratic model.
+    Kink,
+    /// `sqrt(w) e_1^T J`, `sqrt(w) e_2^T J`: W = w (I - u u^T).
+    Two(Vector3<f64>, Vector3<f64>),
+    /// `sqrt(w) J`: W = w I.
+    Three(f64),
+}
+
+impl Problem {
+    /// The weight rows of a point with residual `r` (norm `n`) and its loss gradient in `r`.
+    #[inline]
+    fn weights(&self, r: Vector3<f64>, n: f64, majorize: bool) -> (Rows, Vector3<f64>) {
+        let (w, projected, gr) = match self.objective {
+            Objective::LeastSquares => (2.0, false, r * 2.0),
+            Objective::SumNorm => {
+                let nn = n.max(1e-12);
+                (1.0 / nn, true, r / nn)
+            }
+            Objective::Huber => {
+                if n <= self.delta {
+                    (1.0, false, r)
+                } else {
+                    let nn = n.max(1e-12);
+                    (self.delta / nn, true, r * (self.delta / nn))
+                }
+            }
+        };
+        let sw = w.sqrt();
+        if projected && !majorize && n > 0.0 {
+            let u = r / n;
+            // The coordinate axis least aligned with u gives a well-conditioned normal.
+            let (ax, ay, az) = (u.x.abs(), u.y.abs(), u.z.abs());
+            let pick = if ax <= ay && ax <= az {
+                Vector3::x()
+            } else if ay <= az {
+                Vector3::y()
+            } else {
+                Vector3::z()
+            };
+            let e1 = u.cross(&pick).normalize() * sw;
+            let e2 = u.cross(&e1);
+            (Rows::Two(e1, e2), gr)
+        } else {
+            (Rows::Three(sw), gr)
+        }
     }
 }
 
