@@ -60,22 +60,24 @@ pub struct CoreObservations {
     pub points: Vec<CorePoint>,
 }
 
+impl From<CorePoint> for Observation {
+    fn from(p: CorePoint) -> Self {
+        Observation {
+            id: p.id,
+            joints_rad: p.joints_rad,
+            position_m: p.position_m,
+            sigma_m: p.sigma_m,
+            extra: BTreeMap::new(),
+        }
+    }
+}
+
 impl From<CoreObservations> for Observations {
     fn from(c: CoreObservations) -> Self {
         Observations {
             schema: c.schema,
             frame: c.frame,
-            points: c
-                .points
-                .into_iter()
-                .map(|p| Observation {
-                    id: p.id,
-                    joints_rad: p.joints_rad,
-                    position_m: p.position_m,
-                    sigma_m: p.sigma_m,
-                    extra: BTreeMap::new(),
-                })
-                .collect(),
+            points: c.points.into_iter().map(Into::into).collect(),
             extra: BTreeMap::new(),
         }
     }
@@ -87,7 +89,7 @@ impl From<CoreObservations> for Observations {
 pub fn decode_core(file: &str, bytes: &[u8]) -> Result<Observations> {
     let pieces = crate::par::threads().min(bytes.len() / SPLIT_MIN_BYTES).max(1);
     if let Some(doc) = split_decode(bytes, pieces) {
-        return Ok(doc.into());
+        return Ok(doc);
     }
     crate::artefact::decode_json::<CoreObservations>(file, bytes, SCHEMA).map(Into::into)
 }
@@ -103,7 +105,7 @@ const SPLIT_MIN_BYTES: usize = 1 << 20;
 /// the original `[A,B,C]...` is exactly their elements in order (a cut that fell inside a string
 /// or a nested value leaves a piece that does not parse). Up to `pieces` pieces (one reads the
 /// array whole); `None` when anything fails, and the caller then decodes the document whole.
-pub fn split_decode(bytes: &[u8], pieces: usize) -> Option<CoreObservations> {
+pub fn split_decode(bytes: &[u8], pieces: usize) -> Option<Observations> {
     let open = top_level_array(bytes, b"points")?;
     let body = bytes.len() - open;
     if pieces < 1 {
@@ -120,7 +122,7 @@ pub fn split_decode(bytes: &[u8], pieces: usize) -> Option<CoreObservations> {
         .map(|k| (cuts[k], cuts.get(k + 1).copied()))
         .collect();
     // Each piece: its points, and for the last one where the array ends (just past its `]`).
-    let parsed = crate::par::par_map(&spans, |&(from, to)| -> Option<(Vec<CorePoint>, usize)> {
+    let parsed = crate::par::par_map(&spans, |&(from, to)| -> Option<(Vec<Observation>, usize)> {
         // Plain points are read by the strict scanner; anything else by serde_json.
         if let Some(fast) = crate::points_scan::scan_points(bytes, from, to) {
             return Some(fast);
@@ -133,23 +135,29 @@ pub fn split_decode(bytes: &[u8], pieces: usize) -> Option<CoreObservations> {
                 buf.push(b']');
                 serde_json::from_slice::<Vec<CorePoint>>(&buf)
                     .ok()
-                    .map(|v| (v, 0))
+                    .map(|v| (v.into_iter().map(Into::into).collect(), 0))
             }
             None => {
                 buf.extend_from_slice(&bytes[from + 1..]);
                 let mut stream = serde_json::Deserializer::from_slice(&buf).into_iter::<Vec<CorePoint>>();
-                let v = stream.next()?.ok()?;
+                let v: Vec<CorePoint> = stream.next()?.ok()?;
                 // buf[b] is bytes[from + b] past the first byte.
-                Some((v, from + stream.byte_offset()))
+                Some((
+                    v.into_iter().map(Into::into).collect(),
+                    from + stream.byte_offset(),
+                ))
             }
         }
     });
-    let mut points = Vec::new();
-    let mut close = 0;
-    for p in parsed {
-        let (v, end) = p?;
+    let parsed: Vec<(Vec<Observation>, usize)> = parsed.into_iter().collect::<Option<_>>()?;
+    let close = parsed.iter().map(|p| p.1).max().unwrap_or(0);
+    // Into the first piece's vector, whose capacity (sized from its bytes) usually holds all.
+    let total = parsed.iter().map(|p| p.0.len()).sum::<usize>();
+    let mut pieces = parsed.into_iter().map(|p| p.0);
+    let mut points = pieces.next().unwrap_or_default();
+    points.reserve(total - points.len());
+    for v in pieces {
         points.extend(v);
-        close = close.max(end);
     }
     // The rest of the document, with the array emptied: `..."points": [` + `]...`.
     if close < open + 2 || bytes[close - 1] != b']' {
@@ -158,12 +166,16 @@ pub fn split_decode(bytes: &[u8], pieces: usize) -> Option<CoreObservations> {
     let mut head = Vec::with_capacity(open + 1 + bytes.len() - close + 1);
     head.extend_from_slice(&bytes[..open + 1]);
     head.extend_from_slice(&bytes[close - 1..]);
-    let mut doc: CoreObservations = serde_json::from_slice(&head).ok()?;
+    let doc: CoreObservations = serde_json::from_slice(&head).ok()?;
     if !doc.points.is_empty() || doc.schema != SCHEMA {
         return None;
     }
-    doc.points = points;
-    Some(doc)
+    Some(Observations {
+        schema: doc.schema,
+        frame: doc.frame,
+        points,
+        extra: BTreeMap::new(),
+    })
 }
 
 /// Offset of the `[` opening the value of `key` in the top-level object, by a structural scan

@@ -7,11 +7,14 @@
 //! bad syntax) returns `None` and the caller decodes with serde_json, whose answer and error
 //! messages are then the only ones anyone sees: this is an accelerator, never a second grammar.
 
-use crate::observations::CorePoint;
+use std::collections::BTreeMap;
+
+use crate::observations::Observation;
 
 struct Cursor<'a> {
     b: &'a [u8],
     i: usize,
+    scratch: Vec<f64>,
 }
 
 impl<'a> Cursor<'a> {
@@ -131,7 +134,7 @@ impl<'a> Cursor<'a> {
     }
 
     /// One point object.
-    fn point(&mut self) -> Option<CorePoint> {
+    fn point(&mut self) -> Option<Observation> {
         self.eat(b'{')?;
         let mut id = None;
         let mut joints = None;
@@ -143,11 +146,7 @@ impl<'a> Cursor<'a> {
                 self.eat(b':')?;
                 match key {
                     b"id" if id.is_none() => id = Some(self.string()?.to_string()),
-                    b"joints_rad" if joints.is_none() => {
-                        let mut q = Vec::with_capacity(8);
-                        self.numbers(&mut q)?;
-                        joints = Some(q);
-                    }
+                    b"joints_rad" if joints.is_none() => joints = Some(self.number_list()?),
                     b"position_m" if position.is_none() => position = Some(self.triple()?),
                     b"sigma_m" if sigma.is_none() => {
                         sigma = Some(if self.peek()? == b'n' {
@@ -167,12 +166,23 @@ impl<'a> Cursor<'a> {
             }
         }
         self.i += 1;
-        Some(CorePoint {
+        Some(Observation {
             id: id?,
             joints_rad: joints?,
             position_m: position?,
             sigma_m: sigma.flatten(),
+            extra: BTreeMap::new(),
         })
+    }
+
+    /// [`Cursor::numbers`] into an exact-size vector (a large document's points then hold only
+    /// their values), through the cursor's scratch.
+    fn number_list(&mut self) -> Option<Vec<f64>> {
+        let mut q = std::mem::take(&mut self.scratch);
+        q.clear();
+        let v = self.numbers(&mut q).map(|_| q.as_slice().to_vec());
+        self.scratch = q;
+        v
     }
 }
 
@@ -180,8 +190,12 @@ impl<'a> Cursor<'a> {
 /// before the piece's first element; the piece ends at the `,` at offset `to`, or with `to` of
 /// `None` at the array's `]`, and then the offset just past that `]` is returned too (0
 /// otherwise). `None` if the piece is not exactly a run of plain points (see the module text).
-pub fn scan_points(bytes: &[u8], from: usize, to: Option<usize>) -> Option<(Vec<CorePoint>, usize)> {
-    let mut c = Cursor { b: bytes, i: from };
+pub fn scan_points(bytes: &[u8], from: usize, to: Option<usize>) -> Option<(Vec<Observation>, usize)> {
+    let mut c = Cursor {
+        b: bytes,
+        i: from,
+        scratch: Vec::new(),
+    };
     let first = *bytes.get(from)?;
     if first != b'[' && first != b',' {
         return None;
@@ -221,6 +235,7 @@ mod tests {
         let mut c = Cursor {
             b: s.as_bytes(),
             i: 0,
+            scratch: Vec::new(),
         };
         let v = c.number()?;
         (c.i == s.len()).then_some(v)
@@ -289,7 +304,7 @@ mod tests {
         }
     }
 
-    fn scan_all(doc: &str) -> Option<Vec<CorePoint>> {
+    fn scan_all(doc: &str) -> Option<Vec<Observation>> {
         let (p, end) = scan_points(doc.as_bytes(), 0, None)?;
         assert_eq!(end, doc.trim_end().len());
         Some(p)

@@ -5,6 +5,7 @@
 
 use dhcal_core::observations::{decode_core, split_decode, CoreObservations, SCHEMA};
 use dhcal_core::points_scan::scan_points;
+use dhcal_core::Observations;
 
 /// A document of `n` points with the awkward things a cut can meet: ids with `,{"id"` and
 /// escaped quotes inside, extra fields holding arrays of objects, `sigma_m` on some points,
@@ -43,7 +44,7 @@ fn document(n: usize) -> String {
     s
 }
 
-fn same(a: &CoreObservations, b: &CoreObservations) {
+fn same(a: &Observations, b: &CoreObservations) {
     assert_eq!(a.schema, b.schema);
     assert_eq!(a.frame, b.frame);
     assert_eq!(a.points.len(), b.points.len());
@@ -160,9 +161,9 @@ fn plain_points_are_scanned_to_the_same_values() {
     let open = doc.find('[').unwrap();
     let (scanned, end) = scan_points(doc.as_bytes(), open, None).expect("plain points are scanned");
     assert_eq!(&doc[end..], "}\n");
-    let whole = CoreObservations {
+    let whole = Observations {
         points: scanned,
-        ..plain.clone()
+        ..Observations::new(Vec::new())
     };
     same(&whole, &plain);
     for pieces in 1..=9 {
