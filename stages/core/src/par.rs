@@ -59,6 +59,28 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
     s
 }
 
+/// `(dot(v, a), dot(v, b))`, each summed exactly as [`dot`] sums it, in one pass over `v`.
+#[inline]
+pub fn dot2(v: &[f64], a: &[f64], b: &[f64]) -> (f64, f64) {
+    let mut acc_a = [0.0f64; 4];
+    let mut acc_b = [0.0f64; 4];
+    let (cv, ca, cb) = (v.chunks_exact(4), a.chunks_exact(4), b.chunks_exact(4));
+    let (rv, ra, rb) = (cv.remainder(), ca.remainder(), cb.remainder());
+    for ((x, y), z) in cv.zip(ca).zip(cb) {
+        for l in 0..4 {
+            acc_a[l] += x[l] * y[l];
+            acc_b[l] += x[l] * z[l];
+        }
+    }
+    let mut sa = (acc_a[0] + acc_a[1]) + (acc_a[2] + acc_a[3]);
+    let mut sb = (acc_b[0] + acc_b[1]) + (acc_b[2] + acc_b[3]);
+    for ((x, y), z) in rv.iter().zip(ra).zip(rb) {
+        sa += x * y;
+        sb += x * z;
+    }
+    (sa, sb)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -70,5 +92,19 @@ mod tests {
         assert_eq!(out, items.iter().map(|i| i * 3).collect::<Vec<_>>());
         assert_eq!(chunk_ranges(5, 2), vec![(0, 2), (2, 4), (4, 5)]);
         assert!(chunk_ranges(0, 2).is_empty());
+    }
+
+    #[test]
+    fn dot2_is_two_dots_bit_for_bit() {
+        for n in [0, 1, 3, 4, 7, 64, 193] {
+            let v: Vec<f64> = (0..n).map(|i| (i as f64 * 0.7).sin()).collect();
+            let a: Vec<f64> = (0..n).map(|i| (i as f64 * 1.3).cos() * 1e3).collect();
+            let b: Vec<f64> = (0..n).map(|i| 1.0 / (1.0 + i as f64)).collect();
+            let (x, y) = dot2(&v, &a, &b);
+            assert_eq!(
+                (x.to_bits(), y.to_bits()),
+                (dot(&v, &a).to_bits(), dot(&v, &b).to_bits())
+            );
+        }
     }
 }
