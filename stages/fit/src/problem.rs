@@ -132,6 +132,9 @@ pub struct Problem {
 /// the same order on every machine: the results are bit-identical everywhere.
 const CHUNK: usize = 2048;
 
+/// Points whose model rows are folded into the Hessian at a time (a multiple of [`LANES`]).
+const MODEL_BLOCK: usize = 64;
+
 impl Problem {
     /// Number of points.
     pub fn len(&self) -> usize {
@@ -289,10 +292,20 @@ impl Problem {
             // J^T W J = A^T A with W's square root applied to each point's 3 x P block:
             // W = w (I - u u^T) is w times the projector onto the plane normal to u, so two rows
             // (sqrt(w) e_k^T J, e_1, e_2 spanning that plane); W = w I gives three. The rows of a
-            // chunk are stacked column-major and A^T A formed from contiguous column dots.
-            let rows_max = 3 * (b - a);
+            // block of points are stacked column-major (a few kB, in cache) and A^T A formed
+            // from contiguous column dots, block by block.
+            let rows_max = 3 * MODEL_BLOCK;
             let mut at = vec![0.0; rows_max * p];
             let mut m = 0;
+            let mut h = vec![0.0; p * p];
+            let fold = |at: &[f64], m: usize, h: &mut [f64]| {
+                for c in 0..p {
+                    let ca = &at[c * rows_max..c * rows_max + m];
+                    for d in c..p {
+                        h[c * p + d] += dot(ca, &at[d * rows_max..d * rows_max + m]);
+                    }
+                }
+            };
             let mut jc = vec![[[0.0; LANES]; 3]; p];
             let mut lanes = LaneBuf::new(nl);
             let mut kinks = Vec::new();
@@ -398,13 +411,9 @@ impl Problem {
                     }
                 }
                 j += used;
-            }
-            let mut h = vec![0.0; p * p];
-            for c in 0..p {
-                let ca = &at[c * rows_max..c * rows_max + m];
-                for d in c..p {
-                    let cb = &at[d * rows_max..d * rows_max + m];
-                    h[c * p + d] = dot(ca, cb);
+                if (j - a) % MODEL_BLOCK == 0 || j == b {
+                    fold(&at, m, &mut h);
+                    m = 0;
                 }
             }
             (value, g, h, kinks, stats)
