@@ -81,6 +81,36 @@ pub fn dot2(v: &[f64], a: &[f64], b: &[f64]) -> (f64, f64) {
     (sa, sb)
 }
 
+/// The 2 x 2 tile `[[dot(a0, b0), dot(a0, b1)], [dot(a1, b0), dot(a1, b1)]]`, each summed
+/// exactly as [`dot`] sums it, loading every slice once (all four of the same length).
+#[inline]
+pub fn dot_tile(a0: &[f64], a1: &[f64], b0: &[f64], b1: &[f64]) -> [[f64; 2]; 2] {
+    let n = a0.len();
+    assert!(a1.len() == n && b0.len() == n && b1.len() == n, "equal lengths");
+    let mut acc = [[[0.0f64; 4]; 2]; 2];
+    let full = n - n % 4;
+    for i in (0..full).step_by(4) {
+        for l in 0..4 {
+            let (x0, x1, y0, y1) = (a0[i + l], a1[i + l], b0[i + l], b1[i + l]);
+            acc[0][0][l] += x0 * y0;
+            acc[0][1][l] += x0 * y1;
+            acc[1][0][l] += x1 * y0;
+            acc[1][1][l] += x1 * y1;
+        }
+    }
+    let mut out = [[0.0; 2]; 2];
+    for (r, (x, row)) in [a0, a1].iter().zip(&acc).enumerate() {
+        for (c, (y, a)) in [b0, b1].iter().zip(row).enumerate() {
+            let mut s = (a[0] + a[1]) + (a[2] + a[3]);
+            for i in full..n {
+                s += x[i] * y[i];
+            }
+            out[r][c] = s;
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -95,7 +125,7 @@ mod tests {
     }
 
     #[test]
-    fn dot2_is_two_dots_bit_for_bit() {
+    fn dot2_and_dot_tile_are_plain_dots_bit_for_bit() {
         for n in [0, 1, 3, 4, 7, 64, 193] {
             let v: Vec<f64> = (0..n).map(|i| (i as f64 * 0.7).sin()).collect();
             let a: Vec<f64> = (0..n).map(|i| (i as f64 * 1.3).cos() * 1e3).collect();

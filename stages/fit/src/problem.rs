@@ -8,7 +8,7 @@
 use std::sync::Arc;
 
 use dhcal_core::kinematics::{lane, LaneBuf, LANES};
-use dhcal_core::par::dot;
+use dhcal_core::par::{dot, dot_tile};
 use dhcal_core::{Kinematics, ParamId, PointJacobian, Robot};
 use nalgebra::{DMatrix, DVector, Vector3};
 
@@ -299,11 +299,27 @@ impl Problem {
             let mut m = 0;
             let mut h = vec![0.0; p * p];
             let fold = |at: &[f64], m: usize, h: &mut [f64]| {
-                for c in 0..p {
-                    let ca = &at[c * rows_max..c * rows_max + m];
-                    for d in c..p {
-                        h[c * p + d] += dot(ca, &at[d * rows_max..d * rows_max + m]);
+                let col = |c: usize| &at[c * rows_max..c * rows_max + m];
+                // 2 x 2 tiles of the upper triangle (a diagonal tile's lower entry unused), then
+                // the last row of an odd P.
+                for c in (0..p - p % 2).step_by(2) {
+                    for d in (c..p - p % 2).step_by(2) {
+                        let t = dot_tile(col(c), col(c + 1), col(d), col(d + 1));
+                        h[c * p + d] += t[0][0];
+                        h[c * p + d + 1] += t[0][1];
+                        if d > c {
+                            h[(c + 1) * p + d] += t[1][0];
+                        }
+                        h[(c + 1) * p + d + 1] += t[1][1];
                     }
+                    if p % 2 == 1 {
+                        let last = col(p - 1);
+                        h[c * p + p - 1] += dot(col(c), last);
+                        h[(c + 1) * p + p - 1] += dot(col(c + 1), last);
+                    }
+                }
+                if p % 2 == 1 {
+                    h[(p - 1) * p + p - 1] += dot(col(p - 1), col(p - 1));
                 }
             };
             let mut jc = vec![[[0.0; LANES]; 3]; p];
