@@ -95,7 +95,7 @@ pub fn decode_core(file: &str, bytes: &[u8]) -> Result<Observations> {
 }
 
 /// Bytes of document per thread below which splitting does not pay.
-const SPLIT_MIN_BYTES: usize = 1 << 20;
+const SPLIT_MIN_BYTES: usize = 1 << 19;
 
 /// Decode a document in pieces: the top-level `points` array is cut at element boundaries
 /// (`,` then `{"id"`, found near evenly spaced offsets) and every piece is read on its own

@@ -34,6 +34,9 @@ pub struct FitOptions {
     /// `--target-mean-error-m`.
     pub target_mean_error_m: Option<f64>,
     pub settings: Settings,
+    /// Above this many points the fit first solves an evenly spread subsample (see
+    /// [`WARM_FROM`], the default); `usize::MAX` never does.
+    pub warm_start_above: usize,
 }
 
 impl Default for FitOptions {
@@ -47,6 +50,7 @@ impl Default for FitOptions {
             hold_unidentifiable: true,
             target_mean_error_m: None,
             settings: Settings::default(),
+            warm_start_above: WARM_FROM,
         }
     }
 }
@@ -70,10 +74,15 @@ const PROBE: f64 = 0.3;
 /// Above twice this many points the first identifiability decision looks at about this many.
 const PROBE_POINTS: usize = 256;
 
-/// Above twice this many points the fit starts on a subsample of about this many. (Smaller is
+/// Above [`WARM_FROM`] points the fit starts on a subsample of about this many. (Smaller is
 /// faster on the subsample but lands at a random end of the paper arm's nearly flat d2/d3
 /// valley more often, which the full data then has to cross: slower overall.)
 const SUBSAMPLE: usize = 4000;
+
+/// Points above which the subsample's solve pays for itself. (At 10 000 points it costs about
+/// what it saves, on the peer's two sets −1 and +2 ms of a 24 ms process; at 100 000 it halves
+/// the fit.)
+pub const WARM_FROM: usize = 4 * SUBSAMPLE;
 
 /// The note for a parameter pinned at its bound.
 fn pinned_note(name: &str) -> String {
@@ -120,9 +129,14 @@ fn identify(
 ) -> Rounds {
     let warm = prior.is_some();
     // The point data, shared (not copied) by every round's problem.
-    let joints: Vec<f64> = points.iter().flat_map(|o| o.joints_rad.iter().copied()).collect();
-    let trig: std::sync::Arc<[[f64; 2]]> = dhcal_core::kinematics::joint_trig(&joints).into();
-    let joints: std::sync::Arc<[f64]> = joints.into();
+    let joints: std::sync::Arc<[f64]> = points.iter().flat_map(|o| o.joints_rad.iter().copied()).collect();
+    // (Its sines and cosines on threads: 300 000 `sin_cos` at 100 000 points.)
+    let spans = dhcal_core::par::chunk_ranges(joints.len(), 1 << 15);
+    let trig: std::sync::Arc<[[f64; 2]]> = dhcal_core::par::par_map(&spans, |&(a, b)| {
+        dhcal_core::kinematics::joint_trig(&joints[a..b])
+    })
+    .concat()
+    .into();
     let targets: std::sync::Arc<[Vector3<f64>]> =
         points.iter().map(|o| Vector3::from(o.position_m)).collect();
     let at_bound =
@@ -309,7 +323,7 @@ fn warm_start(
     points: &[Observation],
     opts: &FitOptions,
 ) -> (Robot, Option<Decision>) {
-    if points.len() <= 2 * SUBSAMPLE {
+    if points.len() <= opts.warm_start_above {
         return (nominal.clone(), None);
     }
     let stride = points.len().div_ceil(SUBSAMPLE);

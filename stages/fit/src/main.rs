@@ -138,6 +138,7 @@ fn run(args: Args) -> Result<()> {
             ftol: args.ftol,
             ..Settings::default()
         },
+        ..FitOptions::default()
     };
     let fit = dhcal_fit::fit(&robot, &obs.points, &opts)?;
 

@@ -219,6 +219,38 @@ fn sum_norm_optimum_is_a_local_minimum() {
 }
 
 #[test]
+fn a_large_set_started_on_a_subsample_reaches_the_full_datas_optimum() {
+    // Above WARM_FROM points the fit starts from a subsample's solution and decision; the
+    // optimum must be the one a solve from nominal on every point finds.
+    let mut rng = Rng(31);
+    let n = dhcal_fit::WARM_FROM + 4000;
+    let cal = sample(&paper_truth(), n, &mut rng, &PAPER_RANGES);
+    let held_out = sample(&paper_truth(), 500, &mut rng, &PAPER_RANGES);
+    for objective in [Objective::SumNorm, Objective::LeastSquares] {
+        let warm = fit(
+            &paper_nominal(),
+            &cal,
+            &FitOptions {
+                objective,
+                ..FitOptions::default()
+            },
+        )
+        .unwrap();
+        let cold_opts = FitOptions {
+            objective,
+            warm_start_above: usize::MAX,
+            ..FitOptions::default()
+        };
+        let cold = fit(&paper_nominal(), &cal, &cold_opts).unwrap();
+        let (w, c) = (warm.report.objective_after, cold.report.objective_after);
+        assert!(w <= c * (1.0 + 1e-9), "{objective:?}: warm {w} vs cold {c}");
+        assert!(mean_error_mm(&warm.calibrated, &held_out) <= noise_floor_mm());
+        let names = |f: &dhcal_fit::Fit| f.report.identifiability.held_at_nominal.clone();
+        assert_eq!(names(&warm), names(&cold));
+    }
+}
+
+#[test]
 fn cone_and_quadratic_subproblems_reach_the_same_optimum() {
     let mut rng = Rng(17);
     let cal = sample(&paper_truth(), 80, &mut rng, &PAPER_RANGES);
