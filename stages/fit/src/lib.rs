@@ -129,16 +129,27 @@ fn identify(
 ) -> Rounds {
     let warm = prior.is_some();
     // The point data, shared (not copied) by every round's problem.
-    let joints: std::sync::Arc<[f64]> = points.iter().flat_map(|o| o.joints_rad.iter().copied()).collect();
+    let dof = nominal.dof();
+    let mut joints = Vec::with_capacity(points.len() * dof);
+    for o in points {
+        joints.extend_from_slice(&o.joints_rad);
+    }
     // (Its sines and cosines on threads: 300 000 `sin_cos` at 100 000 points.)
     let spans = dhcal_core::par::chunk_ranges(joints.len(), 1 << 15);
-    let trig: std::sync::Arc<[[f64; 2]]> = dhcal_core::par::par_map(&spans, |&(a, b)| {
+    let parts = dhcal_core::par::par_map(&spans, |&(a, b)| {
         dhcal_core::kinematics::joint_trig(&joints[a..b])
-    })
-    .concat()
-    .into();
-    let targets: std::sync::Arc<[Vector3<f64>]> =
-        points.iter().map(|o| Vector3::from(o.position_m)).collect();
+    });
+    let mut trig = Vec::with_capacity(joints.len());
+    for part in parts {
+        trig.extend_from_slice(&part);
+    }
+    let (joints, trig) = (std::sync::Arc::new(joints), std::sync::Arc::new(trig));
+    let targets = std::sync::Arc::new(
+        points
+            .iter()
+            .map(|o| Vector3::from(o.position_m))
+            .collect::<Vec<_>>(),
+    );
     let at_bound =
         |r: &Robot, i: usize| (free[i].get(r) - free[i].get(nominal)).abs() >= (1.0 - 1e-3) * bounds[i];
     let mut at = start.clone();
@@ -189,7 +200,6 @@ fn identify(
             // next round checks the decision on every point at the solution anyway.
             let r_full = if rounds == 1 && !warm && points.len() > 2 * PROBE_POINTS {
                 let stride = points.len().div_ceil(PROBE_POINTS);
-                let dof = nominal.dof();
                 let mut j = Vec::new();
                 let mut t = Vec::new();
                 for k in (0..points.len()).step_by(stride) {
@@ -257,7 +267,7 @@ fn identify(
             joints: joints.clone(),
             trig: trig.clone(),
             targets: targets.clone(),
-            dof: nominal.dof(),
+            dof,
             objective: opts.objective,
             delta: opts.huber_delta_m,
         };

@@ -115,11 +115,11 @@ pub struct Problem {
     /// Bound (SI) of each, which is also its scale.
     pub scale: Vec<f64>,
     /// Joint vectors, `dof` values per point, flattened.
-    pub joints: Arc<[f64]>,
+    pub joints: Arc<Vec<f64>>,
     /// Measured positions.
-    pub targets: Arc<[Vector3<f64>]>,
+    pub targets: Arc<Vec<Vector3<f64>>>,
     /// `[sin q, cos q]` of every joint value (same layout as `joints`), computed once.
-    pub trig: Arc<[[f64; 2]]>,
+    pub trig: Arc<Vec<[f64; 2]>>,
     /// Joints per point.
     pub dof: usize,
     /// Loss.
