@@ -4,7 +4,7 @@
 //! null directions of links 3-4 and the weak d2/d3 direction; a 6-DOF arm with a tool offset
 //! and 7-DOF DH and modified-DH arms with the base pose free calibrate to the noise floor too,
 //! with the base/first-link null directions named; the sum-norm optimum is a local minimum;
-//! cone and quadratic subproblems agree.
+//! cone and quadratic subproblems agree; the quadratic model equals its dense definition.
 
 use dhcal_core::robot::{Convention, JointKind, Link, Robot};
 use dhcal_core::{Kinematics, Observation};
@@ -247,6 +247,96 @@ fn a_large_set_started_on_a_subsample_reaches_the_full_datas_optimum() {
         assert!(mean_error_mm(&warm.calibrated, &held_out) <= noise_floor_mm());
         let names = |f: &dhcal_fit::Fit| f.report.identifiability.held_at_nominal.clone();
         assert_eq!(names(&warm), names(&cold));
+    }
+}
+
+#[test]
+fn quadratic_model_equals_the_dense_sum_over_points() {
+    // The model is built four points at a time and folded into the Hessian every 64 points: it
+    // must equal the plain sum of J_j^T W_j J_j over the points, whatever the objective, with the
+    // kink points split off. 70 points: 17 four-point groups and 2 alone, across one fold.
+    use dhcal_fit::problem::{default_bound, default_free};
+    use nalgebra::{DMatrix, DVector, Matrix3};
+    use std::sync::Arc;
+    let mut rng = Rng(41);
+    let nominal = paper_nominal();
+    let pts = sample(&paper_truth(), 70, &mut rng, &PAPER_RANGES);
+    let params = default_free(&nominal);
+    let joints: Vec<f64> = pts.iter().flat_map(|o| o.joints_rad.clone()).collect();
+    let base = dhcal_fit::Problem {
+        nominal: nominal.clone(),
+        scale: params.iter().map(|&p| default_bound(p)).collect(),
+        params,
+        trig: Arc::new(dhcal_core::kinematics::joint_trig(&joints)),
+        joints: Arc::new(joints),
+        targets: Arc::new(pts.iter().map(|o| Vector3::from(o.position_m)).collect()),
+        dof: 3,
+        objective: Objective::SumNorm,
+        delta: 0.0,
+    };
+    let p = base.params.len();
+    let x: Vec<f64> = (0..p).map(|i| 0.3 * (i as f64 * 0.7).sin()).collect();
+    let (r, jm) = base.jacobian(&x);
+    let mut norms: Vec<f64> = (0..pts.len()).map(|j| r.fixed_rows::<3>(3 * j).norm()).collect();
+    let residual = |j: usize| r.fixed_rows::<3>(3 * j).into_owned();
+    let block = |j: usize| jm.rows(3 * j, 3).into_owned();
+    let raw = norms.clone();
+    norms.sort_by(f64::total_cmp);
+    let median = norms[norms.len() / 2];
+    let threshold = 0.5 * (norms[4] + norms[5]);
+    for objective in [Objective::SumNorm, Objective::LeastSquares, Objective::Huber] {
+        let problem = dhcal_fit::Problem {
+            objective,
+            delta: median,
+            ..base.clone()
+        };
+        let cut = if objective == Objective::SumNorm {
+            threshold
+        } else {
+            0.0
+        };
+        for majorize in [false, true] {
+            let (m, kinks) = problem.quad_model_split(&x, cut, majorize);
+            let mut value = 0.0;
+            let mut g = DVector::zeros(p);
+            let mut h = DMatrix::zeros(p, p);
+            let mut kink_count = 0;
+            for (j, &n) in raw.iter().enumerate() {
+                value += objective.loss(n, median);
+                if n < cut {
+                    kink_count += 1;
+                    continue;
+                }
+                let (rj, jj) = (residual(j), block(j));
+                let u = rj / n;
+                let projector = Matrix3::identity() - u * u.transpose();
+                let (w, gr) = match objective {
+                    Objective::LeastSquares => (Matrix3::identity() * 2.0, rj * 2.0),
+                    Objective::SumNorm if majorize => (Matrix3::identity() / n, u),
+                    Objective::SumNorm => (projector / n, u),
+                    Objective::Huber if n <= median => (Matrix3::identity(), rj),
+                    Objective::Huber if majorize => (Matrix3::identity() * (median / n), u * median),
+                    Objective::Huber => (projector * (median / n), u * median),
+                };
+                g += jj.transpose() * gr;
+                h += jj.transpose() * w * &jj;
+            }
+            let what = format!("{objective:?} majorize {majorize}");
+            assert!(
+                (m.value - value).abs() <= 1e-13 * value,
+                "{what}: value {} vs {value}",
+                m.value
+            );
+            assert!((&m.gradient - &g).norm() <= 1e-11 * g.norm(), "{what}: gradient");
+            assert!((&m.hessian - &h).norm() <= 1e-11 * h.norm(), "{what}: Hessian");
+            assert_eq!(kinks.len(), kink_count, "{what}: kink points");
+            for (rk, jk) in &kinks {
+                let j = (0..pts.len())
+                    .find(|&j| residual(j) == *rk)
+                    .expect("a kink is a point");
+                assert_eq!(jk, &block(j), "{what}: kink Jacobian");
+            }
+        }
     }
 }
 
