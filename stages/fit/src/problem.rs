@@ -298,30 +298,6 @@ impl Problem {
             let mut at = vec![0.0; rows_max * p];
             let mut m = 0;
             let mut h = vec![0.0; p * p];
-            let fold = |at: &[f64], m: usize, h: &mut [f64]| {
-                let col = |c: usize| &at[c * rows_max..c * rows_max + m];
-                // 2 x 2 tiles of the upper triangle (a diagonal tile's lower entry unused), then
-                // the last row of an odd P.
-                for c in (0..p - p % 2).step_by(2) {
-                    for d in (c..p - p % 2).step_by(2) {
-                        let t = dot_tile(col(c), col(c + 1), col(d), col(d + 1));
-                        h[c * p + d] += t[0][0];
-                        h[c * p + d + 1] += t[0][1];
-                        if d > c {
-                            h[(c + 1) * p + d] += t[1][0];
-                        }
-                        h[(c + 1) * p + d + 1] += t[1][1];
-                    }
-                    if p % 2 == 1 {
-                        let last = col(p - 1);
-                        h[c * p + p - 1] += dot(col(c), last);
-                        h[(c + 1) * p + p - 1] += dot(col(c + 1), last);
-                    }
-                }
-                if p % 2 == 1 {
-                    h[(p - 1) * p + p - 1] += dot(col(p - 1), col(p - 1));
-                }
-            };
             let mut jc = vec![[[0.0; LANES]; 3]; p];
             let mut lanes = LaneBuf::new(nl);
             let mut kinks = Vec::new();
@@ -428,7 +404,7 @@ impl Problem {
                 }
                 j += used;
                 if (j - a) % MODEL_BLOCK == 0 || j == b {
-                    fold(&at, m, &mut h);
+                    add_gram_upper(&at, rows_max, m, p, &mut h);
                     m = 0;
                 }
             }
@@ -515,6 +491,33 @@ impl Problem {
         } else {
             (Rows::Three(sw), gr)
         }
+    }
+}
+
+/// `h += A^T A` on the upper triangle (`h` is P x P row-major), `A` the first `m` rows of the
+/// column-major `at` (column `c` at `at[c * stride..]`): 2 x 2 tiles of dots (a diagonal tile's
+/// lower entry unused), then the last column of an odd P.
+fn add_gram_upper(at: &[f64], stride: usize, m: usize, p: usize, h: &mut [f64]) {
+    let col = |c: usize| &at[c * stride..c * stride + m];
+    let even = p - p % 2;
+    for c in (0..even).step_by(2) {
+        for d in (c..even).step_by(2) {
+            let t = dot_tile(col(c), col(c + 1), col(d), col(d + 1));
+            h[c * p + d] += t[0][0];
+            h[c * p + d + 1] += t[0][1];
+            if d > c {
+                h[(c + 1) * p + d] += t[1][0];
+            }
+            h[(c + 1) * p + d + 1] += t[1][1];
+        }
+        if p % 2 == 1 {
+            let last = col(p - 1);
+            h[c * p + p - 1] += dot(col(c), last);
+            h[(c + 1) * p + p - 1] += dot(col(c + 1), last);
+        }
+    }
+    if p % 2 == 1 {
+        h[(p - 1) * p + p - 1] += dot(col(p - 1), col(p - 1));
     }
 }
 
