@@ -14,7 +14,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::kinematics::{lane, LaneBuf, LANES};
+use crate::kinematics::{lane, lane_inputs, LaneBuf, LANES};
 use crate::{Observation, ParamId, Robot};
 
 /// Relative size below which a column (or singular value) counts as exactly dependent.
@@ -260,8 +260,7 @@ pub fn scaled_jacobian(
     scale: &[f64],
     points: &[Observation],
 ) -> DMatrix<f64> {
-    let joints: Vec<f64> = points.iter().flat_map(|o| o.joints_rad.iter().copied()).collect();
-    let trig = crate::kinematics::joint_trig(&joints);
+    let (joints, trig) = crate::observations::joint_tables(points);
     scaled_jacobian_trig(robot, params, scale, &joints, &trig)
 }
 
@@ -291,42 +290,25 @@ pub fn scaled_jacobian_trig(
     let chunks = crate::par::chunk_ranges(n, QR_CHUNK);
     let parts = crate::par::par_map(&chunks, |&(a, b)| {
         let mut tri = Triangle::new(p);
-        let mut buf = crate::PointJacobian::new(nl);
-        let mut out = vec![nalgebra::Vector3::zeros(); p];
+        let mut pad = Default::default();
         let mut lanes = LaneBuf::new(nl);
         let mut lane_out = vec![[[0.0; LANES]; 3]; p];
         let mut block = vec![0.0; 3 * QR_BLOCK * p];
         for start in (a..b).step_by(QR_BLOCK) {
             let end = (start + QR_BLOCK).min(b);
             let m = 3 * (end - start);
-            // Four points at a time through the lane kernel (the same values), the rest alone.
+            // Four points at a time through the lane kernel (the last group padded).
             let mut i = start;
-            while i + LANES <= end {
-                let span = i * dof..(i + LANES) * dof;
-                k.columns_lanes(
-                    &joints[span.clone()],
-                    &trig[span],
-                    &cols,
-                    scale,
-                    &mut lanes,
-                    &mut lane_out,
-                );
+            while i < end {
+                let (q, t, used) = lane_inputs(joints, trig, dof, i, end, &mut pad);
+                k.columns_lanes(q, t, &cols, scale, &mut lanes, &mut lane_out);
                 for (c, v) in lane_out.iter().enumerate() {
-                    for ln in 0..LANES {
+                    for ln in 0..used {
                         let at = c * m + 3 * (i + ln - start);
                         block[at..at + 3].copy_from_slice(lane(v, ln).as_slice());
                     }
                 }
-                i += LANES;
-            }
-            for i in i..end {
-                let q = &joints[i * dof..(i + 1) * dof];
-                let t = &trig[i * dof..(i + 1) * dof];
-                k.columns_trig(q, t, &cols, scale, &mut buf, &mut out);
-                let row = i - start;
-                for (c, v) in out.iter().enumerate() {
-                    block[c * m + 3 * row..c * m + 3 * row + 3].copy_from_slice(v.as_slice());
-                }
+                i += used;
             }
             tri.absorb(&mut block[..m * p], m);
         }
@@ -379,32 +361,27 @@ impl Triangle {
             let tau = 2.0 / (v0 * v0 + sigma);
             self.r[k * p + k] = alpha;
             // Two columns at a time (one pass over v for both), each updated exactly as alone.
+            let row = &mut self.r[k * p + k + 1..(k + 1) * p];
             let mut cols = tail.chunks_exact_mut(m);
-            let mut j = k + 1;
-            loop {
-                match (cols.next(), cols.next()) {
-                    (Some(ba), Some(bb)) => {
-                        let (da, db) = crate::par::dot2(v, ba, bb);
-                        let fa = tau * (v0 * self.r[k * p + j] + da);
-                        let fb = tau * (v0 * self.r[k * p + j + 1] + db);
-                        self.r[k * p + j] -= fa * v0;
-                        self.r[k * p + j + 1] -= fb * v0;
-                        for ((x, y), z) in ba.iter_mut().zip(bb.iter_mut()).zip(v) {
-                            *x -= fa * z;
-                            *y -= fb * z;
-                        }
-                        j += 2;
+            let mut j = 0;
+            while let Some(ba) = cols.next() {
+                if let Some(bb) = cols.next() {
+                    let (da, db) = crate::par::dot2(v, ba, bb);
+                    let fa = tau * (v0 * row[j] + da);
+                    let fb = tau * (v0 * row[j + 1] + db);
+                    row[j] -= fa * v0;
+                    row[j + 1] -= fb * v0;
+                    for ((x, y), z) in ba.iter_mut().zip(bb.iter_mut()).zip(v) {
+                        *x -= fa * z;
+                        *y -= fb * z;
                     }
-                    (Some(bj), None) => {
-                        let rkj = &mut self.r[k * p + j];
-                        let f = tau * (v0 * *rkj + crate::par::dot(v, bj));
-                        *rkj -= f * v0;
-                        for (x, y) in bj.iter_mut().zip(v) {
-                            *x -= f * y;
-                        }
-                        break;
+                    j += 2;
+                } else {
+                    let f = tau * (v0 * row[j] + crate::par::dot(v, ba));
+                    row[j] -= f * v0;
+                    for (x, y) in ba.iter_mut().zip(v) {
+                        *x -= f * y;
                     }
-                    _ => break,
                 }
             }
         }

@@ -153,6 +153,32 @@ pub fn lane(v: &Lane3, ln: usize) -> Vector3<f64> {
     Vector3::new(v[0][ln], v[1][ln], v[2][ln])
 }
 
+/// The joint values and `[sin, cos]` of the [`LANES`] points from point `j` of flat tables
+/// (`dof` values per point) for the lane kernel, and how many of them are real: before `end`
+/// fewer than [`LANES`] may remain, and then the last one fills the other lanes (through `pad`).
+pub fn lane_inputs<'a>(
+    joints: &'a [f64],
+    trig: &'a [[f64; 2]],
+    dof: usize,
+    j: usize,
+    end: usize,
+    pad: &'a mut (Vec<f64>, Vec<[f64; 2]>),
+) -> (&'a [f64], &'a [[f64; 2]], usize) {
+    let used = (end - j).min(LANES);
+    if used == LANES {
+        let span = j * dof..(j + LANES) * dof;
+        return (&joints[span.clone()], &trig[span], LANES);
+    }
+    pad.0.clear();
+    pad.1.clear();
+    for ln in 0..LANES {
+        let k = j + ln.min(used - 1);
+        pad.0.extend_from_slice(&joints[k * dof..(k + 1) * dof]);
+        pad.1.extend_from_slice(&trig[k * dof..(k + 1) * dof]);
+    }
+    (&pad.0, &pad.1, used)
+}
+
 /// Scratch of [`Kinematics::columns_lanes`]: the per-link screw axes of four walks.
 #[derive(Debug, Clone)]
 pub struct LaneBuf {

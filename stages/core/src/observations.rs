@@ -243,6 +243,23 @@ fn next_cut(bytes: &[u8], from: usize) -> Option<usize> {
     None
 }
 
+/// Every point's joint values in a row and their `[sin q, cos q]` (see
+/// [`crate::kinematics::joint_trig`], computed on threads): the tables the fit and the
+/// identifiability analysis walk.
+pub fn joint_tables(points: &[Observation]) -> (Vec<f64>, Vec<[f64; 2]>) {
+    let mut joints = Vec::with_capacity(points.iter().map(|o| o.joints_rad.len()).sum());
+    for o in points {
+        joints.extend_from_slice(&o.joints_rad);
+    }
+    let spans = crate::par::chunk_ranges(joints.len(), 1 << 15);
+    let parts = crate::par::par_map(&spans, |&(a, b)| crate::kinematics::joint_trig(&joints[a..b]));
+    let mut trig = Vec::with_capacity(joints.len());
+    for part in parts {
+        trig.extend_from_slice(&part);
+    }
+    (joints, trig)
+}
+
 impl Observations {
     /// New empty document in the base frame.
     pub fn new(points: Vec<Observation>) -> Self {

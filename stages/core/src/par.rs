@@ -1,7 +1,9 @@
-//! Data parallelism without a thread pool crate, and the one vector kernel the hot loops share.
-//! [`par_map`] maps a function over a slice on a few scoped threads, results in item order. Callers split their work into fixed-size chunks, so the
-//! order of every floating-point reduction, and hence every artefact byte, is the same on one
-//! core or eight.
+//! Data parallelism without a thread pool crate, and the dot products the hot loops share.
+//! [`par_map`] maps a function over a slice on a few scoped threads, results in item order.
+//! Callers split their work into fixed-size chunks, so the order of every floating-point
+//! reduction, and hence every artefact byte, is the same on one core or eight. [`dot`] sums in
+//! four lanes; [`dot2`] and [`dot_tile`] form two or four such dots in one pass, each summed
+//! exactly as [`dot`] sums it.
 
 /// Threads to use: the machine's parallelism, at most 8 (asked once: the answer reads cgroup
 /// files, a syscall storm per call otherwise).
@@ -134,6 +136,13 @@ mod tests {
             assert_eq!(
                 (x.to_bits(), y.to_bits()),
                 (dot(&v, &a).to_bits(), dot(&v, &b).to_bits())
+            );
+            let w: Vec<f64> = (0..n).map(|i| (i as f64).sqrt() - 3.0).collect();
+            let tile = dot_tile(&v, &w, &a, &b);
+            let want = [[dot(&v, &a), dot(&v, &b)], [dot(&w, &a), dot(&w, &b)]];
+            assert_eq!(
+                tile.map(|r| r.map(f64::to_bits)),
+                want.map(|r| r.map(f64::to_bits))
             );
         }
     }

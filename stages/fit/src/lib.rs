@@ -130,19 +130,7 @@ fn identify(
     let warm = prior.is_some();
     // The point data, shared (not copied) by every round's problem.
     let dof = nominal.dof();
-    let mut joints = Vec::with_capacity(points.len() * dof);
-    for o in points {
-        joints.extend_from_slice(&o.joints_rad);
-    }
-    // (Its sines and cosines on threads: 300 000 `sin_cos` at 100 000 points.)
-    let spans = dhcal_core::par::chunk_ranges(joints.len(), 1 << 15);
-    let parts = dhcal_core::par::par_map(&spans, |&(a, b)| {
-        dhcal_core::kinematics::joint_trig(&joints[a..b])
-    });
-    let mut trig = Vec::with_capacity(joints.len());
-    for part in parts {
-        trig.extend_from_slice(&part);
-    }
+    let (joints, trig) = dhcal_core::observations::joint_tables(points);
     let (joints, trig) = (std::sync::Arc::new(joints), std::sync::Arc::new(trig));
     let targets = std::sync::Arc::new(
         points

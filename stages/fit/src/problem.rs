@@ -7,7 +7,7 @@
 
 use std::sync::Arc;
 
-use dhcal_core::kinematics::{lane, LaneBuf, LANES};
+use dhcal_core::kinematics::{lane, lane_inputs, LaneBuf, LANES};
 use dhcal_core::par::{dot, dot_tile};
 use dhcal_core::{Kinematics, ParamId, PointJacobian, Robot};
 use nalgebra::{DMatrix, DVector, Vector3};
@@ -166,26 +166,16 @@ impl Problem {
     /// `f(|r_j|)` for the points `a..b` in order, four at a time through the lane kernel.
     #[inline]
     fn each_distance(&self, k: &Kinematics, a: usize, b: usize, mut f: impl FnMut(f64)) {
+        let mut pad = Default::default();
         let mut j = a;
-        while j + LANES <= b {
-            let span = j * self.dof..(j + LANES) * self.dof;
-            let pos = k.position_lanes(&self.joints[span.clone()], &self.trig[span]);
-            for ln in 0..LANES {
+        while j < b {
+            let (q, t, used) = lane_inputs(&self.joints, &self.trig, self.dof, j, b, &mut pad);
+            let pos = k.position_lanes(q, t);
+            for ln in 0..used {
                 f((lane(&pos, ln) - self.targets[j + ln]).norm());
             }
-            j += LANES;
+            j += used;
         }
-        for j in j..b {
-            f((k.position_trig(self.q(j), self.t(j)) - self.targets[j]).norm());
-        }
-    }
-
-    /// Residual vectors at `x`.
-    pub fn residuals(&self, x: &[f64]) -> Vec<Vector3<f64>> {
-        let k = Kinematics::new(&self.robot_at(x));
-        (0..self.len())
-            .map(|j| k.position_trig(self.q(j), self.t(j)) - self.targets[j])
-            .collect()
     }
 
     /// Distance |X_j - X'_j| of every point at `x` (m), in point order.
@@ -251,7 +241,7 @@ impl Problem {
         if self.objective != Objective::SumNorm || self.is_empty() {
             return 0.0;
         }
-        let mut n: Vec<f64> = self.residuals(x).iter().map(|r| r.norm()).collect();
+        let mut n = self.distances(x);
         let mean = n.iter().sum::<f64>() / n.len() as f64;
         let k = self.params.len().min(n.len() - 1);
         let (_, kth, _) = n.select_nth_unstable_by(k, f64::total_cmp);
@@ -262,8 +252,8 @@ impl Problem {
     /// [`KinkStats::has_kink`]); a [`QuadModel`] at `x` already knows (`kink_at`).
     pub fn has_kink(&self, x: &[f64]) -> bool {
         let mut stats = KinkStats::default();
-        for r in self.residuals(x) {
-            stats.add(r.norm());
+        for n in self.distances(x) {
+            stats.add(n);
         }
         self.kink_at(&stats)
     }
@@ -286,7 +276,6 @@ impl Problem {
         let cols: Vec<usize> = self.params.iter().map(|q| q.index(nl)).collect();
         let chunks = chunk_ranges(self.len());
         let partial = par_map(&chunks, |&(a, b)| {
-            let mut buf = PointJacobian::new(nl);
             let mut value = 0.0;
             let mut g = vec![0.0; p];
             // J^T W J = A^T A with W's square root applied to each point's 3 x P block:
@@ -302,35 +291,12 @@ impl Problem {
             let mut lanes = LaneBuf::new(nl);
             let mut kinks = Vec::new();
             let mut stats = KinkStats::default();
-            let mut one = vec![Vector3::zeros(); p];
-            // Four points at a time through the lane kernel, the rest one by one (as lane 0).
+            let mut pad = Default::default();
+            // Four points at a time through the lane kernel (the last group padded).
             let mut j = a;
             while j < b {
-                let group = (b - j).min(LANES);
-                let pos = if group == LANES {
-                    let span = j * self.dof..(j + LANES) * self.dof;
-                    k.columns_lanes(
-                        &self.joints[span.clone()],
-                        &self.trig[span],
-                        &cols,
-                        &self.scale,
-                        &mut lanes,
-                        &mut jc,
-                    )
-                } else {
-                    let x = k.columns_trig(self.q(j), self.t(j), &cols, &self.scale, &mut buf, &mut one);
-                    for (dst, src) in jc.iter_mut().zip(&one) {
-                        for ax in 0..3 {
-                            dst[ax][0] = src[ax];
-                        }
-                    }
-                    let mut pos = [[0.0; LANES]; 3];
-                    for ax in 0..3 {
-                        pos[ax][0] = x[ax];
-                    }
-                    pos
-                };
-                let used = if group == LANES { LANES } else { 1 };
+                let (q, t, used) = lane_inputs(&self.joints, &self.trig, self.dof, j, b, &mut pad);
+                let pos = k.columns_lanes(q, t, &cols, &self.scale, &mut lanes, &mut jc);
                 let mut rows = [Rows::Kink; LANES];
                 let mut gr = [Vector3::zeros(); LANES];
                 for ln in 0..used {

@@ -108,6 +108,16 @@ fn sample(truth: &Robot, n: usize, rng: &mut Rng, ranges: &[(f64, f64)]) -> Vec<
         .collect()
 }
 
+/// `nominal` with every default-free parameter moved by up to 0.6 of its bound.
+fn perturbed(nominal: &Robot, rng: &mut Rng) -> Robot {
+    let mut truth = nominal.clone();
+    for p in dhcal_fit::problem::default_free(nominal) {
+        let b = dhcal_fit::problem::default_bound(p);
+        p.set(&mut truth, p.get(nominal) + b * rng.range(-0.6, 0.6));
+    }
+    truth
+}
+
 fn mean_error_mm(robot: &Robot, pts: &[Observation]) -> f64 {
     let k = Kinematics::new(robot);
     pts.iter()
@@ -375,12 +385,8 @@ fn six_dof_arm_with_tool_offset() {
         ],
         Vector3::new(0.03, 0.01, 0.1),
     );
-    let mut truth = nominal.clone();
     let mut rng = Rng(31);
-    for p in dhcal_fit::problem::default_free(&nominal) {
-        let b = dhcal_fit::problem::default_bound(p);
-        p.set(&mut truth, p.get(&nominal) + b * rng.range(-0.6, 0.6));
-    }
+    let truth = perturbed(&nominal, &mut rng);
     let ranges = [
         (-1.5, 1.5),
         (-1.2, 0.3),
@@ -438,12 +444,8 @@ fn seven_dof_arms_with_the_base_free() {
     for (k, nominal) in [iiwa, mdh].into_iter().enumerate() {
         let mut nominal = nominal;
         nominal.has_base = true;
-        let mut truth = nominal.clone();
         let mut rng = Rng(70 + k as u64);
-        for p in dhcal_fit::problem::default_free(&nominal) {
-            let b = dhcal_fit::problem::default_bound(p);
-            p.set(&mut truth, p.get(&nominal) + b * rng.range(-0.6, 0.6));
-        }
+        let mut truth = perturbed(&nominal, &mut rng);
         truth.base_xyz = Vector3::new(0.004, -0.003, 0.002);
         truth.base_rpy = Vector3::new(0.3f64, -0.4, 0.5).map(f64::to_radians);
         let ranges = [
