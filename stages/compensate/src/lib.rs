@@ -130,7 +130,7 @@ pub fn run(opts: &Options) -> Result<()> {
     if let Some(m) = &opts.output_mcap {
         write_mcap(m, &doc)?;
     }
-    artefact::write_atomic(&opts.output, &artefact::to_json_bytes(&doc)?)
+    artefact::write_json_atomic(&opts.output, &doc)
 }
 
 /// The nominal model must drive the same joints as the calibrated one.

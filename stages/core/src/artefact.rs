@@ -283,6 +283,194 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     w.commit()
 }
 
+/// Write `value` as JSON in the artefact layout (the bytes of [`to_json_bytes`]) to `path`
+/// atomically (`-` = stdout), streamed: the text is encoded into a few recycled 1 MiB buffers
+/// and a large document is written and synced to disk piece by piece on a thread of its own
+/// while the rest is still being encoded, so the final sync waits for one piece rather than the
+/// whole file, and no document-sized buffer is ever allocated. Same guarantees as
+/// [`write_atomic`]: a reader sees the old file or the whole new one, a failure leaves nothing.
+pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+    if path.as_os_str() == "-" {
+        return write_atomic(path, &to_json_bytes(value)?);
+    }
+    let mut w = SyncedFile::create(path)?;
+    let mut ser = serde_json::Serializer::with_formatter(&mut w, crate::layout::Layout::default());
+    // An I/O failure of the worker shows as a write error here; commit names the real one.
+    let encoded = value.serialize(&mut ser);
+    if let Err(e) = encoded {
+        return Err(match w.failure() {
+            Some(io) => Error::io(path, io),
+            None => Error::Failed(format!("cannot encode JSON: {e}")),
+        });
+    }
+    w.write_all(b"\n").map_err(|e| Error::io(path, e))?;
+    w.commit()
+}
+
+/// Bytes per buffer of a [`SyncedFile`], and how many the encoder and the writer share.
+const PIECE: usize = 1 << 20;
+const PIECES: usize = 3;
+
+/// Bytes written between two syncs of a [`SyncedFile`]: the disk works on them while the
+/// encoder fills the next pieces.
+const SYNC_EVERY: usize = 2 * PIECE;
+
+/// The writer thread of a [`SyncedFile`]: full buffers in, empty ones back.
+struct Worker {
+    full: std::sync::mpsc::SyncSender<Vec<u8>>,
+    empty: std::sync::mpsc::Receiver<Vec<u8>>,
+    done: std::thread::JoinHandle<std::io::Result<std::fs::File>>,
+}
+
+/// An atomic file whose content is handed over in [`PIECE`]-sized buffers to a thread that
+/// writes them and syncs every [`SYNC_EVERY`] bytes. The thread starts with the first full
+/// buffer, so a small document is written on the calling thread at commit, like
+/// [`write_atomic`]. Dropped without [`SyncedFile::commit`], the temporary file is removed.
+struct SyncedFile {
+    target: PathBuf,
+    tmp: PathBuf,
+    /// `None` once the worker has started (it owns the file) or the file is committed.
+    file: Option<std::fs::File>,
+    buf: Vec<u8>,
+    worker: Option<Worker>,
+    /// The worker's error, once it has been collected.
+    error: Option<std::io::Error>,
+}
+
+impl SyncedFile {
+    fn create(target: &Path) -> Result<Self> {
+        let (tmp, file) = open_beside(target)?;
+        Ok(SyncedFile {
+            target: target.to_path_buf(),
+            tmp,
+            file: Some(file),
+            buf: Vec::with_capacity(PIECE),
+            worker: None,
+            error: None,
+        })
+    }
+
+    /// Hand the current buffer to the worker (started now if need be) and take an empty one.
+    fn ship(&mut self) -> std::io::Result<()> {
+        if self.worker.is_none() {
+            let file = self
+                .file
+                .take()
+                .expect("the file is open until the worker starts");
+            let (full, full_rx) = std::sync::mpsc::sync_channel::<Vec<u8>>(PIECES - 1);
+            let (empty_tx, empty) = std::sync::mpsc::sync_channel::<Vec<u8>>(PIECES);
+            let done = std::thread::spawn(move || -> std::io::Result<std::fs::File> {
+                let mut file = file;
+                let mut unsynced = 0;
+                for mut piece in full_rx {
+                    file.write_all(&piece)?;
+                    unsynced += piece.len();
+                    piece.clear();
+                    // The encoder may have finished and stopped taking buffers back.
+                    let _ = empty_tx.try_send(piece);
+                    if unsynced >= SYNC_EVERY {
+                        file.sync_data()?;
+                        unsynced = 0;
+                    }
+                }
+                Ok(file)
+            });
+            self.worker = Some(Worker { full, empty, done });
+        }
+        let w = self.worker.as_ref().expect("started");
+        let next = w.empty.try_recv().unwrap_or_else(|_| Vec::with_capacity(PIECE));
+        let piece = std::mem::replace(&mut self.buf, next);
+        if w.full.send(piece).is_err() {
+            return Err(self.collect());
+        }
+        Ok(())
+    }
+
+    /// The worker's error after it stopped early (it dropped its end of the channel).
+    fn collect(&mut self) -> std::io::Error {
+        let e = match self.worker.take().map(|w| w.done.join()) {
+            Some(Ok(Err(e))) => e,
+            _ => std::io::Error::other("the writer thread stopped"),
+        };
+        let copy = std::io::Error::new(e.kind(), e.to_string());
+        self.error = Some(e);
+        copy
+    }
+
+    /// The I/O error that made a write fail, if it was the worker's.
+    fn failure(&mut self) -> Option<std::io::Error> {
+        self.error.take()
+    }
+
+    /// Write the rest, sync, rename into place.
+    fn commit(mut self) -> Result<()> {
+        let buf = std::mem::take(&mut self.buf);
+        let file = match self.worker.take() {
+            None => {
+                let mut f = self.file.take().expect("open");
+                f.write_all(&buf).map_err(|e| Error::io(&self.target, e))?;
+                f
+            }
+            Some(Worker { full, empty, done }) => {
+                // A failed send means the worker stopped on an error, which join reports.
+                let _ = full.send(buf);
+                drop(full);
+                drop(empty);
+                done.join()
+                    .unwrap_or_else(|_| Err(std::io::Error::other("the writer thread panicked")))
+                    .map_err(|e| Error::io(&self.target, e))?
+            }
+        };
+        file.sync_all().map_err(|e| Error::io(&self.target, e))?;
+        drop(file);
+        std::fs::rename(&self.tmp, &self.target).map_err(|e| Error::io(&self.target, e))?;
+        // Committed: nothing for Drop to remove.
+        self.tmp = PathBuf::new();
+        Ok(())
+    }
+}
+
+impl Write for SyncedFile {
+    fn write(&mut self, data: &[u8]) -> std::io::Result<usize> {
+        self.buf.extend_from_slice(data);
+        if self.buf.len() >= PIECE {
+            self.ship()?;
+        }
+        Ok(data.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl Drop for SyncedFile {
+    fn drop(&mut self) {
+        if let Some(Worker { full, empty, done }) = self.worker.take() {
+            drop(full);
+            drop(empty);
+            let _ = done.join();
+        }
+        self.file = None;
+        if !self.tmp.as_os_str().is_empty() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
+/// A new temporary file beside `target` (same directory, so the rename is atomic).
+fn open_beside(target: &Path) -> Result<(PathBuf, std::fs::File)> {
+    let dir = match target.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let name = target
+        .file_name()
+        .ok_or_else(|| Error::usage(format!("output {} is not a file name", target.display())))?;
+    let tmp = dir.join(format!(".{}.{}.tmp", name.to_string_lossy(), std::process::id()));
+    let file = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+    Ok((tmp, file))
+}
+
 /// A file being written atomically; dropped without [`AtomicFile::commit`] it is removed.
 pub struct AtomicFile {
     target: PathBuf,
@@ -293,15 +481,7 @@ pub struct AtomicFile {
 impl AtomicFile {
     /// Open a temporary file beside `target`.
     pub fn create(target: &Path) -> Result<Self> {
-        let dir = match target.parent() {
-            Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-            _ => PathBuf::from("."),
-        };
-        let name = target
-            .file_name()
-            .ok_or_else(|| Error::usage(format!("output {} is not a file name", target.display())))?;
-        let tmp = dir.join(format!(".{}.{}.tmp", name.to_string_lossy(), std::process::id()));
-        let file = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+        let (tmp, file) = open_beside(target)?;
         Ok(AtomicFile {
             target: target.to_path_buf(),
             tmp,

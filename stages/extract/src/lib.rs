@@ -335,7 +335,7 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
         "provenance".into(),
         serde_json::to_value(&prov).expect("provenance"),
     );
-    artefact::write_atomic(output, &artefact::to_json_bytes(&doc)?)
+    artefact::write_json_atomic(output, &doc)
 }
 
 /// The provenance of an extraction from `inputs` (role, file), and its parameters so far: the
@@ -536,5 +536,5 @@ pub fn merge(inputs: &[&Path], output: &Path) -> Result<()> {
         "provenance".into(),
         serde_json::to_value(&prov).expect("provenance"),
     );
-    artefact::write_atomic(output, &artefact::to_json_bytes(&doc)?)
+    artefact::write_json_atomic(output, &doc)
 }

@@ -232,5 +232,5 @@ pub fn run_closed_loop(inp: &RunInputs, output: &Path) -> Result<()> {
         paths,
         provenance: prov,
     };
-    artefact::write_atomic(output, &artefact::to_json_bytes(&doc)?)
+    artefact::write_json_atomic(output, &doc)
 }

@@ -169,9 +169,9 @@ fn run(args: Args) -> Result<()> {
         }
     }
     if let Some(path) = &args.report {
-        artefact::write_atomic(path, &artefact::to_json_bytes(&report)?)?;
+        artefact::write_json_atomic(path, &report)?;
     }
-    artefact::write_atomic(&args.output, &artefact::to_json_bytes(&doc)?)?;
+    artefact::write_json_atomic(&args.output, &doc)?;
     match fit.status {
         Status::Converged | Status::TrustRegionCollapsed => Ok(()),
         s => Err(Error::Failed(format!(

@@ -256,7 +256,7 @@ pub fn run(board_path: Option<&Path>, mocap_path: &Path, session_path: &Path, ou
         cavities,
         provenance: prov,
     };
-    artefact::write_atomic(output, &artefact::to_json_bytes(&doc)?)
+    artefact::write_json_atomic(output, &doc)
 }
 
 #[cfg(test)]

@@ -234,7 +234,7 @@ pub fn run(
         closed_loop: (!closed.is_empty()).then_some(closed),
         provenance: prov,
     };
-    artefact::write_atomic(output, &artefact::to_json_bytes(&doc)?)?;
+    artefact::write_json_atomic(output, &doc)?;
     Ok(doc)
 }
 
