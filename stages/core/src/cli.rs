@@ -20,6 +20,14 @@ pub fn run(stage: &str, work: impl FnOnce() -> Result<(), Error>) -> ExitCode {
     }
 }
 
+/// Free `value` on a thread of its own, not joined: a stage's inputs are freed while it writes
+/// its outputs, and whatever is not freed when the process exits is taken back by the system
+/// with the rest. (Freeing the 200 000 small allocations of 100 000 observation points takes
+/// milliseconds the user would otherwise wait for.)
+pub fn free_in_background<T: Send + 'static>(value: T) {
+    std::thread::spawn(move || drop(value));
+}
+
 /// Parse a comma-separated list of numbers from a flag value.
 pub fn parse_list(flag: &str, s: &str) -> Result<Vec<f64>, Error> {
     s.split(',')

@@ -141,6 +141,7 @@ fn run(args: Args) -> Result<()> {
         ..FitOptions::default()
     };
     let fit = dhcal_fit::fit(&robot, &obs.points, &opts)?;
+    dhcal_core::cli::free_in_background(obs);
 
     let mut prov = Provenance::new("dhcal-fit");
     prov.input_bytes("robot", &args.robot, &robot_bytes);
@@ -172,11 +173,13 @@ fn run(args: Args) -> Result<()> {
         artefact::write_json_atomic(path, &report)?;
     }
     artefact::write_json_atomic(&args.output, &doc)?;
-    match fit.status {
+    let outcome = match fit.status {
         Status::Converged | Status::TrustRegionCollapsed => Ok(()),
         s => Err(Error::Failed(format!(
             "the fit did not converge ({s:?}: {}); the outputs were written for inspection",
             report.message
         ))),
-    }
+    };
+    dhcal_core::cli::free_in_background((report, obs_bytes));
+    outcome
 }
