@@ -244,19 +244,53 @@ fn next_cut(bytes: &[u8], from: usize) -> Option<usize> {
 }
 
 /// Every point's joint values in a row and their `[sin q, cos q]` (see
-/// [`crate::kinematics::joint_trig`], computed on threads): the tables the fit and the
-/// identifiability analysis walk.
+/// [`crate::kinematics::joint_trig`]): the tables the fit and the identifiability analysis
+/// walk. Both are filled in place on threads, each thread a contiguous run of points (a large
+/// set's tables are tens of MB: copying them once more, or faulting their pages in on one core,
+/// costs more than the sines).
 pub fn joint_tables(points: &[Observation]) -> (Vec<f64>, Vec<[f64; 2]>) {
-    let mut joints = Vec::with_capacity(points.iter().map(|o| o.joints_rad.len()).sum());
-    for o in points {
-        joints.extend_from_slice(&o.joints_rad);
+    let dof = points.first().map_or(0, |o| o.joints_rad.len());
+    if dof == 0 || points.iter().any(|o| o.joints_rad.len() != dof) {
+        let joints: Vec<f64> = points.iter().flat_map(|o| o.joints_rad.iter().copied()).collect();
+        let trig = crate::kinematics::joint_trig(&joints);
+        return (joints, trig);
     }
-    let spans = crate::par::chunk_ranges(joints.len(), 1 << 15);
-    let parts = crate::par::par_map(&spans, |&(a, b)| crate::kinematics::joint_trig(&joints[a..b]));
-    let mut trig = Vec::with_capacity(joints.len());
-    for part in parts {
-        trig.extend_from_slice(&part);
-    }
+    let n = points.len();
+    let mut joints = vec![0.0; n * dof];
+    let mut trig = vec![[0.0; 2]; n * dof];
+    let parts = if n * dof >= 1 << 15 {
+        crate::par::threads()
+    } else {
+        1
+    };
+    let per = n.div_ceil(parts);
+    let fill = |pts: &[Observation], q: &mut [f64], t: &mut [[f64; 2]]| {
+        for ((o, qd), td) in pts
+            .iter()
+            .zip(q.chunks_exact_mut(dof))
+            .zip(t.chunks_exact_mut(dof))
+        {
+            qd.copy_from_slice(&o.joints_rad);
+            for (ti, qi) in td.iter_mut().zip(qd.iter()) {
+                let (s, c) = qi.sin_cos();
+                *ti = [s, c];
+            }
+        }
+    };
+    std::thread::scope(|s| {
+        let mut work = points
+            .chunks(per)
+            .zip(joints.chunks_mut(per * dof))
+            .zip(trig.chunks_mut(per * dof));
+        // The first run on this thread, the others on threads of their own.
+        let first = work.next();
+        for ((pts, q), t) in work {
+            s.spawn(move || fill(pts, q, t));
+        }
+        if let Some(((pts, q), t)) = first {
+            fill(pts, q, t);
+        }
+    });
     (joints, trig)
 }
 

@@ -170,3 +170,29 @@ fn plain_points_are_scanned_to_the_same_values() {
         same(&split_decode(doc.as_bytes(), pieces).expect("decodes"), &plain);
     }
 }
+
+#[test]
+fn joint_tables_are_the_points_joints_in_a_row_and_their_sines() {
+    use dhcal_core::kinematics::joint_trig;
+    use dhcal_core::observations::joint_tables;
+    use dhcal_core::Observation;
+    let point = |i: usize, dof: usize| Observation {
+        id: format!("p{i}"),
+        joints_rad: (0..dof).map(|k| (i * 7 + k) as f64 * 0.013 - 2.0).collect(),
+        position_m: [0.0; 3],
+        sigma_m: None,
+        extra: Default::default(),
+    };
+    // 12 001 points of 3 joints: filled on threads (an odd count, so the runs are uneven);
+    // 5 points: on this thread; mixed joint counts: the plain path.
+    let big: Vec<Observation> = (0..12_001).map(|i| point(i, 3)).collect();
+    let small: Vec<Observation> = (0..5).map(|i| point(i, 6)).collect();
+    let mixed: Vec<Observation> = (0..5).map(|i| point(i, 2 + i % 2)).collect();
+    for pts in [big, small, mixed] {
+        let (joints, trig) = joint_tables(&pts);
+        let flat: Vec<f64> = pts.iter().flat_map(|o| o.joints_rad.clone()).collect();
+        assert_eq!(joints, flat);
+        let bits = |t: &[[f64; 2]]| t.iter().map(|v| v.map(f64::to_bits)).collect::<Vec<_>>();
+        assert_eq!(bits(&trig), bits(&joint_trig(&flat)));
+    }
+}
