@@ -3,8 +3,10 @@
 //! held-out points; bounds hold exactly; the identifiability analysis finds the three exact
 //! null directions of links 3-4 and the weak d2/d3 direction; a 6-DOF arm with a tool offset
 //! and 7-DOF DH and modified-DH arms with the base pose free calibrate to the noise floor too,
-//! with the base/first-link null directions named; the sum-norm optimum is a local minimum;
-//! cone and quadratic subproblems agree; the quadratic model equals its dense definition.
+//! with the base/first-link null directions named, and so do arms with a prismatic joint (a
+//! SCARA, whose parallel axes couple the z offsets, and a Stanford-type arm); the sum-norm
+//! optimum is a local minimum; cone and quadratic subproblems agree; the quadratic model equals
+//! its dense definition.
 
 use dhcal_core::robot::{Convention, JointKind, Link, Robot};
 use dhcal_core::{Kinematics, Observation};
@@ -485,6 +487,92 @@ fn seven_dof_arms_with_the_base_free() {
         );
         for p in &f.report.parameters {
             assert!(p.deviation.abs() <= p.bound, "{} beyond its bound", p.name);
+        }
+    }
+}
+
+#[test]
+fn arms_with_a_prismatic_joint() {
+    use JointKind::*;
+    // A SCARA (modified DH, R R P R, every axis vertical) and a Stanford-type arm (standard DH,
+    // R R P with a wrist), tool points off the last axis. With every SCARA axis parallel, the d of
+    // each link and the prismatic offset all move the point along z alone: position-only data see
+    // only their sum, so at least two d_m parameters must share a null direction.
+    let scara = robot(
+        "scara",
+        Convention::Mdh,
+        vec![
+            link("j1", Revolute, 0.4, 0.0, 0.0, 0.0),
+            link("j2", Revolute, 0.0, 0.0, 0.35, 0.0),
+            link("j3", Prismatic, 0.0, 0.0, 0.3, 0.0),
+            link("j4", Revolute, 0.05, 0.0, 0.0, 0.0),
+        ],
+        Vector3::new(0.04, 0.02, -0.06),
+    );
+    let stanford = robot(
+        "stanford-like",
+        Convention::Dh,
+        vec![
+            link("j1", Revolute, 0.41, 0.0, 0.0, -90.0),
+            link("j2", Revolute, 0.15, 0.0, 0.0, 90.0),
+            link("j3", Prismatic, 0.3, -90.0, 0.0, 0.0),
+            link("j4", Revolute, 0.0, 0.0, 0.0, -90.0),
+            link("j5", Revolute, 0.0, 0.0, 0.0, 90.0),
+        ],
+        Vector3::new(0.03, 0.0, 0.12),
+    );
+    let scara_ranges = [(-2.0, 2.0), (-2.2, 2.2), (-0.15, 0.0), (-3.0, 3.0)];
+    let stanford_ranges = [(-2.0, 2.0), (-1.5, 1.5), (0.0, 0.4), (-2.5, 2.5), (-1.5, 1.5)];
+    for (k, (nominal, ranges)) in [(scara, &scara_ranges[..]), (stanford, &stanford_ranges[..])]
+        .into_iter()
+        .enumerate()
+    {
+        let mut rng = Rng(90 + k as u64);
+        let truth = perturbed(&nominal, &mut rng);
+        let cal = sample(&truth, 500, &mut rng, ranges);
+        let held_out = sample(&truth, 400, &mut rng, ranges);
+        let f = fit(&nominal, &cal, &FitOptions::default()).unwrap();
+        let before = mean_error_mm(&nominal, &held_out);
+        let after = mean_error_mm(&f.calibrated, &held_out);
+        assert!(before > 2.0, "{}: nominal error {before} mm", nominal.name);
+        assert!(
+            after <= noise_floor_mm(),
+            "{}: held-out mean {after} mm (floor {} mm)",
+            nominal.name,
+            noise_floor_mm()
+        );
+        let id = &f.report.identifiability;
+        assert!(
+            id.rank < id.parameters,
+            "{}: rank {} of {}",
+            nominal.name,
+            id.rank,
+            id.parameters
+        );
+        assert!(
+            !id.null_space.is_empty(),
+            "{}: no null direction named",
+            nominal.name
+        );
+        // Bounds hold exactly in the result.
+        for p in &f.report.parameters {
+            assert!(
+                p.deviation.abs() <= p.bound * (1.0 + 1e-12),
+                "{}: {} out of bounds",
+                nominal.name,
+                p.name
+            );
+        }
+        if k == 0 {
+            let z_offsets = id
+                .null_space
+                .iter()
+                .any(|dir| dir.keys().filter(|name| name.ends_with(".d_m")).count() >= 2);
+            assert!(
+                z_offsets,
+                "SCARA: no null direction couples the z offsets: {:?}",
+                id.null_space
+            );
         }
     }
 }
