@@ -431,12 +431,19 @@ impl SyncedFile {
 }
 
 impl Write for SyncedFile {
+    // (Inlined into the encoder: it calls these once per token.)
+    #[inline]
     fn write(&mut self, data: &[u8]) -> std::io::Result<usize> {
+        self.write_all(data)?;
+        Ok(data.len())
+    }
+    #[inline]
+    fn write_all(&mut self, data: &[u8]) -> std::io::Result<()> {
         self.buf.extend_from_slice(data);
         if self.buf.len() >= PIECE {
             self.ship()?;
         }
-        Ok(data.len())
+        Ok(())
     }
     fn flush(&mut self) -> std::io::Result<()> {
         Ok(())
