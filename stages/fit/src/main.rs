@@ -107,14 +107,14 @@ fn run(args: Args) -> Result<()> {
     )?;
     let robot = dhcal_core::Robot::from_doc(robot_doc, &args.robot.display().to_string())?;
     let obs_bytes = std::sync::Arc::new(artefact::read_input(&args.observations)?);
-    // The provenance hash of a large input is worth a core of its own while it is decoded.
+    // The fit needs only the contract's fields of each point.
+    let obs = dhcal_core::observations::decode_core(&args.observations.display().to_string(), &obs_bytes)?;
+    obs.validate(&args.observations.display().to_string(), Some(robot.dof()))?;
+    // The provenance hash of a large input is worth a core of its own while the fit runs.
     let hasher = {
         let bytes = obs_bytes.clone();
         std::thread::spawn(move || artefact::sha256_hex(&bytes))
     };
-    // The fit needs only the contract's fields of each point.
-    let obs = dhcal_core::observations::decode_core(&args.observations.display().to_string(), &obs_bytes)?;
-    obs.validate(&args.observations.display().to_string(), Some(robot.dof()))?;
 
     let opts = FitOptions {
         objective: match args.objective {
