@@ -225,6 +225,44 @@ fn valley_jump(
     Some((xj, lead))
 }
 
+/// Where the valley floor bottoms out along variable `lead`, from the last three floor points
+/// (answers of sub-solves with `lead` pinned) if they step the same way and keep falling: the
+/// vertex of the parabola through their objectives (beyond the last, inside the box, at most
+/// eight of the last spacings on), the other variables extrapolated along the last chord. A
+/// weak valley's floor is nearly quadratic over such a stretch, so one more pinned sub-solve
+/// there replaces a crawl of several.
+fn floor_vertex(floor: &[(usize, Vec<f64>, f64)], lead: usize) -> Option<Vec<f64>> {
+    let [.., (l1, x1, f1), (l2, x2, f2), (l3, x3, f3)] = floor else {
+        return None;
+    };
+    if *l1 != lead || *l2 != lead || *l3 != lead || !(f3 < f2 && f2 < f1) {
+        return None;
+    }
+    let (t1, t2, t3) = (x1[lead], x2[lead], x3[lead]);
+    let ahead = (t3 - t2).signum();
+    if (t2 - t1) * ahead <= 0.0 || t3 == t2 {
+        return None;
+    }
+    let s1 = (f2 - f1) / (t2 - t1);
+    let s2 = (f3 - f2) / (t3 - t2);
+    let curvature = (s2 - s1) / (t3 - t1);
+    if curvature.is_nan() || curvature <= 0.0 {
+        return None;
+    }
+    let vertex = 0.5 * (t1 + t2) - s1 / (2.0 * curvature);
+    let k = (vertex - t3) / (t3 - t2);
+    if !(k > 0.0 && k <= 8.0 && vertex.abs() < 1.0) {
+        return None;
+    }
+    let mut xv: Vec<f64> = x3
+        .iter()
+        .zip(x2)
+        .map(|(a, b)| (a + k * (a - b)).clamp(-1.0, 1.0))
+        .collect();
+    xv[lead] = vertex;
+    Some(xv)
+}
+
 /// A rejected long step (its leading variable, the largest component, moves at least a tenth
 /// of the box): along a curved valley the straight step leaves the valley floor, so its end is
 /// kept only for the leading variable, which is pinned while the rest are re-solved. Two
@@ -1123,6 +1161,9 @@ fn solve_pinned(
     let mut trail: Vec<(Vec<f64>, f64)> = Vec::new();
     let mut failed: Vec<(usize, f64)> = Vec::new();
     let mut jumps_left = 10;
+    // The answers of the pinned sub-solves taken: (variable pinned, point, objective), points on
+    // the valley floor.
+    let mut floor: Vec<(usize, Vec<f64>, f64)> = Vec::new();
     for it in 1..=settings.max_iterations {
         if f <= 1e-13 * f0 {
             status = Status::Converged;
@@ -1408,7 +1449,9 @@ fn solve_pinned(
             jumps_left -= 1;
             trail.clear();
         }
-        for (xj, lead) in jumps_to {
+        let mut queue: std::collections::VecDeque<(Vec<f64>, usize, bool)> =
+            jumps_to.into_iter().map(|(xj, lead)| (xj, lead, false)).collect();
+        while let Some((xj, lead, from_floor)) = queue.pop_front() {
             let target = (lead, xj[lead]);
             let mut pin2 = pinned.to_vec();
             pin2[lead] = true;
@@ -1433,9 +1476,15 @@ fn solve_pinned(
                 last_step = None;
                 mu = mu.min(1e-6);
                 history.push(f);
-                break;
+                // Three such floor points along one variable: straight to the parabola's vertex.
+                floor.push((lead, x.clone(), f));
+                queue.clear();
+                if !from_floor {
+                    queue.extend(floor_vertex(&floor, lead).map(|xv| (xv, lead, true)));
+                }
+                continue;
             }
-            if target.1.abs() == 1.0 {
+            if target.1.abs() == 1.0 && !from_floor {
                 failed.push(target);
             }
         }
@@ -1465,6 +1514,31 @@ fn solve_pinned(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn three_floor_points_lead_to_the_parabolas_vertex() {
+        // Floor points along variable 0 at t = -0.9, -0.7, -0.5, f = (t - 0.3)^2, variable 1
+        // following as 0.1 + 0.5 t: the vertex t = 0.3, variable 1 extrapolated to 0.25.
+        let point = |t: f64| (0, vec![t, 0.1 + 0.5 * t], (t - 0.3) * (t - 0.3));
+        let floor = vec![point(-0.9), point(-0.7), point(-0.5)];
+        let v = floor_vertex(&floor, 0).expect("a vertex ahead");
+        assert!((v[0] - 0.3).abs() < 1e-12 && (v[1] - 0.25).abs() < 1e-12, "{v:?}");
+        // Two points only, another variable's floor, a rise, a turn, a vertex behind, past the
+        // bound, or too far ahead: no jump.
+        assert!(floor_vertex(&floor[1..], 0).is_none());
+        assert!(floor_vertex(&floor, 1).is_none());
+        let mut rising = floor.clone();
+        rising[2].2 = rising[1].2 + 1e-3;
+        assert!(floor_vertex(&rising, 0).is_none());
+        let turn = vec![point(-0.9), point(-0.5), point(-0.7)];
+        assert!(floor_vertex(&turn, 0).is_none());
+        let behind = vec![point(0.5), point(0.7), point(0.9)];
+        assert!(floor_vertex(&behind, 0).is_none());
+        let far = |t: f64| (0, vec![t, 0.0], (t - 1.5) * (t - 1.5));
+        assert!(floor_vertex(&[far(-0.9), far(-0.7), far(-0.5)], 0).is_none());
+        let slow = |t: f64| (0, vec![t, 0.0], (t - 0.9) * (t - 0.9));
+        assert!(floor_vertex(&[slow(-0.9), slow(-0.85), slow(-0.8)], 0).is_none());
+    }
 
     #[test]
     fn newton_on_a_face_reaches_the_cone_solvers_optimum() {
