@@ -474,7 +474,8 @@ fn open_beside(target: &Path) -> Result<(PathBuf, std::fs::File)> {
         .file_name()
         .ok_or_else(|| Error::usage(format!("output {} is not a file name", target.display())))?;
     let tmp = dir.join(format!(".{}.{}.tmp", name.to_string_lossy(), std::process::id()));
-    let file = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+    // (The error names the file the user asked for, not the temporary one.)
+    let file = std::fs::File::create(&tmp).map_err(|e| Error::io(target, e))?;
     Ok((tmp, file))
 }
 

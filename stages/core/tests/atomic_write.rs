@@ -127,7 +127,8 @@ fn a_missing_directory_is_an_io_error_naming_the_path() {
     let dir = scratch("missing");
     let path = dir.join("no-such-dir").join("fit.json");
     let e = write_json_atomic(&path, &doc(3)).unwrap_err();
-    assert!(e.to_string().contains("no-such-dir"), "{e}");
+    // The path asked for, not the temporary file beside it.
+    assert!(e.to_string().contains("no-such-dir/fit.json:"), "{e}");
     assert_eq!(listing(&dir), Vec::<String>::new());
     std::fs::remove_dir_all(&dir).unwrap();
 }
