@@ -150,12 +150,16 @@ pub fn read_json<T: DeserializeOwned>(path: &Path, expected: &str) -> Result<T> 
 /// shortest-round-trip, so equal values give equal bytes on every machine.
 pub fn to_json_bytes<T: Serialize>(value: &T) -> Result<Vec<u8>> {
     let mut out = Vec::with_capacity(4096);
-    let mut ser = serde_json::Serializer::with_formatter(&mut out, crate::layout::Layout::default());
-    value
-        .serialize(&mut ser)
-        .map_err(|e| Error::Failed(format!("cannot encode JSON: {e}")))?;
-    out.push(b'\n');
+    encode(&mut out, value).map_err(|e| Error::Failed(format!("cannot encode JSON: {e}")))?;
     Ok(out)
+}
+
+/// `value` in the artefact layout and a trailing newline, into `w`: the one encoder behind
+/// [`to_json_bytes`] and [`write_json_atomic`].
+fn encode<W: Write, T: Serialize>(w: &mut W, value: &T) -> serde_json::Result<()> {
+    let mut ser = serde_json::Serializer::with_formatter(&mut *w, crate::layout::Layout::default());
+    value.serialize(&mut ser)?;
+    w.write_all(b"\n").map_err(serde_json::Error::io)
 }
 
 /// sha256 of bytes, lowercase hex.
@@ -294,16 +298,13 @@ pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> Result<()> {
         return write_atomic(path, &to_json_bytes(value)?);
     }
     let mut w = SyncedFile::create(path)?;
-    let mut ser = serde_json::Serializer::with_formatter(&mut w, crate::layout::Layout::default());
-    // An I/O failure of the worker shows as a write error here; commit names the real one.
-    let encoded = value.serialize(&mut ser);
-    if let Err(e) = encoded {
+    // An I/O failure of the worker shows as a write error here; it is named as such.
+    if let Err(e) = encode(&mut w, value) {
         return Err(match w.failure() {
             Some(io) => Error::io(path, io),
             None => Error::Failed(format!("cannot encode JSON: {e}")),
         });
     }
-    w.write_all(b"\n").map_err(|e| Error::io(path, e))?;
     w.commit()
 }
 

@@ -79,12 +79,17 @@ fn mul_rx(r: &mut Matrix3<f64>, c: f64, s: f64) {
 
 /// `[sin q, cos q]` of every joint value, for [`Kinematics::position_trig`].
 pub fn joint_trig(q: &[f64]) -> Vec<[f64; 2]> {
-    q.iter()
-        .map(|v| {
-            let (s, c) = v.sin_cos();
-            [s, c]
-        })
-        .collect()
+    let mut out = vec![[0.0; 2]; q.len()];
+    joint_trig_into(q, &mut out);
+    out
+}
+
+/// [`joint_trig`] into `out` (as long as `q`).
+pub fn joint_trig_into(q: &[f64], out: &mut [[f64; 2]]) {
+    for (t, v) in out.iter_mut().zip(q) {
+        let (s, c) = v.sin_cos();
+        *t = [s, c];
+    }
 }
 
 /// World axes of the base's roll, pitch and yaw for R = Rz(yaw) Ry(pitch) Rx(roll):

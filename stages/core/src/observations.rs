@@ -271,10 +271,7 @@ pub fn joint_tables(points: &[Observation]) -> (Vec<f64>, Vec<[f64; 2]>) {
             .zip(t.chunks_exact_mut(dof))
         {
             qd.copy_from_slice(&o.joints_rad);
-            for (ti, qi) in td.iter_mut().zip(qd.iter()) {
-                let (s, c) = qi.sin_cos();
-                *ti = [s, c];
-            }
+            crate::kinematics::joint_trig_into(qd, td);
         }
     };
     std::thread::scope(|s| {

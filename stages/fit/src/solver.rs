@@ -197,12 +197,7 @@ fn valley_jump(
     if let [.., (x1, f1), (x2, f2), (x3, f3)] = trail {
         let (t1, t2, t3) = (x1[lead], x2[lead], x3[lead]);
         if (t2 - t1) * ahead > 0.0 && (t3 - t2) * ahead > 0.0 {
-            // f = a (t - v)^2 + c through the three points: divided differences.
-            let s1 = (f2 - f1) / (t2 - t1);
-            let s2 = (f3 - f2) / (t3 - t2);
-            let curvature = (s2 - s1) / (t3 - t1);
-            if curvature > 0.0 {
-                let vertex = 0.5 * (t1 + t2) - s1 / (2.0 * curvature);
+            if let Some(vertex) = parabola_vertex([(t1, *f1), (t2, *f2), (t3, *f3)]) {
                 if (vertex - x[lead]) * ahead > 0.0 && vertex.abs() < 1.0 {
                     target = vertex;
                 }
@@ -225,6 +220,15 @@ fn valley_jump(
     Some((xj, lead))
 }
 
+/// The vertex of the parabola `f = a (t - v)^2 + c` through three points (divided
+/// differences), if it opens upwards.
+fn parabola_vertex([(t1, f1), (t2, f2), (t3, f3)]: [(f64, f64); 3]) -> Option<f64> {
+    let s1 = (f2 - f1) / (t2 - t1);
+    let s2 = (f3 - f2) / (t3 - t2);
+    let curvature = (s2 - s1) / (t3 - t1);
+    (curvature > 0.0).then(|| 0.5 * (t1 + t2) - s1 / (2.0 * curvature))
+}
+
 /// Where the valley floor bottoms out along variable `lead`, from the last three floor points
 /// (answers of sub-solves with `lead` pinned) if they step the same way and keep falling: the
 /// vertex of the parabola through their objectives (beyond the last, inside the box, at most
@@ -243,13 +247,7 @@ fn floor_vertex(floor: &[(usize, Vec<f64>, f64)], lead: usize) -> Option<Vec<f64
     if (t2 - t1) * ahead <= 0.0 || t3 == t2 {
         return None;
     }
-    let s1 = (f2 - f1) / (t2 - t1);
-    let s2 = (f3 - f2) / (t3 - t2);
-    let curvature = (s2 - s1) / (t3 - t1);
-    if curvature.is_nan() || curvature <= 0.0 {
-        return None;
-    }
-    let vertex = 0.5 * (t1 + t2) - s1 / (2.0 * curvature);
+    let vertex = parabola_vertex([(t1, *f1), (t2, *f2), (t3, *f3)])?;
     let k = (vertex - t3) / (t3 - t2);
     if !(k > 0.0 && k <= 8.0 && vertex.abs() < 1.0) {
         return None;
@@ -810,6 +808,42 @@ fn cone_step(
         .collect())
 }
 
+/// Add to the model `(h2, g2)` the second-order expansion of one kink point's norm `|r + J s|`,
+/// with `v` its residual and `n = |v|` at the expansion point: gradient `J^T u` (u = v / n),
+/// curvature `J^T (I - u u^T) J / n`, or `J^T J / n` when `majorize` (a model that lies above
+/// the norm). Expanded at s = 0 (`at` = `None`) the terms are accumulated in place; at another s
+/// the curvature is formed apart, for the gradient's correction `- H_k s` (the model is in the
+/// step s itself, not in its change).
+fn add_norm_expansion(
+    h2: &mut DMatrix<f64>,
+    g2: &mut DVector<f64>,
+    jk: &nalgebra::Matrix3xX<f64>,
+    v: &nalgebra::Vector3<f64>,
+    n: f64,
+    at: Option<&DVector<f64>>,
+    majorize: bool,
+) {
+    let ju = jk.tr_mul(&(v / n));
+    match at {
+        None => {
+            *g2 += &ju;
+            h2.gemm_tr(1.0 / n, jk, jk, 1.0);
+            if !majorize {
+                h2.ger(-1.0 / n, &ju, &ju, 1.0);
+            }
+        }
+        Some(sv) => {
+            let mut hk = DMatrix::zeros(h2.nrows(), h2.ncols());
+            hk.gemm_tr(1.0 / n, jk, jk, 0.0);
+            if !majorize {
+                hk.ger(-1.0 / n, &ju, &ju, 1.0);
+            }
+            *g2 += ju - &hk * sv;
+            *h2 += hk;
+        }
+    }
+}
+
 /// Newton iterations on the hybrid subproblem `g^T s + 1/2 s^T H s + sum_k |r_k + J_k s|` with
 /// the bounds in `side` held and the kink points marked in `at_zero` fitted exactly, from the
 /// current iterate (s = 0) towards `first` (the minimiser of its model there): each step
@@ -860,14 +894,7 @@ fn newton_on_face(
             if n <= 1e-9 * scale {
                 return None;
             }
-            let ju = jk.tr_mul(&(v / n));
-            let mut hk = DMatrix::zeros(p, p);
-            hk.gemm_tr(1.0 / n, jk, jk, 0.0);
-            if !majorize {
-                hk.ger(-1.0 / n, &ju, &ju, 1.0);
-            }
-            g2 += ju - &hk * &sv;
-            h2 += hk;
+            add_norm_expansion(&mut h2, &mut g2, jk, &v, n, Some(&sv), majorize);
         }
         kkt_attempt(&h2, &g2, &zero, side, lo, hi, verify).ok()
     };
@@ -990,12 +1017,7 @@ fn qp_step(
                 if at_zero[k] {
                     zero.push((*r, jk.clone()));
                 } else {
-                    let n = r.norm().max(1e-15);
-                    let u = r / n;
-                    let ju = jk.tr_mul(&u);
-                    g2 += &ju;
-                    h2.gemm_tr(1.0 / n, jk, jk, 1.0);
-                    h2.ger(-1.0 / n, &ju, &ju, 1.0);
+                    add_norm_expansion(&mut h2, &mut g2, jk, r, r.norm().max(1e-15), None, false);
                 }
             }
             match kkt_attempt(&h2, &g2, &zero, cand, lo, hi, true) {
@@ -1583,11 +1605,7 @@ mod tests {
                     zero.push((*r, jk.clone()));
                     continue;
                 }
-                let n = r.norm();
-                let ju = jk.tr_mul(&(r / n));
-                g2 += &ju;
-                h2.gemm_tr(1.0 / n, jk, jk, 1.0);
-                h2.ger(-1.0 / n, &ju, &ju, 1.0);
+                add_norm_expansion(&mut h2, &mut g2, jk, r, r.norm(), None, false);
             }
             let side = vec![0i8; p];
             let Ok(first) = kkt_attempt(&h2, &g2, &zero, &side, &lo, &hi, true) else {
