@@ -57,9 +57,10 @@ impl Default for FitOptions {
 
 /// The result of a fit: the calibrated model and the report.
 #[derive(Debug, Clone)]
-pub struct Fit {
+pub struct Fit<'a> {
     pub calibrated: Robot,
-    pub report: FitReport,
+    /// Borrows the points (their ids) for its per-point residuals.
+    pub report: FitReport<'a>,
     pub status: Status,
     /// Messages for stderr (held parameters, weak directions).
     pub notes: Vec<String>,
@@ -331,7 +332,7 @@ fn warm_start(
 }
 
 /// Run the whole identification.
-pub fn fit(nominal: &Robot, points: &[Observation], opts: &FitOptions) -> Result<Fit> {
+pub fn fit<'a>(nominal: &Robot, points: &'a [Observation], opts: &FitOptions) -> Result<Fit<'a>> {
     if points.is_empty() {
         return Err(Error::usage("no observation points to fit"));
     }

@@ -141,7 +141,6 @@ fn run(args: Args) -> Result<()> {
         ..FitOptions::default()
     };
     let fit = dhcal_fit::fit(&robot, &obs.points, &opts)?;
-    dhcal_core::cli::free_in_background(obs);
 
     let mut prov = Provenance::new("dhcal-fit");
     prov.input_bytes("robot", &args.robot, &robot_bytes);
@@ -180,6 +179,8 @@ fn run(args: Args) -> Result<()> {
             report.message
         ))),
     };
-    dhcal_core::cli::free_in_background((report, obs_bytes));
+    // (The report borrows the points' ids; its own vectors are freed at once.)
+    drop(report);
+    dhcal_core::cli::free_in_background((obs, obs_bytes));
     outcome
 }

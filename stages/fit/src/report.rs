@@ -118,12 +118,47 @@ pub struct ParamReport {
     pub standard_error: Option<f64>,
 }
 
-/// Residual of one point before and after.
+/// Residual of one point before and after: one record of `residuals` in `fit.json`.
 #[derive(Debug, Clone, Serialize)]
-pub struct PointReport {
-    pub id: String,
+pub struct PointReport<'a> {
+    pub id: &'a str,
     pub residual_before_mm: f64,
     pub residual_after_mm: f64,
+}
+
+/// Every point's distance from its prediction before and after the fit (m), beside the points
+/// they belong to; written as one [`PointReport`] per point, formed as it is written (a large
+/// set's records are not built and freed one by one).
+#[derive(Debug, Clone)]
+pub struct Residuals<'a> {
+    points: &'a [Observation],
+    pub before_m: Vec<f64>,
+    pub after_m: Vec<f64>,
+}
+
+impl<'a> Residuals<'a> {
+    /// Point `i`'s record.
+    pub fn record(&self, i: usize) -> PointReport<'a> {
+        PointReport {
+            id: &self.points[i].id,
+            residual_before_mm: self.before_m[i] * 1e3,
+            residual_after_mm: self.after_m[i] * 1e3,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+}
+
+impl Serialize for Residuals<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq((0..self.len()).map(|i| self.record(i)))
+    }
 }
 
 /// A weak direction at the solution.
@@ -191,7 +226,7 @@ pub struct ErrorStats {
 
 /// The whole report.
 #[derive(Debug, Clone, Serialize)]
-pub struct FitReport {
+pub struct FitReport<'a> {
     pub schema: &'static str,
     pub model: String,
     pub objective: Objective,
@@ -219,7 +254,7 @@ pub struct FitReport {
     pub settings: Settings,
     pub parameters: Vec<ParamReport>,
     pub identifiability: Identifiability,
-    pub residuals: Vec<PointReport>,
+    pub residuals: Residuals<'a>,
     /// Filled by the binary.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub provenance: Option<Provenance>,
@@ -236,10 +271,10 @@ fn stats(d: &[f64]) -> ErrorStats {
 
 /// Assemble the report and the analysis at the solution.
 #[allow(clippy::too_many_arguments)]
-pub fn build(
+pub fn build<'a>(
     nominal: &Robot,
     calibrated: &Robot,
-    points: &[Observation],
+    points: &'a [Observation],
     free: &[ParamId],
     bounds: &[f64],
     problem: &Problem,
@@ -248,7 +283,7 @@ pub fn build(
     r_at_solution: Option<DMatrix<f64>>,
     opts: &FitOptions,
     notes: &mut Vec<String>,
-) -> FitReport {
+) -> FitReport<'a> {
     // The same points and trig tables as the solve, at nominal and at the solution.
     let at_nominal = Problem {
         nominal: nominal.clone(),
@@ -430,15 +465,11 @@ pub fn build(
             sigma_m: sigma,
             sigma_source,
         },
-        residuals: points
-            .iter()
-            .zip(before.iter().zip(&after))
-            .map(|(o, (b, a))| PointReport {
-                id: o.id.clone(),
-                residual_before_mm: b * 1e3,
-                residual_after_mm: a * 1e3,
-            })
-            .collect(),
+        residuals: Residuals {
+            points,
+            before_m: before,
+            after_m: after,
+        },
         provenance: None,
     }
 }
