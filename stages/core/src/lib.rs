@@ -34,6 +34,7 @@ pub mod mcap_io;
 pub mod observations;
 pub mod par;
 pub mod params;
+pub mod point_table;
 pub mod points_scan;
 pub mod progress;
 pub mod robot;

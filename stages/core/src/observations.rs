@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::error::{Error, Result};
+use crate::point_table::{Columns, PointTable};
 
 /// Schema tag of an observations document.
 pub const SCHEMA: &str = "dhcal.observations/1";
@@ -83,15 +84,19 @@ impl From<CoreObservations> for Observations {
     }
 }
 
-/// Decode a `dhcal.observations/1` document's contract fields, a large one on several threads
-/// (see [`split_decode`]); any document that does not decode that way, including every bad one,
-/// goes through [`crate::artefact::decode_json`], whose errors name the file, line and field.
-pub fn decode_core(file: &str, bytes: &[u8]) -> Result<Observations> {
+/// Decode a `dhcal.observations/1` document's contract fields into a [`PointTable`] of points
+/// with `dof` joint values each, a large document on several threads (see [`split_decode`]).
+/// Any document that does not decode that way, including every bad one, goes through
+/// [`crate::artefact::decode_json`] and [`Observations::validate`], whose errors name the file,
+/// line and field: the table holds exactly what a validated document holds.
+pub fn decode_table(file: &str, bytes: &[u8], dof: usize) -> Result<PointTable> {
     let pieces = crate::par::threads().min(bytes.len() / SPLIT_MIN_BYTES).max(1);
-    if let Some(doc) = split_decode(bytes, pieces) {
-        return Ok(doc);
+    if let Some(table) = split_decode(bytes, pieces, dof) {
+        return Ok(table);
     }
-    crate::artefact::decode_json::<CoreObservations>(file, bytes, SCHEMA).map(Into::into)
+    let doc: Observations = crate::artefact::decode_json::<CoreObservations>(file, bytes, SCHEMA)?.into();
+    doc.validate(file, Some(dof))?;
+    Ok(PointTable::from_points(&doc.points, dof).expect("a validated document's points make a table"))
 }
 
 /// Bytes of document per thread below which splitting does not pay.
@@ -104,8 +109,10 @@ const SPLIT_MIN_BYTES: usize = 1 << 19;
 /// array emptied. Sound without a full scan: if `[A]`, `[B]` and `[C` + `]...` each parse, then
 /// the original `[A,B,C]...` is exactly their elements in order (a cut that fell inside a string
 /// or a nested value leaves a piece that does not parse). Up to `pieces` pieces (one reads the
-/// array whole); `None` when anything fails, and the caller then decodes the document whole.
-pub fn split_decode(bytes: &[u8], pieces: usize) -> Option<Observations> {
+/// array whole); `None` when anything fails or the document is not one [`decode_table`] accepts
+/// (schema, frame, `dof` joint values per point, finite values, positive sigmas), and the caller
+/// then decodes the document whole.
+pub fn split_decode(bytes: &[u8], pieces: usize, dof: usize) -> Option<PointTable> {
     let open = top_level_array(bytes, b"points")?;
     let body = bytes.len() - open;
     if pieces < 1 {
@@ -122,42 +129,40 @@ pub fn split_decode(bytes: &[u8], pieces: usize) -> Option<Observations> {
         .map(|k| (cuts[k], cuts.get(k + 1).copied()))
         .collect();
     // Each piece: its points, and for the last one where the array ends (just past its `]`).
-    let parsed = crate::par::par_map(&spans, |&(from, to)| -> Option<(Vec<Observation>, usize)> {
+    let parsed = crate::par::par_map(&spans, |&(from, to)| -> Option<(Columns, usize)> {
         // Plain points are read by the strict scanner; anything else by serde_json.
-        if let Some(fast) = crate::points_scan::scan_points(bytes, from, to) {
+        if let Some(fast) = crate::points_scan::scan_points(bytes, from, to, dof) {
             return Some(fast);
         }
         let mut buf = Vec::with_capacity(to.unwrap_or(bytes.len()) - from + 1);
         buf.push(b'[');
-        match to {
+        let (points, close) = match to {
             Some(to) => {
                 buf.extend_from_slice(&bytes[from + 1..to]);
                 buf.push(b']');
-                serde_json::from_slice::<Vec<CorePoint>>(&buf)
-                    .ok()
-                    .map(|v| (v.into_iter().map(Into::into).collect(), 0))
+                (serde_json::from_slice::<Vec<CorePoint>>(&buf).ok()?, 0)
             }
             None => {
                 buf.extend_from_slice(&bytes[from + 1..]);
                 let mut stream = serde_json::Deserializer::from_slice(&buf).into_iter::<Vec<CorePoint>>();
                 let v: Vec<CorePoint> = stream.next()?.ok()?;
                 // buf[b] is bytes[from + b] past the first byte.
-                Some((
-                    v.into_iter().map(Into::into).collect(),
-                    from + stream.byte_offset(),
-                ))
+                (v, from + stream.byte_offset())
             }
+        };
+        let mut c = Columns::new(dof, points.len());
+        for p in &points {
+            c.push(&p.id, &p.joints_rad, p.position_m, p.sigma_m)?;
         }
+        Some((c, close))
     });
-    let parsed: Vec<(Vec<Observation>, usize)> = parsed.into_iter().collect::<Option<_>>()?;
+    let parsed: Vec<(Columns, usize)> = parsed.into_iter().collect::<Option<_>>()?;
     let close = parsed.iter().map(|p| p.1).max().unwrap_or(0);
-    // Into the first piece's vector, whose capacity (sized from its bytes) usually holds all.
-    let total = parsed.iter().map(|p| p.0.len()).sum::<usize>();
+    // Into the first piece's columns, whose capacity (sized from its bytes) usually holds all.
     let mut pieces = parsed.into_iter().map(|p| p.0);
     let mut points = pieces.next().unwrap_or_default();
-    points.reserve(total - points.len());
-    for v in pieces {
-        points.extend(v);
+    for c in pieces {
+        points.append(c);
     }
     // The rest of the document, with the array emptied: `..."points": [` + `]...`.
     if close < open + 2 || bytes[close - 1] != b']' {
@@ -167,15 +172,10 @@ pub fn split_decode(bytes: &[u8], pieces: usize) -> Option<Observations> {
     head.extend_from_slice(&bytes[..open + 1]);
     head.extend_from_slice(&bytes[close - 1..]);
     let doc: CoreObservations = serde_json::from_slice(&head).ok()?;
-    if !doc.points.is_empty() || doc.schema != SCHEMA {
+    if !doc.points.is_empty() || doc.schema != SCHEMA || doc.frame != "base" {
         return None;
     }
-    Some(Observations {
-        schema: doc.schema,
-        frame: doc.frame,
-        points,
-        extra: BTreeMap::new(),
-    })
+    Some(points.finish())
 }
 
 /// Offset of the `[` opening the value of `key` in the top-level object, by a structural scan
@@ -244,51 +244,33 @@ fn next_cut(bytes: &[u8], from: usize) -> Option<usize> {
 }
 
 /// Every point's joint values in a row and their `[sin q, cos q]` (see
-/// [`crate::kinematics::joint_trig`]): the tables the fit and the identifiability analysis
-/// walk. Both are filled in place on threads, each thread a contiguous run of points (a large
-/// set's tables are tens of MB: copying them once more, or faulting their pages in on one core,
-/// costs more than the sines).
+/// [`crate::kinematics::joint_trig`]): the tables the identifiability analysis walks.
 pub fn joint_tables(points: &[Observation]) -> (Vec<f64>, Vec<[f64; 2]>) {
-    let dof = points.first().map_or(0, |o| o.joints_rad.len());
-    if dof == 0 || points.iter().any(|o| o.joints_rad.len() != dof) {
-        let joints: Vec<f64> = points.iter().flat_map(|o| o.joints_rad.iter().copied()).collect();
-        let trig = crate::kinematics::joint_trig(&joints);
-        return (joints, trig);
-    }
-    let n = points.len();
-    let mut joints = vec![0.0; n * dof];
-    let mut trig = vec![[0.0; 2]; n * dof];
-    let parts = if n * dof >= 1 << 15 {
-        crate::par::threads()
-    } else {
-        1
-    };
-    let per = n.div_ceil(parts);
-    let fill = |pts: &[Observation], q: &mut [f64], t: &mut [[f64; 2]]| {
-        for ((o, qd), td) in pts
-            .iter()
-            .zip(q.chunks_exact_mut(dof))
-            .zip(t.chunks_exact_mut(dof))
-        {
-            qd.copy_from_slice(&o.joints_rad);
-            crate::kinematics::joint_trig_into(qd, td);
-        }
-    };
+    let joints: Vec<f64> = points.iter().flat_map(|o| o.joints_rad.iter().copied()).collect();
+    let trig = trig_table(&joints);
+    (joints, trig)
+}
+
+/// `[sin q, cos q]` of every value of `joints` (see [`crate::kinematics::joint_trig_into`]),
+/// filled in place on threads, each a contiguous run (a large set's table is tens of MB:
+/// faulting its pages in on one core costs more than the sines).
+pub fn trig_table(joints: &[f64]) -> Vec<[f64; 2]> {
+    let n = joints.len();
+    let mut trig = vec![[0.0; 2]; n];
+    let parts = if n >= 1 << 15 { crate::par::threads() } else { 1 };
+    let per = n.div_ceil(parts).max(1);
     std::thread::scope(|s| {
-        let mut work = points
-            .chunks(per)
-            .zip(joints.chunks_mut(per * dof))
-            .zip(trig.chunks_mut(per * dof));
+        let mut work = joints.chunks(per).zip(trig.chunks_mut(per));
         // The first run on this thread, the others on threads of their own.
         let first = work.next();
-        for ((pts, q), t) in work {
-            s.spawn(move || fill(pts, q, t));
+        for (q, t) in work {
+            s.spawn(move || crate::kinematics::joint_trig_into(q, t));
         }
-        if let Some(((pts, q), t)) = first {
-            fill(pts, q, t);
+        if let Some((q, t)) = first {
+            crate::kinematics::joint_trig_into(q, t);
         }
     });
-    (joints, trig)
+    trig
 }
 
 impl Observations {

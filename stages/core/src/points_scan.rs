@@ -1,5 +1,5 @@
 //! A strict reader for the elements of a `dhcal.observations/1` `points` array in the plain
-//! shape every dhcal stage and converter writes: objects of `id` (a string without escapes),
+//! shape every dhcal stage and converter writes, straight into [`Columns`]: objects of `id` (a string without escapes),
 //! `joints_rad` (numbers), `position_m` (three numbers) and optionally `sigma_m` (a number or
 //! null), in any order. It checks each number against JSON's grammar itself and reads its value
 //! with fast-float2 (correctly rounded, like serde_json's exact `float_roundtrip` path, and
@@ -7,9 +7,7 @@
 //! bad syntax) returns `None` and the caller decodes with serde_json, whose answer and error
 //! messages are then the only ones anyone sees: this is an accelerator, never a second grammar.
 
-use std::collections::BTreeMap;
-
-use crate::observations::Observation;
+use crate::point_table::Columns;
 
 struct Cursor<'a> {
     b: &'a [u8],
@@ -133,11 +131,13 @@ impl<'a> Cursor<'a> {
         Some([x, y, z])
     }
 
-    /// One point object.
-    fn point(&mut self) -> Option<Observation> {
+    /// One point object, appended to `out` (see [`Columns::push`] for what it refuses).
+    fn point(&mut self, out: &mut Columns) -> Option<()> {
         self.eat(b'{')?;
         let mut id = None;
-        let mut joints = None;
+        let mut q = std::mem::take(&mut self.scratch);
+        q.clear();
+        let mut joints = false;
         let mut position = None;
         let mut sigma: Option<Option<f64>> = None;
         if self.peek()? != b'}' {
@@ -145,8 +145,11 @@ impl<'a> Cursor<'a> {
                 let key = self.raw_string()?;
                 self.eat(b':')?;
                 match key {
-                    b"id" if id.is_none() => id = Some(self.string()?.to_string()),
-                    b"joints_rad" if joints.is_none() => joints = Some(self.number_list()?),
+                    b"id" if id.is_none() => id = Some(self.string()?),
+                    b"joints_rad" if !joints => {
+                        self.numbers(&mut q)?;
+                        joints = true;
+                    }
                     b"position_m" if position.is_none() => position = Some(self.triple()?),
                     b"sigma_m" if sigma.is_none() => {
                         sigma = Some(if self.peek()? == b'n' {
@@ -166,31 +169,21 @@ impl<'a> Cursor<'a> {
             }
         }
         self.i += 1;
-        Some(Observation {
-            id: id?,
-            joints_rad: joints?,
-            position_m: position?,
-            sigma_m: sigma.flatten(),
-            extra: BTreeMap::new(),
-        })
-    }
-
-    /// [`Cursor::numbers`] into an exact-size vector (a large document's points then hold only
-    /// their values), through the cursor's scratch.
-    fn number_list(&mut self) -> Option<Vec<f64>> {
-        let mut q = std::mem::take(&mut self.scratch);
-        q.clear();
-        let v = self.numbers(&mut q).map(|_| q.as_slice().to_vec());
+        if !joints {
+            return None;
+        }
+        let pushed = out.push(id?, &q, position?, sigma.flatten());
         self.scratch = q;
-        v
+        pushed
     }
 }
 
 /// The points of one piece of a `points` array: `bytes[from]` is the array's `[` or the `,`
 /// before the piece's first element; the piece ends at the `,` at offset `to`, or with `to` of
 /// `None` at the array's `]`, and then the offset just past that `]` is returned too (0
-/// otherwise). `None` if the piece is not exactly a run of plain points (see the module text).
-pub fn scan_points(bytes: &[u8], from: usize, to: Option<usize>) -> Option<(Vec<Observation>, usize)> {
+/// otherwise). `None` if the piece is not exactly a run of plain points (see the module text)
+/// with `dof` joint values each.
+pub fn scan_points(bytes: &[u8], from: usize, to: Option<usize>, dof: usize) -> Option<(Columns, usize)> {
     let mut c = Cursor {
         b: bytes,
         i: from,
@@ -201,15 +194,18 @@ pub fn scan_points(bytes: &[u8], from: usize, to: Option<usize>) -> Option<(Vec<
         return None;
     }
     c.i += 1;
-    let mut points = Vec::with_capacity(match to {
-        Some(t) => t.saturating_sub(from) / 96 + 1,
-        None => (bytes.len() - from) / 96 + 1,
-    });
+    let mut points = Columns::new(
+        dof,
+        match to {
+            Some(t) => t.saturating_sub(from) / 96 + 1,
+            None => (bytes.len() - from) / 96 + 1,
+        },
+    );
     if first == b'[' && to.is_none() && c.peek()? == b']' {
         return Some((points, c.i + 1));
     }
     loop {
-        points.push(c.point()?);
+        c.point(&mut points)?;
         let at = {
             c.ws();
             c.i
@@ -304,28 +300,35 @@ mod tests {
         }
     }
 
-    fn scan_all(doc: &str) -> Option<Vec<Observation>> {
-        let (p, end) = scan_points(doc.as_bytes(), 0, None)?;
+    fn scan_all(doc: &str, dof: usize) -> Option<crate::point_table::PointTable> {
+        let (p, end) = scan_points(doc.as_bytes(), 0, None, dof)?;
         assert_eq!(end, doc.trim_end().len());
-        Some(p)
+        Some(p.finish())
     }
 
     #[test]
     fn plain_points_in_any_key_order_and_nothing_else() {
         let p = scan_all(
             r#"[ {"id": "a", "joints_rad": [0.5, -1], "position_m": [1, 2, 3e-3]},
-                {"position_m": [0,0,0],"sigma_m":null,"joints_rad":[],"id":"b"},
-                {"sigma_m": 2.5e-4, "id": "c", "joints_rad": [1], "position_m": [4, 5, 6]} ]"#,
+                {"position_m": [0,0,0],"sigma_m":null,"joints_rad":[2, 3],"id":"b"},
+                {"sigma_m": 2.5e-4, "id": "c", "joints_rad": [1, 0], "position_m": [4, 5, 6]} ]"#,
+            2,
         )
         .unwrap();
         assert_eq!(p.len(), 3);
-        assert_eq!(
-            (p[0].id.as_str(), p[0].joints_rad.as_slice()),
-            ("a", &[0.5, -1.0][..])
-        );
-        assert_eq!(p[0].position_m, [1.0, 2.0, 3e-3]);
-        assert_eq!((p[1].sigma_m, p[2].sigma_m), (None, Some(2.5e-4)));
-        assert_eq!(scan_all("[]").unwrap().len(), 0);
+        assert_eq!((p.id(0), p.joints_of(0)), ("a", &[0.5, -1.0][..]));
+        assert_eq!((p.id(1), p.joints_of(1), p.id(2)), ("b", &[2.0, 3.0][..], "c"));
+        assert_eq!(p.positions()[0], nalgebra::Vector3::new(1.0, 2.0, 3e-3));
+        assert_eq!(p.sigma_m(), &[None, None, Some(2.5e-4)]);
+        assert_eq!(scan_all("[]", 2).unwrap().len(), 0);
+        // A point with another number of joint values, or a sigma a document cannot have.
+        for bad in [
+            r#"[{"id": "a", "joints_rad": [1, 2, 3], "position_m": [1, 2, 3]}]"#,
+            r#"[{"id": "a", "joints_rad": [1, 2], "position_m": [1, 2, 3], "sigma_m": 0}]"#,
+            r#"[{"id": "a", "joints_rad": [1, 2], "position_m": [1, 2, 3], "sigma_m": -1e-3}]"#,
+        ] {
+            assert!(scan_all(bad, 2).is_none(), "{bad}");
+        }
         for bad in [
             r#"[{"id": "a\"b", "joints_rad": [], "position_m": [1, 2, 3]}]"#,
             r#"[{"id": "a", "joints_rad": [], "position_m": [1, 2, 3], "spread_m": 1}]"#,
@@ -339,7 +342,7 @@ mod tests {
             r#"[{"id": 1, "joints_rad": [1], "position_m": [1, 2, 3]}]"#,
             r#"[{"id": "a", "joints_rad": [1], "position_m": [1, 2, 3], "sigma_m": nul}]"#,
         ] {
-            assert!(scan_all(bad).is_none(), "{bad}");
+            assert!(scan_all(bad, 1).is_none(), "{bad}");
             // serde either refuses it or reads something the scanner leaves to it.
         }
     }
@@ -348,12 +351,12 @@ mod tests {
     fn a_piece_ends_exactly_at_its_cut() {
         let doc = br#"[{"id": "a", "joints_rad": [1], "position_m": [1, 2, 3]}, {"id": "b", "joints_rad": [2], "position_m": [1, 2, 3]}]"#;
         let cut = doc.iter().position(|&b| b == b'}').unwrap() + 1;
-        let (a, end) = scan_points(doc, 0, Some(cut)).unwrap();
+        let (a, end) = scan_points(doc, 0, Some(cut), 1).unwrap();
         assert_eq!((a.len(), end), (1, 0));
-        let (b, end) = scan_points(doc, cut, None).unwrap();
-        assert_eq!((b[0].id.as_str(), end), ("b", doc.len()));
+        let (b, end) = scan_points(doc, cut, None, 1).unwrap();
+        assert_eq!((b.finish().id(0), end), ("b", doc.len()));
         // A cut that is not where the piece's elements end is refused.
-        assert!(scan_points(doc, 0, Some(cut + 1)).is_none());
-        assert!(scan_points(doc, 0, Some(doc.len() - 1)).is_none());
+        assert!(scan_points(doc, 0, Some(cut + 1), 1).is_none());
+        assert!(scan_points(doc, 0, Some(doc.len() - 1), 1).is_none());
     }
 }

@@ -1,11 +1,13 @@
-//! The split (multi-threaded) decode of `dhcal.observations/1` against the plain serde decode:
-//! the same points whatever the number of pieces, even when a cut candidate sits inside a string
-//! or a nested value, and every bad document left to the plain decoder and its error message.
-//! Plain points (the shape dhcal writes) go through the strict scanner, with the same result.
+//! The split (multi-threaded) decode of `dhcal.observations/1` into a point table against the
+//! plain serde decode: the same points whatever the number of pieces, even when a cut candidate
+//! sits inside a string or a nested value, and every bad document (bad syntax, another schema or
+//! frame, a point with the wrong number of joints or a sigma that is not positive) left to the
+//! plain decoder and its error message. Plain points (the shape dhcal writes) go through the
+//! strict scanner, with the same result.
 
-use dhcal_core::observations::{decode_core, split_decode, CoreObservations, SCHEMA};
+use dhcal_core::observations::{decode_table, split_decode, CoreObservations, SCHEMA};
+use dhcal_core::point_table::PointTable;
 use dhcal_core::points_scan::scan_points;
-use dhcal_core::Observations;
 
 /// A document of `n` points with the awkward things a cut can meet: ids with `,{"id"` and
 /// escaped quotes inside, extra fields holding arrays of objects, `sigma_m` on some points,
@@ -44,15 +46,13 @@ fn document(n: usize) -> String {
     s
 }
 
-fn same(a: &Observations, b: &CoreObservations) {
-    assert_eq!(a.schema, b.schema);
-    assert_eq!(a.frame, b.frame);
-    assert_eq!(a.points.len(), b.points.len());
-    for (x, y) in a.points.iter().zip(&b.points) {
-        assert_eq!(x.id, y.id);
-        assert_eq!(x.joints_rad, y.joints_rad);
-        assert_eq!(x.position_m, y.position_m);
-        assert_eq!(x.sigma_m, y.sigma_m);
+fn same(a: &PointTable, b: &CoreObservations) {
+    assert_eq!(a.len(), b.points.len());
+    for (i, y) in b.points.iter().enumerate() {
+        assert_eq!(a.id(i), y.id);
+        assert_eq!(a.joints_of(i), y.joints_rad.as_slice());
+        assert_eq!(<[f64; 3]>::from(a.positions()[i]), y.position_m);
+        assert_eq!(a.sigma_m()[i], y.sigma_m);
     }
 }
 
@@ -63,16 +63,14 @@ fn split_decode_equals_the_plain_decode() {
     assert_eq!(plain.points.len(), 5000);
     let mut split_any = false;
     for pieces in 2..=9 {
-        if let Some(split) = split_decode(doc.as_bytes(), pieces) {
+        if let Some(split) = split_decode(doc.as_bytes(), pieces, 3) {
             same(&split, &plain);
             split_any = true;
         }
     }
     assert!(split_any, "the document was never decoded in pieces");
     // And through the public entry point, whatever the machine's core count.
-    let obs = decode_core("t.json", doc.as_bytes()).unwrap();
-    assert_eq!(obs.points.len(), 5000);
-    assert_eq!(obs.points[1].id, plain.points[1].id);
+    same(&decode_table("t.json", doc.as_bytes(), 3).unwrap(), &plain);
 }
 
 #[test]
@@ -91,7 +89,7 @@ fn a_cut_inside_a_string_or_a_nested_value_is_never_taken() {
     doc.push_str("]}");
     let plain: CoreObservations = serde_json::from_str(&doc).unwrap();
     for pieces in 2..=9 {
-        if let Some(split) = split_decode(doc.as_bytes(), pieces) {
+        if let Some(split) = split_decode(doc.as_bytes(), pieces, 2) {
             same(&split, &plain);
         }
     }
@@ -112,22 +110,37 @@ fn bad_documents_are_left_to_the_plain_decoder() {
     let duplicate = good.replacen("\"provenance\"", "\"points\": [], \"provenance\"", 1);
     let wrong_schema = good.replacen("dhcal.observations/1", "dhcal.observations/2", 1);
     let truncated = &good[..good.len() - 20];
-    for (what, doc) in [
-        ("bad number", bad_number.as_str()),
-        ("duplicate", duplicate.as_str()),
-        ("schema", wrong_schema.as_str()),
-        ("truncated", truncated),
+    // Well-formed JSON that the contract refuses: the validation's message names the field.
+    let wrong_frame = good.replacen("\"frame\": \"base\"", "\"frame\": \"tool\"", 1);
+    let late = good.rfind("\"joints_rad\": [").unwrap() + 15;
+    let four_joints = format!("{}0.5, {}", &good[..late], &good[late..]);
+    let late_sigma = good.rfind("\"sigma_m\": ").unwrap() + 11;
+    let zero_sigma = format!(
+        "{}0{}",
+        &good[..late_sigma],
+        &good[late_sigma + good[late_sigma..].find([',', '}']).unwrap()..]
+    );
+    for (what, doc, field) in [
+        ("bad number", bad_number.as_str(), ""),
+        ("duplicate", duplicate.as_str(), ""),
+        ("schema", wrong_schema.as_str(), "schema"),
+        ("truncated", truncated, ""),
+        ("frame", wrong_frame.as_str(), "field frame"),
+        ("joints", four_joints.as_str(), "].joints_rad"),
+        ("sigma", zero_sigma.as_str(), "].sigma_m"),
     ] {
-        for pieces in 2..=4 {
+        for pieces in 1..=4 {
             assert!(
-                split_decode(doc.as_bytes(), pieces).is_none(),
+                split_decode(doc.as_bytes(), pieces, 3).is_none(),
                 "{what}: {pieces} pieces"
             );
         }
-        let err = decode_core("bad.json", doc.as_bytes()).unwrap_err().to_string();
-        assert!(err.contains("bad.json"), "{what}: {err}");
+        let err = decode_table("bad.json", doc.as_bytes(), 3)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("bad.json") && err.contains(field), "{what}: {err}");
     }
-    let err = decode_core("bad.json", bad_number.as_bytes())
+    let err = decode_table("bad.json", bad_number.as_bytes(), 3)
         .unwrap_err()
         .to_string();
     let line = bad_number[..at].lines().count();
@@ -159,16 +172,20 @@ fn plain_points_are_scanned_to_the_same_values() {
     doc.push_str("\n]}\n");
     let plain: CoreObservations = serde_json::from_str(&doc).unwrap();
     let open = doc.find('[').unwrap();
-    let (scanned, end) = scan_points(doc.as_bytes(), open, None).expect("plain points are scanned");
+    let (scanned, end) = scan_points(doc.as_bytes(), open, None, 3).expect("plain points are scanned");
     assert_eq!(&doc[end..], "}\n");
-    let whole = Observations {
-        points: scanned,
-        ..Observations::new(Vec::new())
-    };
-    same(&whole, &plain);
+    same(&scanned.finish(), &plain);
     for pieces in 1..=9 {
-        same(&split_decode(doc.as_bytes(), pieces).expect("decodes"), &plain);
+        same(&split_decode(doc.as_bytes(), pieces, 3).expect("decodes"), &plain);
     }
+    // The same document read as one of 2 joints per point is refused (and left to the plain
+    // decoder, which names the point).
+    assert!(split_decode(doc.as_bytes(), 2, 2).is_none());
+    let err = decode_table("t.json", doc.as_bytes(), 2).unwrap_err().to_string();
+    assert!(
+        err.contains("points[0].joints_rad") && err.contains("expected 2 joint values"),
+        "{err}"
+    );
 }
 
 #[test]

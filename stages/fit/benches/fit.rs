@@ -6,6 +6,7 @@
 use std::path::PathBuf;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use dhcal_core::point_table::PointTable;
 use dhcal_core::{Kinematics, Observation};
 use dhcal_fit::{fit, FitOptions, Objective};
 use nalgebra::Vector3;
@@ -47,7 +48,7 @@ fn synthetic(n: usize) -> Vec<Observation> {
 /// The peer's points when `DHCAL_BENCH_DATA` names their folder (an absolute path: cargo runs
 /// benches from the package folder), else a seeded synthetic board. A folder that lacks the
 /// file is an error, never a silent switch to other data.
-fn data(sampling: &str, n: usize) -> Vec<Observation> {
+fn data(sampling: &str, n: usize) -> PointTable {
     if let Some(dir) = std::env::var_os("DHCAL_BENCH_DATA") {
         let path = PathBuf::from(dir).join(format!("cal_{sampling}_{n}.observations.json"));
         assert!(
@@ -55,11 +56,12 @@ fn data(sampling: &str, n: usize) -> Vec<Observation> {
             "DHCAL_BENCH_DATA is set but {} does not exist (give an absolute path)",
             path.display()
         );
-        return dhcal_core::artefact::read_observations(&path, Some(3))
+        let points = dhcal_core::artefact::read_observations(&path, Some(3))
             .unwrap()
             .points;
+        return PointTable::from_points(&points, 3).unwrap();
     }
-    synthetic(n)
+    PointTable::from_points(&synthetic(n), 3).unwrap()
 }
 
 fn bench_fits(c: &mut Criterion) {

@@ -10,8 +10,9 @@ pub mod report;
 pub mod solver;
 
 use dhcal_core::identifiability::{scaled_jacobian_trig, select_columns, split_dependent, EXACT_TOL};
-use dhcal_core::{Error, Observation, ParamId, Result, Robot};
-use nalgebra::{DMatrix, Vector3};
+use dhcal_core::point_table::PointTable;
+use dhcal_core::{Error, ParamId, Result, Robot};
+use nalgebra::DMatrix;
 
 pub use problem::{Objective, Problem};
 pub use report::FitReport;
@@ -122,7 +123,7 @@ fn identify(
     nominal: &Robot,
     free: &[ParamId],
     bounds: &[f64],
-    points: &[Observation],
+    points: &PointTable,
     start: &Robot,
     prior: Option<&Decision>,
     opts: &FitOptions,
@@ -131,14 +132,9 @@ fn identify(
     let warm = prior.is_some();
     // The point data, shared (not copied) by every round's problem.
     let dof = nominal.dof();
-    let (joints, trig) = dhcal_core::observations::joint_tables(points);
-    let (joints, trig) = (std::sync::Arc::new(joints), std::sync::Arc::new(trig));
-    let targets = std::sync::Arc::new(
-        points
-            .iter()
-            .map(|o| Vector3::from(o.position_m))
-            .collect::<Vec<_>>(),
-    );
+    let joints = points.joints().clone();
+    let trig = std::sync::Arc::new(dhcal_core::observations::trig_table(&joints));
+    let targets = points.positions().clone();
     let at_bound =
         |r: &Robot, i: usize| (free[i].get(r) - free[i].get(nominal)).abs() >= (1.0 - 1e-3) * bounds[i];
     let mut at = start.clone();
@@ -319,22 +315,29 @@ fn warm_start(
     nominal: &Robot,
     free: &[ParamId],
     bounds: &[f64],
-    points: &[Observation],
+    points: &PointTable,
     opts: &FitOptions,
 ) -> (Robot, Option<Decision>) {
     if points.len() <= opts.warm_start_above {
         return (nominal.clone(), None);
     }
     let stride = points.len().div_ceil(SUBSAMPLE);
-    let sub: Vec<Observation> = points.iter().step_by(stride).cloned().collect();
+    let sub = points.every(stride);
     let r = identify(nominal, free, bounds, &sub, nominal, None, opts, &mut Vec::new());
     (r.at, Some(r.decision))
 }
 
 /// Run the whole identification.
-pub fn fit<'a>(nominal: &Robot, points: &'a [Observation], opts: &FitOptions) -> Result<Fit<'a>> {
+pub fn fit<'a>(nominal: &Robot, points: &'a PointTable, opts: &FitOptions) -> Result<Fit<'a>> {
     if points.is_empty() {
         return Err(Error::usage("no observation points to fit"));
+    }
+    if points.dof() != nominal.dof() {
+        return Err(Error::usage(format!(
+            "the points have {} joint values each, the model {} movable links",
+            points.dof(),
+            nominal.dof()
+        )));
     }
     let free = problem::resolve_free(nominal, &opts.free, &opts.fix)?;
     let bounds = problem::resolve_bounds(nominal, &free, &opts.bounds)?;

@@ -107,9 +107,12 @@ fn run(args: Args) -> Result<()> {
     )?;
     let robot = dhcal_core::Robot::from_doc(robot_doc, &args.robot.display().to_string())?;
     let obs_bytes = std::sync::Arc::new(artefact::read_input(&args.observations)?);
-    // The fit needs only the contract's fields of each point.
-    let obs = dhcal_core::observations::decode_core(&args.observations.display().to_string(), &obs_bytes)?;
-    obs.validate(&args.observations.display().to_string(), Some(robot.dof()))?;
+    // The fit needs only the contract's fields of each point, as columns.
+    let obs = dhcal_core::observations::decode_table(
+        &args.observations.display().to_string(),
+        &obs_bytes,
+        robot.dof(),
+    )?;
     // The provenance hash of a large input is worth a core of its own while the fit runs.
     let hasher = {
         let bytes = obs_bytes.clone();
@@ -140,7 +143,7 @@ fn run(args: Args) -> Result<()> {
         },
         ..FitOptions::default()
     };
-    let fit = dhcal_fit::fit(&robot, &obs.points, &opts)?;
+    let fit = dhcal_fit::fit(&robot, &obs, &opts)?;
 
     let mut prov = Provenance::new("dhcal-fit");
     prov.input_bytes("robot", &args.robot, &robot_bytes);

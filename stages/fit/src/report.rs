@@ -8,7 +8,8 @@ use std::collections::BTreeMap;
 
 use dhcal_core::artefact::Provenance;
 use dhcal_core::identifiability::{split_dependent, svd_summary, Held, EXACT_TOL, WEAK_RELATIVE};
-use dhcal_core::{Observation, ParamId, Robot};
+use dhcal_core::point_table::PointTable;
+use dhcal_core::{ParamId, Robot};
 use nalgebra::DMatrix;
 use serde::Serialize;
 
@@ -131,7 +132,7 @@ pub struct PointReport<'a> {
 /// set's records are not built and freed one by one).
 #[derive(Debug, Clone)]
 pub struct Residuals<'a> {
-    points: &'a [Observation],
+    points: &'a PointTable,
     pub before_m: Vec<f64>,
     pub after_m: Vec<f64>,
 }
@@ -140,7 +141,7 @@ impl<'a> Residuals<'a> {
     /// Point `i`'s record.
     pub fn record(&self, i: usize) -> PointReport<'a> {
         PointReport {
-            id: &self.points[i].id,
+            id: self.points.id(i),
             residual_before_mm: self.before_m[i] * 1e3,
             residual_after_mm: self.after_m[i] * 1e3,
         }
@@ -274,7 +275,7 @@ fn stats(d: &[f64]) -> ErrorStats {
 pub fn build<'a>(
     nominal: &Robot,
     calibrated: &Robot,
-    points: &'a [Observation],
+    points: &'a PointTable,
     free: &[ParamId],
     bounds: &[f64],
     problem: &Problem,
@@ -328,8 +329,9 @@ pub fn build<'a>(
     // Noise level for standard errors.
     let fitted_count = problem.params.len();
     let sse: f64 = after.iter().map(|d| d * d).sum();
-    let (sigma, sigma_source) = if points.iter().all(|o| o.sigma_m.is_some()) {
-        let s2: f64 = points.iter().map(|o| o.sigma_m.unwrap().powi(2)).sum::<f64>() / n as f64;
+    let sigmas = points.sigma_m();
+    let (sigma, sigma_source) = if sigmas.iter().all(Option::is_some) {
+        let s2: f64 = sigmas.iter().flatten().map(|s| s.powi(2)).sum::<f64>() / n as f64;
         (s2.sqrt(), "observations' sigma_m")
     } else {
         let dof = (3 * n).saturating_sub(fitted_count).max(1);

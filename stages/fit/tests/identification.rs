@@ -8,10 +8,16 @@
 //! optimum is a local minimum; cone and quadratic subproblems agree; the quadratic model equals
 //! its dense definition.
 
+use dhcal_core::point_table::PointTable;
 use dhcal_core::robot::{Convention, JointKind, Link, Robot};
 use dhcal_core::{Kinematics, Observation};
 use dhcal_fit::{fit, FitOptions, Objective, Settings, Subproblem};
 use nalgebra::Vector3;
+
+/// The points as the fit takes them.
+fn table(points: &[Observation]) -> PointTable {
+    PointTable::from_points(points, points[0].joints_rad.len()).expect("sampled points make a table")
+}
 
 struct Rng(u64);
 impl Rng {
@@ -147,7 +153,8 @@ fn paper_arm_reaches_the_noise_floor_on_held_out_points() {
             huber_delta_m: 0.5e-3,
             ..FitOptions::default()
         };
-        let f = fit(&nominal, &cal, &opts).unwrap();
+        let cal_table = table(&cal);
+        let f = fit(&nominal, &cal_table, &opts).unwrap();
         let before = mean_error_mm(&nominal, &held_out);
         let after = mean_error_mm(&f.calibrated, &held_out);
         assert!(before > 8.0 && before < 20.0, "nominal error {before} mm");
@@ -173,7 +180,8 @@ fn paper_arm_reaches_the_noise_floor_on_held_out_points() {
 fn identifiability_of_the_papers_fourteen_parameters() {
     let mut rng = Rng(99);
     let cal = sample(&paper_truth(), 300, &mut rng, &PAPER_RANGES);
-    let f = fit(&paper_nominal(), &cal, &FitOptions::default()).unwrap();
+    let cal_table = table(&cal);
+    let f = fit(&paper_nominal(), &cal_table, &FitOptions::default()).unwrap();
     let id = &f.report.identifiability;
     assert_eq!(id.parameters, 15);
     // tool.alpha_deg moves nothing; links 3 and 4 reach the tool point only through its
@@ -209,7 +217,8 @@ fn identifiability_of_the_papers_fourteen_parameters() {
 fn sum_norm_optimum_is_a_local_minimum() {
     let mut rng = Rng(5);
     let cal = sample(&paper_truth(), 60, &mut rng, &PAPER_RANGES);
-    let f = fit(&paper_nominal(), &cal, &FitOptions::default()).unwrap();
+    let cal_table = table(&cal);
+    let f = fit(&paper_nominal(), &cal_table, &FitOptions::default()).unwrap();
     let e = |r: &Robot| mean_error_mm(r, &cal) * cal.len() as f64;
     let e0 = e(&f.calibrated);
     let params = dhcal_fit::problem::resolve_free(&paper_nominal(), &[], &[]).unwrap();
@@ -239,9 +248,10 @@ fn a_large_set_started_on_a_subsample_reaches_the_full_datas_optimum() {
     let cal = sample(&paper_truth(), n, &mut rng, &PAPER_RANGES);
     let held_out = sample(&paper_truth(), 500, &mut rng, &PAPER_RANGES);
     for objective in [Objective::SumNorm, Objective::LeastSquares] {
+        let cal_table = table(&cal);
         let warm = fit(
             &paper_nominal(),
-            &cal,
+            &cal_table,
             &FitOptions {
                 objective,
                 ..FitOptions::default()
@@ -253,7 +263,8 @@ fn a_large_set_started_on_a_subsample_reaches_the_full_datas_optimum() {
             warm_start_above: usize::MAX,
             ..FitOptions::default()
         };
-        let cold = fit(&paper_nominal(), &cal, &cold_opts).unwrap();
+        let cal_table = table(&cal);
+        let cold = fit(&paper_nominal(), &cal_table, &cold_opts).unwrap();
         let (w, c) = (warm.report.objective_after, cold.report.objective_after);
         assert!(w <= c * (1.0 + 1e-9), "{objective:?}: warm {w} vs cold {c}");
         assert!(mean_error_mm(&warm.calibrated, &held_out) <= noise_floor_mm());
@@ -365,7 +376,8 @@ fn cone_and_quadratic_subproblems_reach_the_same_optimum() {
             },
             ..FitOptions::default()
         };
-        es.push(fit(&paper_nominal(), &cal, &opts).unwrap().report.e_after_m);
+        let cal_table = table(&cal);
+        es.push(fit(&paper_nominal(), &cal_table, &opts).unwrap().report.e_after_m);
     }
     assert!((es[0] - es[1]).abs() <= 1e-6 * es[1], "{es:?}");
 }
@@ -403,7 +415,8 @@ fn six_dof_arm_with_tool_offset() {
         free: vec!["tool.*".into()],
         ..FitOptions::default()
     };
-    let f = fit(&nominal, &cal, &opts).unwrap();
+    let cal_table = table(&cal);
+    let f = fit(&nominal, &cal_table, &opts).unwrap();
     let after = mean_error_mm(&f.calibrated, &held_out);
     assert!(mean_error_mm(&nominal, &held_out) > 3.0);
     assert!(after <= noise_floor_mm(), "6-DOF held-out mean {after} mm");
@@ -465,7 +478,8 @@ fn seven_dof_arms_with_the_base_free() {
             free: vec!["base.*".into()],
             ..FitOptions::default()
         };
-        let f = fit(&nominal, &cal, &opts).unwrap();
+        let cal_table = table(&cal);
+        let f = fit(&nominal, &cal_table, &opts).unwrap();
         let before = mean_error_mm(&nominal, &held_out);
         let after = mean_error_mm(&f.calibrated, &held_out);
         assert!(before > 3.0, "{}: nominal error {before} mm", nominal.name);
@@ -531,7 +545,8 @@ fn arms_with_a_prismatic_joint() {
         let truth = perturbed(&nominal, &mut rng);
         let cal = sample(&truth, 500, &mut rng, ranges);
         let held_out = sample(&truth, 400, &mut rng, ranges);
-        let f = fit(&nominal, &cal, &FitOptions::default()).unwrap();
+        let cal_table = table(&cal);
+        let f = fit(&nominal, &cal_table, &FitOptions::default()).unwrap();
         let before = mean_error_mm(&nominal, &held_out);
         let after = mean_error_mm(&f.calibrated, &held_out);
         assert!(before > 2.0, "{}: nominal error {before} mm", nominal.name);

@@ -1,0 +1,165 @@
+//! The contract's fields of every point of a `dhcal.observations/1` document as columns: ids in
+//! one string, joint values in one row-major table, measured positions and sigmas in one vector
+//! each. This is what the fit walks, decoded straight from the document's bytes (see
+//! [`crate::observations::decode_table`]): a large set then costs a few flat allocations rather
+//! than two heap blocks per point, and the fit shares the columns instead of copying them.
+
+use std::sync::Arc;
+
+use nalgebra::Vector3;
+
+use crate::observations::Observation;
+
+/// Points as columns, every point with the same number of joint values (`dof`). Built through
+/// [`Columns`]; read-only once built (the joint and position columns are shared, not copied, by
+/// whoever walks them).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PointTable {
+    dof: usize,
+    ids: String,
+    /// Where each id ends in `ids` (it starts where the one before ends).
+    id_ends: Vec<usize>,
+    joints: Arc<Vec<f64>>,
+    positions: Arc<Vec<Vector3<f64>>>,
+    sigma_m: Vec<Option<f64>>,
+}
+
+impl PointTable {
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.id_ends.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.id_ends.is_empty()
+    }
+
+    /// Joint values per point.
+    pub fn dof(&self) -> usize {
+        self.dof
+    }
+
+    /// Point `i`'s id.
+    pub fn id(&self, i: usize) -> &str {
+        let start = if i == 0 { 0 } else { self.id_ends[i - 1] };
+        &self.ids[start..self.id_ends[i]]
+    }
+
+    /// Every point's joint values in a row (`dof` per point), shared.
+    pub fn joints(&self) -> &Arc<Vec<f64>> {
+        &self.joints
+    }
+
+    /// Point `i`'s joint values.
+    pub fn joints_of(&self, i: usize) -> &[f64] {
+        &self.joints[i * self.dof..(i + 1) * self.dof]
+    }
+
+    /// Every point's measured position (m, base frame), shared.
+    pub fn positions(&self) -> &Arc<Vec<Vector3<f64>>> {
+        &self.positions
+    }
+
+    /// Every point's 1-sigma uncertainty, where it has one (m).
+    pub fn sigma_m(&self) -> &[Option<f64>] {
+        &self.sigma_m
+    }
+
+    /// Every `stride`-th point (from the first), as a table of its own.
+    pub fn every(&self, stride: usize) -> PointTable {
+        let stride = stride.max(1);
+        let mut c = Columns::new(self.dof, self.len().div_ceil(stride));
+        for i in (0..self.len()).step_by(stride) {
+            c.push(
+                self.id(i),
+                self.joints_of(i),
+                self.positions[i].into(),
+                self.sigma_m[i],
+            )
+            .expect("a table's own points fit its shape");
+        }
+        c.finish()
+    }
+
+    /// The table of `points`, which have `dof` joint values each; `None` if one has not, or has
+    /// a value that a validated document cannot have (see [`Columns::push`]).
+    pub fn from_points(points: &[Observation], dof: usize) -> Option<PointTable> {
+        let mut c = Columns::new(dof, points.len());
+        for o in points {
+            c.push(&o.id, &o.joints_rad, o.position_m, o.sigma_m)?;
+        }
+        Some(c.finish())
+    }
+}
+
+/// A [`PointTable`] being built: plain vectors, appended to point by point or piece by piece.
+#[derive(Debug, Clone, Default)]
+pub struct Columns {
+    dof: usize,
+    ids: String,
+    id_ends: Vec<usize>,
+    joints: Vec<f64>,
+    positions: Vec<Vector3<f64>>,
+    sigma_m: Vec<Option<f64>>,
+}
+
+impl Columns {
+    /// Empty, with room for about `points` points of `dof` joint values.
+    pub fn new(dof: usize, points: usize) -> Self {
+        Columns {
+            dof,
+            ids: String::with_capacity(points * 8),
+            id_ends: Vec::with_capacity(points),
+            joints: Vec::with_capacity(points * dof),
+            positions: Vec::with_capacity(points),
+            sigma_m: Vec::with_capacity(points),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.id_ends.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.id_ends.is_empty()
+    }
+
+    /// Append one point; `None` (and nothing appended) unless it has `dof` joint values, all
+    /// values are finite and a sigma is positive: what [`crate::observations::Observations::validate`]
+    /// requires, so that a table only ever holds points a validated document holds.
+    pub fn push(&mut self, id: &str, joints: &[f64], position: [f64; 3], sigma: Option<f64>) -> Option<()> {
+        let finite = joints.iter().chain(&position).all(|v| v.is_finite());
+        let sigma_ok = sigma.is_none_or(|s| s.is_finite() && s > 0.0);
+        if joints.len() != self.dof || !finite || !sigma_ok {
+            return None;
+        }
+        self.ids.push_str(id);
+        self.id_ends.push(self.ids.len());
+        self.joints.extend_from_slice(joints);
+        self.positions.push(Vector3::from(position));
+        self.sigma_m.push(sigma);
+        Some(())
+    }
+
+    /// Append every point of `other` (built for the same `dof`) after these.
+    pub fn append(&mut self, other: Columns) {
+        debug_assert_eq!(self.dof, other.dof);
+        let base = self.ids.len();
+        self.ids.push_str(&other.ids);
+        self.id_ends.extend(other.id_ends.iter().map(|e| e + base));
+        self.joints.extend_from_slice(&other.joints);
+        self.positions.extend_from_slice(&other.positions);
+        self.sigma_m.extend_from_slice(&other.sigma_m);
+    }
+
+    pub fn finish(self) -> PointTable {
+        PointTable {
+            dof: self.dof,
+            ids: self.ids,
+            id_ends: self.id_ends,
+            joints: Arc::new(self.joints),
+            positions: Arc::new(self.positions),
+            sigma_m: self.sigma_m,
+        }
+    }
+}
