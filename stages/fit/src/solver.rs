@@ -1093,6 +1093,38 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
     solve_pinned(problem, settings, x0, &free, true).0
 }
 
+/// Secant curvature corrections one quadratic model takes (see [`add_secant_curvature`])
+/// before rejected steps are met by damping alone.
+const SECANTS_PER_MODEL: usize = 2;
+
+/// Put the curvature the objective shows along a rejected step `s` into the cached model: the
+/// parabola through f(x), the exact slope g.s there and f(x + s) has curvature
+/// c = 2 (f(x + s) - f(x) - g.s); where that exceeds the model's own s^T H s, H gains
+/// (c - s^T H s) s s^T / |s|^4, so that the model agrees with the objective along s and is
+/// unchanged across it. Only for a smooth model (no kink points, whose cones carry their own
+/// curvature) and a step along which the objective is convex; `false` (nothing changed)
+/// otherwise, or when the model already curves as much.
+fn add_secant_curvature(cache: &mut ModelCache, s: &[f64], f: f64, f_trial: f64) -> bool {
+    let (_, g, h, kinks, _) = cache;
+    if !kinks.is_empty() || !f_trial.is_finite() {
+        return false;
+    }
+    let sv = DVector::from_column_slice(s);
+    let ss = sv.dot(&sv);
+    if ss == 0.0 {
+        return false;
+    }
+    let measured = 2.0 * (f_trial - f - g.dot(&sv));
+    let model = sv.dot(&(&*h * &sv));
+    // (A margin: a rejection at the model's own curvature is a matter for damping.)
+    if !(measured > 1.01 * model && measured > 0.0) {
+        return false;
+    }
+    let gamma = (measured - model) / (ss * ss);
+    h.ger(gamma, &sv, &sv, 1.0);
+    true
+}
+
 /// A quadratic model cached at an iterate: value, gradient, Hessian (with the whisper of
 /// damping), kink points, and whether a point sits at its kink there.
 type ModelCache = (f64, DVector<f64>, DMatrix<f64>, Vec<Kink>, bool);
@@ -1186,6 +1218,7 @@ fn solve_pinned(
     // The answers of the pinned sub-solves taken: (variable pinned, point, objective), points on
     // the valley floor.
     let mut floor: Vec<(usize, Vec<f64>, f64)> = Vec::new();
+    let mut secants_left = SECANTS_PER_MODEL;
     for it in 1..=settings.max_iterations {
         if f <= 1e-13 * f0 {
             status = Status::Converged;
@@ -1376,6 +1409,19 @@ fn solve_pinned(
                 };
                 mu = mu.max(1e-16);
                 nu = 2.0;
+            } else if let Some(cache) = model_cache.as_mut().filter(|_| secants_left > 0) {
+                // A rejected step along which the objective is more curved than the model says
+                // (Gauss-Newton's model misses the residuals' second-order term, which dominates
+                // the tiny curvature of a weak valley): the measured curvature along the step goes
+                // into the model, and the next solve, at the same damping, lands near the
+                // minimum along it. Only this model's: the next one is built afresh.
+                if add_secant_curvature(cache, &step, f, f_trial) {
+                    secants_left -= 1;
+                } else {
+                    secants_left = 0;
+                    mu *= nu;
+                    nu *= 2.0;
+                }
             } else {
                 mu *= nu;
                 nu *= 2.0;
@@ -1389,6 +1435,7 @@ fn solve_pinned(
             }
         }
         if accepted {
+            secants_left = SECANTS_PER_MODEL;
             if majorize && actual < 0.25 * f {
                 majorize = false;
             }
@@ -1536,6 +1583,47 @@ fn solve_pinned(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_rejected_steps_curvature_goes_into_the_model_along_it_only() {
+        // Objective f(x) = x0^2 + 0.5 x1^2 + 2 (x0 + x1)^2 at x = (1, 0): a model that knows
+        // only the first two terms (H = diag(2, 1)) misses the curvature along (1, 1).
+        let f = |x: &[f64]| x[0] * x[0] + 0.5 * x[1] * x[1] + 2.0 * (x[0] + x[1]).powi(2);
+        let x = [1.0, 0.0];
+        let g = DVector::from_vec(vec![2.0 + 4.0, 4.0]);
+        let h = DMatrix::from_diagonal(&DVector::from_vec(vec![2.0, 1.0]));
+        let cache = |h: DMatrix<f64>| -> ModelCache { (f(&x), g.clone(), h, Vec::new(), false) };
+        let s = [-0.5, -0.5];
+        let trial = [x[0] + s[0], x[1] + s[1]];
+        let mut c = cache(h.clone());
+        assert!(add_secant_curvature(&mut c, &s, f(&x), f(&trial)));
+        // Along s the corrected model is the objective (a quadratic: exactly)...
+        let sv = DVector::from_column_slice(&s);
+        let predicted = f(&x) + g.dot(&sv) + 0.5 * sv.dot(&(&c.2 * &sv));
+        assert!(
+            (predicted - f(&trial)).abs() < 1e-12,
+            "{predicted} vs {}",
+            f(&trial)
+        );
+        // ... across it unchanged, and it stays symmetric.
+        let u = DVector::from_vec(vec![1.0, -1.0]);
+        assert!((u.dot(&(&c.2 * &u)) - u.dot(&(&h * &u))).abs() < 1e-12);
+        assert!((c.2[(0, 1)] - c.2[(1, 0)]).abs() < 1e-15);
+        // Nothing when the model already curves as much along s, when the objective is
+        // concave along it, for a zero step, or with kink points in the model.
+        let mut exact = cache(DMatrix::from_row_slice(2, 2, &[6.0, 4.0, 4.0, 5.0]));
+        assert!(!add_secant_curvature(&mut exact, &s, f(&x), f(&trial)));
+        let mut c = cache(h.clone());
+        assert!(!add_secant_curvature(&mut c, &s, f(&x), f(&x) + g.dot(&sv) - 1.0));
+        assert!(!add_secant_curvature(&mut c, &[0.0, 0.0], f(&x), f(&x)));
+        assert_eq!(c.2, h);
+        let mut kinked = cache(h.clone());
+        kinked
+            .3
+            .push((nalgebra::Vector3::zeros(), nalgebra::Matrix3xX::zeros(2)));
+        assert!(!add_secant_curvature(&mut kinked, &s, f(&x), f(&trial)));
+        assert_eq!(kinked.2, h);
+    }
 
     #[test]
     fn three_floor_points_lead_to_the_parabolas_vertex() {
