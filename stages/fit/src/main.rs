@@ -106,7 +106,7 @@ fn run(args: Args) -> Result<()> {
         dhcal_core::robot::SCHEMA,
     )?;
     let robot = dhcal_core::Robot::from_doc(robot_doc, &args.robot.display().to_string())?;
-    let obs_bytes = std::sync::Arc::new(artefact::read_input(&args.observations)?);
+    let obs_bytes = std::sync::Arc::new(artefact::read_input_large(&args.observations)?);
     // The fit needs only the contract's fields of each point, as columns.
     let obs = dhcal_core::observations::decode_table(
         &args.observations.display().to_string(),

@@ -1,0 +1,37 @@
+//! `artefact::read_input_large` (the fit's reader of a possibly large observations file) against
+//! `std::fs::read`: the same bytes for a small file (read into a vector) and for one above the
+//! huge-page threshold (read into an advised anonymous mapping), and a missing file is an I/O
+//! error naming the path.
+
+use dhcal_core::artefact::{read_input_large, InputBytes};
+
+#[test]
+fn small_and_large_inputs_read_to_the_same_bytes() {
+    let dir = std::env::temp_dir().join(format!("dhcal-read-input-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    // 5 MiB + 3 bytes of a pattern that is not periodic in pages.
+    let large: Vec<u8> = (0..(5usize << 20) + 3)
+        .map(|i| (i.wrapping_mul(2654435761) >> 13) as u8)
+        .collect();
+    for (name, bytes) in [("small.json", &large[..1000]), ("large.json", &large[..])] {
+        let path = dir.join(name);
+        std::fs::write(&path, bytes).unwrap();
+        let read = read_input_large(&path).unwrap();
+        assert!(
+            matches!(
+                (&read, bytes.len() > 4 << 20),
+                (InputBytes::Large { .. }, true) | (InputBytes::Small(_), false)
+            ),
+            "{name}: read into the wrong kind of buffer"
+        );
+        assert_eq!(&read[..], bytes, "{name}");
+    }
+    let missing = dir.join("missing.json");
+    let err = match read_input_large(&missing) {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("a missing file reads"),
+    };
+    assert!(err.contains("missing.json"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
