@@ -3,15 +3,17 @@
 
 Reads the peer's JSON (peer_fit.py at N = 33 and 1000, scipy_fit.py at 10 000 and 100 000),
 criterion's estimates of the in-process fits, and times the whole dhcal-fit process itself
-(median of 5 runs, peak RSS). Writes out/bench/report.md and prints it.
+(median of 11 runs; peak RSS from one more run under GNU time, whose own image is small: a
+child's ru_maxrss seen from here would count this Python process's pages, which it shares until
+it execs). Writes out/bench/report.md and prints it.
 """
 import argparse
 import json
 import os
-import resource
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 
 
@@ -24,17 +26,31 @@ def criterion_s(group, name, n):
         return None
 
 
+RUNS = 11
+GNU_TIME = "/usr/bin/time"
+
+
+def peak_rss_mb(cmd):
+    """Peak RSS of one run of `cmd` in MB, measured by GNU time; None without it."""
+    if not os.access(GNU_TIME, os.X_OK):
+        return None
+    with tempfile.NamedTemporaryFile("r", suffix=".rss") as f:
+        subprocess.run([GNU_TIME, "-f", "%M", "-o", f.name] + cmd, check=True)
+        return int(f.read().split()[-1]) / 1024
+
+
 def run_fit(fit, robot, obs, out, objective="sum-norm"):
+    """Median wall time of RUNS runs of the dhcal-fit process, and its report."""
     cmd = [fit, "--robot", robot, "--observations", obs, "--output", out + ".robot.json",
            "--report", out + ".fit.json", "--objective", objective, "-q"]
     times = []
-    for _ in range(5):
+    for _ in range(RUNS):
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True)
         times.append(time.perf_counter() - t0)
     with open(out + ".fit.json") as f:
         rep = json.load(f)
-    return statistics.median(times), rep
+    return statistics.median(times), cmd, rep
 
 
 def main():
@@ -48,7 +64,7 @@ def main():
     lines = ["# dhcal against the scipy peer (one run, this machine)", "",
              "Times: peer = scipy's solver call alone (median); dhcal in-process = criterion median of",
              "`dhcal_fit::fit`; dhcal process = the whole `dhcal-fit` binary (start, read JSON, fit, analyse,",
-             "write), median of 5. Ratio = peer / dhcal (above 1: dhcal faster).", "",
+             "write), median of 11. Ratio = peer / dhcal (above 1: dhcal faster).", "",
              "| set | N | objective | peer [ms] | dhcal in-process [ms] | ratio | dhcal process [ms] | ratio | E dhcal / E_ref - 1 | SLSQP E / E_ref - 1 |",
              "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
     for s in ("board", "box"):
@@ -60,7 +76,7 @@ def main():
             for obj, key in (("sum-norm", "sum-norm"), ("least-squares", "least-squares")):
                 pt = peer["results"][key]["time_median_s"]
                 ct = criterion_s(f"fit_{s}", obj, n)
-                wt, rep = run_fit(a.fit, robot, obs, os.path.join(a.out, f"dhcal_{s}_{n}_{obj}"), obj)
+                wt, _, rep = run_fit(a.fit, robot, obs, os.path.join(a.out, f"dhcal_{s}_{n}_{obj}"), obj)
                 if obj == "sum-norm":
                     ours = f"{rep['e_after_m'] / e_ref - 1:.1e}"
                     slsqp = f"{peer['results'][key]['E_m'] / e_ref - 1:.1e}"
@@ -80,10 +96,11 @@ def main():
             continue
         s, n = r["sampling"], r["N"]
         obs = os.path.join(a.out, "obs", f"cal_{s}_{n}.observations.json")
-        wt, rep = run_fit(a.fit, robot, obs, os.path.join(a.out, f"dhcal_{s}_{n}"))
-        rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+        wt, cmd, rep = run_fit(a.fit, robot, obs, os.path.join(a.out, f"dhcal_{s}_{n}"))
+        rss = peak_rss_mb(cmd)
+        rss_txt = f"{rss:.0f}" if rss else "n/a"
         e_rel = rep["e_after_m"] / r["final"]["E_sum_norms_m"] - 1
-        lines.append(f"| {s} | {n} | {r['time_median_s']:.3f} | {wt:.3f} | {r['time_median_s'] / wt:.2f} | {rss:.0f} | {e_rel:.1e} |")
+        lines.append(f"| {s} | {n} | {r['time_median_s']:.3f} | {wt:.3f} | {r['time_median_s'] / wt:.2f} | {rss_txt} | {e_rel:.1e} |")
     text = "\n".join(lines) + "\n"
     with open(os.path.join(a.out, "report.md"), "w") as f:
         f.write(text)
