@@ -266,14 +266,16 @@ pub fn scaled_jacobian(
 
 /// Points whose Jacobian rows are absorbed at once (192 rows of up to a few dozen columns:
 /// the block stays in L1 cache while it is reduced).
-const QR_BLOCK: usize = 64;
+pub const QR_BLOCK: usize = 64;
 
 /// Points per unit of parallel work; fixed, so the result does not depend on the core count.
-const QR_CHUNK: usize = 2048;
+pub const QR_CHUNK: usize = 2048;
 
 /// [`scaled_jacobian`] on the joint values of every point in a row (`joints`, `dof` per point
 /// as the robot has) and their `[sin, cos]` (see [`crate::kinematics::joint_trig`]). Chunks
-/// of points are reduced on their own threads and their R factors merged in chunk order.
+/// of [`QR_CHUNK`] points are reduced on their own threads, [`QR_BLOCK`] points at a time, and
+/// their R factors merged in chunk order ([`Triangle::merge`]). A pass that walks the points
+/// anyway (the fit's model build) forms the same factor, bit for bit, from the same pieces.
 pub fn scaled_jacobian_trig(
     robot: &Robot,
     params: &[ParamId],
@@ -302,40 +304,36 @@ pub fn scaled_jacobian_trig(
             while i < end {
                 let (q, t, used) = lane_inputs(joints, trig, dof, i, end, &mut pad);
                 k.columns_lanes(q, t, &cols, scale, &mut lanes, &mut lane_out);
-                for (c, v) in lane_out.iter().enumerate() {
-                    for ln in 0..used {
-                        let at = c * m + 3 * (i + ln - start);
-                        block[at..at + 3].copy_from_slice(lane(v, ln).as_slice());
-                    }
-                }
+                put_lanes(&mut block, m, i - start, &lane_out, used);
                 i += used;
             }
             tri.absorb(&mut block[..m * p], m);
         }
         tri
     });
-    let mut total = Triangle::new(p);
-    let mut rows = vec![0.0; p * p];
-    for part in parts {
-        // An R factor is a block of P rows like any other.
-        for c in 0..p {
-            for r in 0..p {
-                rows[c * p + r] = part.r[r * p + c];
-            }
+    Triangle::merge(parts, p)
+}
+
+/// Copy the columns of `used` lane points (`lane_out[c]`, points `at..at + used` of a block)
+/// into a column-major block of `m` rows, three per point, as [`Triangle::absorb`] takes it.
+#[inline]
+pub fn put_lanes(block: &mut [f64], m: usize, at: usize, lane_out: &[crate::kinematics::Lane3], used: usize) {
+    for (c, v) in lane_out.iter().enumerate() {
+        for ln in 0..used {
+            let o = c * m + 3 * (at + ln);
+            block[o..o + 3].copy_from_slice(lane(v, ln).as_slice());
         }
-        total.absorb(&mut rows, p);
     }
-    DMatrix::from_row_slice(p, p, &total.r)
 }
 
 /// The upper-triangular factor of a streaming Householder QR, P x P row-major.
-struct Triangle {
+pub struct Triangle {
     p: usize,
     r: Vec<f64>,
 }
 
 impl Triangle {
-    fn new(p: usize) -> Self {
+    pub fn new(p: usize) -> Self {
         Triangle {
             p,
             r: vec![0.0; p * p],
@@ -345,7 +343,7 @@ impl Triangle {
     /// `R <- R factor of [R; B]` for the `m` rows of `b` (column-major, `b[c * m + i]`, left
     /// overwritten). Column k's reflector only touches row k of R (R is zero below its
     /// diagonal) and column k of B, so each step costs O(m (P - k)).
-    fn absorb(&mut self, b: &mut [f64], m: usize) {
+    pub fn absorb(&mut self, b: &mut [f64], m: usize) {
         let p = self.p;
         for k in 0..p {
             let (head, tail) = b.split_at_mut((k + 1) * m);
@@ -385,6 +383,24 @@ impl Triangle {
                 }
             }
         }
+    }
+}
+
+impl Triangle {
+    /// The R factor of the rows of every part's, stacked in order (an R factor is a block of P
+    /// rows like any other), as a P x P matrix.
+    pub fn merge(parts: impl IntoIterator<Item = Triangle>, p: usize) -> DMatrix<f64> {
+        let mut total = Triangle::new(p);
+        let mut rows = vec![0.0; p * p];
+        for part in parts {
+            for c in 0..p {
+                for r in 0..p {
+                    rows[c * p + r] = part.r[r * p + c];
+                }
+            }
+            total.absorb(&mut rows, p);
+        }
+        DMatrix::from_row_slice(p, p, &total.r)
     }
 }
 

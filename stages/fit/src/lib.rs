@@ -145,6 +145,12 @@ fn identify(
     let mut history: Vec<solver::Iteration> = Vec::new();
     let mut last: Option<(Problem, solver::Outcome)> = None;
     let mut r_final: Option<DMatrix<f64>> = None;
+    let qr_columns = std::sync::Arc::new(problem::QrColumns {
+        params: free.to_vec(),
+        scale: bounds.to_vec(),
+    });
+    // The last solve's factor at its solution, when its last model build formed it.
+    let mut r_at_solution: Option<DMatrix<f64>> = None;
     let (problem, outcome) = loop {
         rounds += 1;
         // Candidate columns: not pinned; parameters on a bound last, so that they are the ones
@@ -193,7 +199,19 @@ fn identify(
                 }
                 scaled_jacobian_trig(&probe, free, bounds, &j, &t)
             } else {
-                scaled_jacobian_trig(&probe, free, bounds, &joints, &trig)
+                if std::env::var_os("DHCAL_DEBUG").is_some() {
+                    eprintln!(
+                        "identifiability QR at the solution: {}",
+                        if r_at_solution.is_some() {
+                            "from the last model build"
+                        } else {
+                            "a pass of its own"
+                        }
+                    );
+                }
+                r_at_solution
+                    .take()
+                    .unwrap_or_else(|| scaled_jacobian_trig(&probe, free, bounds, &joints, &trig))
             };
             let j = select_columns(&r_full, &order);
             let split = split_dependent(&j, EXACT_TOL);
@@ -255,6 +273,9 @@ fn identify(
             dof,
             objective: opts.objective,
             delta: opts.huber_delta_m,
+            // The decision at this round's solution factors every free column there: the
+            // solver may form that factor in its last model build (see `Outcome::r_factor`).
+            qr: Some(qr_columns.clone()),
         };
         // Start from the current values of the solved parameters. A held parameter goes back
         // to nominal; its current deviation is handed to the kept parameters that mimic it
@@ -284,7 +305,8 @@ fn identify(
         if rounds > 1 || warm {
             settings.initial_damping = settings.initial_damping.min(1e-6);
         }
-        let outcome = solver::solve_from(&problem, &settings, x0);
+        let mut outcome = solver::solve_from(&problem, &settings, x0);
+        r_at_solution = outcome.r_factor.take();
         for it in &outcome.iterations {
             let mut it = it.clone();
             it.iteration = history.len() + 1;

@@ -7,6 +7,7 @@
 
 use std::sync::Arc;
 
+use dhcal_core::identifiability::{put_lanes, Triangle};
 use dhcal_core::kinematics::{lane, lane_inputs, LaneBuf, LANES};
 use dhcal_core::par::{dot, dot_tile};
 use dhcal_core::{Kinematics, ParamId, PointJacobian, Robot};
@@ -126,6 +127,17 @@ pub struct Problem {
     pub objective: Objective,
     /// Huber threshold, m.
     pub delta: f64,
+    /// The identifiability QR's columns, which a model build may be asked to factor in the same
+    /// pass (see [`Problem::quad_model_qr`]).
+    pub qr: Option<Arc<QrColumns>>,
+}
+
+/// The columns of the identifiability QR at a solution: every free parameter, in the free
+/// list's order, scaled by its bound (those solved for among them, with the same scales).
+#[derive(Debug, Clone)]
+pub struct QrColumns {
+    pub params: Vec<ParamId>,
+    pub scale: Vec<f64>,
 }
 
 /// Points per work chunk. Fixed (not derived from the thread count) so that sums are formed in
@@ -134,6 +146,12 @@ const CHUNK: usize = 2048;
 
 /// Points whose model rows are folded into the Hessian at a time (a multiple of [`LANES`]).
 const MODEL_BLOCK: usize = 64;
+
+// A model build forms the identifiability QR's factor from the same chunks and blocks as
+// `scaled_jacobian_trig` does, so that the two factors agree bit for bit.
+const _: () = assert!(
+    CHUNK == dhcal_core::identifiability::QR_CHUNK && MODEL_BLOCK == dhcal_core::identifiability::QR_BLOCK
+);
 
 impl Problem {
     /// Number of points.
@@ -270,12 +288,47 @@ impl Problem {
     /// iteratively-reweighted least-squares model, which lies above the linearised loss, so
     /// its steps are sound far from the optimum where the exact one promises the impossible.
     pub fn quad_model_split(&self, x: &[f64], threshold: f64, majorize: bool) -> (QuadModel, Vec<Kink>) {
+        let (m, kinks, _) = self.quad_model_qr(x, threshold, majorize, false);
+        (m, kinks)
+    }
+
+    /// [`Problem::quad_model_split`], and with `with_qr` (and [`Problem::qr`] set) the R factor
+    /// of the identifiability QR at `x` from the same pass over the points: the kernel forms the
+    /// QR's columns (the model's are among them) and every block of points goes to the model and
+    /// to the factor. The factor is `scaled_jacobian_trig`'s at `problem.robot_at(x)`, bit for bit.
+    pub fn quad_model_qr(
+        &self,
+        x: &[f64],
+        threshold: f64,
+        majorize: bool,
+        with_qr: bool,
+    ) -> (QuadModel, Vec<Kink>, Option<DMatrix<f64>>) {
         let k = Kinematics::new(&self.robot_at(x));
         let p = self.params.len();
         let nl = self.nominal.links.len();
         let cols: Vec<usize> = self.params.iter().map(|q| q.index(nl)).collect();
+        // With the QR: its columns, and where each of the model's sits among them.
+        let qr = self.qr.as_deref().filter(|_| with_qr).map(|q| {
+            let qcols: Vec<usize> = q.params.iter().map(|c| c.index(nl)).collect();
+            let pick: Vec<usize> = self
+                .params
+                .iter()
+                .map(|c| {
+                    q.params
+                        .iter()
+                        .position(|f| f == c)
+                        .expect("solved parameters are free")
+                })
+                .collect();
+            (q, qcols, pick)
+        });
         let chunks = chunk_ranges(self.len());
         let partial = par_map(&chunks, |&(a, b)| {
+            let pq = qr.as_ref().map_or(0, |(q, _, _)| q.params.len());
+            let mut tri = qr.as_ref().map(|_| Triangle::new(pq));
+            let mut jq = vec![[[0.0; LANES]; 3]; pq];
+            let mut qblock = vec![0.0; 3 * MODEL_BLOCK * pq];
+            let mut qstart = a;
             let mut value = 0.0;
             let mut g = vec![0.0; p];
             // J^T W J = A^T A with W's square root applied to each point's 3 x P block:
@@ -296,7 +349,18 @@ impl Problem {
             let mut j = a;
             while j < b {
                 let (q, t, used) = lane_inputs(&self.joints, &self.trig, self.dof, j, b, &mut pad);
-                let pos = k.columns_lanes(q, t, &cols, &self.scale, &mut lanes, &mut jc);
+                let pos = match &qr {
+                    None => k.columns_lanes(q, t, &cols, &self.scale, &mut lanes, &mut jc),
+                    Some((qc, qcols, pick)) => {
+                        let pos = k.columns_lanes(q, t, qcols, &qc.scale, &mut lanes, &mut jq);
+                        for (c, &i) in pick.iter().enumerate() {
+                            jc[c] = jq[i];
+                        }
+                        let mq = 3 * (qstart + MODEL_BLOCK).min(b).saturating_sub(qstart);
+                        put_lanes(&mut qblock, mq, j - qstart, &jq, used);
+                        pos
+                    }
+                };
                 let mut rows = [Rows::Kink; LANES];
                 let mut gr = [Vector3::zeros(); LANES];
                 for ln in 0..used {
@@ -372,16 +436,23 @@ impl Problem {
                 if (j - a) % MODEL_BLOCK == 0 || j == b {
                     add_gram_upper(&at, rows_max, m, p, &mut h);
                     m = 0;
+                    if let Some(tri) = tri.as_mut() {
+                        let mq = 3 * (j - qstart);
+                        tri.absorb(&mut qblock[..mq * pq], mq);
+                        qstart = j;
+                    }
                 }
             }
-            (value, g, h, kinks, stats)
+            (value, g, h, kinks, stats, tri)
         });
         let mut value = 0.0;
         let mut gradient = DVector::zeros(p);
         let mut hessian = DMatrix::zeros(p, p);
         let mut kinks = Vec::new();
         let mut kink = KinkStats::default();
-        for (v, g, h, k, st) in partial {
+        let mut triangles = Vec::new();
+        for (v, g, h, k, st, tri) in partial {
+            triangles.extend(tri);
             value += v;
             kink.merge(&st);
             for c in 0..p {
@@ -397,6 +468,7 @@ impl Problem {
                 hessian[(c, b)] = hessian[(b, c)];
             }
         }
+        let r = qr.map(|(q, _, _)| Triangle::merge(triangles, q.params.len()));
         (
             QuadModel {
                 value,
@@ -405,6 +477,7 @@ impl Problem {
                 kink,
             },
             kinks,
+            r,
         )
     }
 }

@@ -117,6 +117,9 @@ pub struct Outcome {
     pub objective_initial: f64,
     pub objective_final: f64,
     pub iterations: Vec<Iteration>,
+    /// The R factor of the problem's identifiability QR ([`Problem::qr`]) at `x`, when the last
+    /// model build (at `x`) formed it: one pass over the points fewer for the caller.
+    pub r_factor: Option<DMatrix<f64>>,
 }
 
 /// A predicted change of the objective below this fraction of it (either sign) is rounding in
@@ -1190,6 +1193,7 @@ fn solve_pinned(
             objective_initial: f0,
             objective_final: f0,
             iterations,
+            r_factor: None,
         };
         return (outcome, None, false);
     }
@@ -1219,6 +1223,15 @@ fn solve_pinned(
     // the valley floor.
     let mut floor: Vec<(usize, Vec<f64>, f64)> = Vec::new();
     let mut secants_left = SECANTS_PER_MODEL;
+    // The identifiability QR's factor at x, when a model build there formed it; and whether the
+    // next build is expected to be the last (the step before converged quadratically), so that
+    // it forms the factor too. Only the top-level solve: a sub-solve's answer is not the end.
+    // (Once per solve: a build that was not the last after all cost the factor's work for
+    // nothing, about what the pass it spares costs.)
+    let mut r_at_x: Option<DMatrix<f64>> = None;
+    let mut expect_last = false;
+    let mut qr_tries = 1;
+    let mut last_predicted = f64::INFINITY;
     for it in 1..=settings.max_iterations {
         if f <= 1e-13 * f0 {
             status = Status::Converged;
@@ -1250,7 +1263,16 @@ fn solve_pinned(
                     } else {
                         0.0
                     };
-                    let (m, kinks) = problem.quad_model_split(&x, threshold, majorize);
+                    let with_qr =
+                        jumps && expect_last && qr_tries > 0 && r_at_x.is_none() && problem.qr.is_some();
+                    let (m, kinks, r) = problem.quad_model_qr(&x, threshold, majorize, with_qr);
+                    if r.is_some() {
+                        qr_tries -= 1;
+                        if std::env::var_os("DHCAL_DEBUG").is_some() {
+                            eprintln!("model build {it} forms the identifiability QR's factor too");
+                        }
+                        r_at_x = r;
+                    }
                     model_cache = Some(model_cache_of(problem, settings, m, kinks));
                 }
                 let (_, g, h, kinks, _) = model_cache.as_ref().expect("model");
@@ -1445,6 +1467,18 @@ fn solve_pinned(
             x = trial;
             f = f_trial;
             model_cache = None;
+            r_at_x = None;
+            // A well-predicted step that promised less than sqrt(ftol) of the objective and a
+            // thousandth of the step before puts the next prediction below ftol where the model
+            // is Newton's (sum-norm's exact Hessian: quadratic convergence; Gauss-Newton's for
+            // least squares and Huber converges only linearly with residuals left): the next
+            // model is then expected to be the last.
+            expect_last = problem.objective == Objective::SumNorm
+                && !majorize
+                && (0.9..=1.1).contains(&rho)
+                && predicted <= settings.ftol.sqrt() * f.abs()
+                && predicted <= 1e-3 * last_predicted;
+            last_predicted = predicted;
             cone_cache = None;
             // Pattern move: when two accepted steps in a row point the same way, the iterate is
             // creeping along a curved valley the local model cannot see; try doubling the step
@@ -1463,6 +1497,7 @@ fn solve_pinned(
                         if fp < f && scale < 1e6 {
                             x = probe;
                             f = fp;
+                            expect_last = false;
                         } else {
                             break;
                         }
@@ -1534,6 +1569,8 @@ fn solve_pinned(
             if sub.objective_final < f {
                 x = sub.x;
                 f = sub.objective_final;
+                r_at_x = None;
+                expect_last = false;
                 // The sub-solve's last model is at its answer and covers every variable
                 // (pinning only closes the box): no need to build it again.
                 model_cache = if sub_kinks == use_kinks && !majorize {
@@ -1576,6 +1613,7 @@ fn solve_pinned(
         objective_initial: f0,
         objective_final: f,
         iterations,
+        r_factor: r_at_x,
     };
     (outcome, model_cache, use_kinks)
 }

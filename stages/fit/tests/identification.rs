@@ -296,6 +296,7 @@ fn quadratic_model_equals_the_dense_sum_over_points() {
         dof: 3,
         objective: Objective::SumNorm,
         delta: 0.0,
+        qr: None,
     };
     let p = base.params.len();
     let x: Vec<f64> = (0..p).map(|i| 0.3 * (i as f64 * 0.7).sin()).collect();
@@ -590,4 +591,63 @@ fn arms_with_a_prismatic_joint() {
             );
         }
     }
+}
+
+#[test]
+fn a_model_build_forms_the_identifiability_qrs_factor_bit_for_bit() {
+    // 4200 points: two full chunks of 2048 and a short one, each ending in a partial block.
+    // The model solves for a subset of the QR's columns (two free parameters left out, as held
+    // ones are), so the model's columns are picked out of the QR's.
+    use dhcal_fit::problem::{default_bound, default_free};
+    use std::sync::Arc;
+    let mut rng = Rng(20261212);
+    let nominal = paper_nominal();
+    let pts = sample(&paper_truth(), 4200, &mut rng, &PAPER_RANGES);
+    let free = default_free(&nominal);
+    let bounds: Vec<f64> = free.iter().map(|&p| default_bound(p)).collect();
+    let solved: Vec<usize> = (0..free.len()).filter(|&i| i != 2 && i != 7).collect();
+    let joints: Vec<f64> = pts.iter().flat_map(|o| o.joints_rad.clone()).collect();
+    let trig = dhcal_core::kinematics::joint_trig(&joints);
+    let problem = dhcal_fit::Problem {
+        nominal: nominal.clone(),
+        params: solved.iter().map(|&i| free[i]).collect(),
+        scale: solved.iter().map(|&i| bounds[i]).collect(),
+        trig: Arc::new(trig.clone()),
+        joints: Arc::new(joints.clone()),
+        targets: Arc::new(pts.iter().map(|o| Vector3::from(o.position_m)).collect()),
+        dof: 3,
+        objective: Objective::SumNorm,
+        delta: 0.0,
+        qr: Some(Arc::new(dhcal_fit::problem::QrColumns {
+            params: free.clone(),
+            scale: bounds.clone(),
+        })),
+    };
+    let x: Vec<f64> = (0..solved.len()).map(|i| 0.4 * (i as f64 * 1.3).cos()).collect();
+    let (plain, _) = problem.quad_model_split(&x, 0.0, false);
+    let (fused, _, r) = problem.quad_model_qr(&x, 0.0, false, true);
+    let r = r.expect("asked for the factor");
+    let alone = dhcal_core::identifiability::scaled_jacobian_trig(
+        &problem.robot_at(&x),
+        &free,
+        &bounds,
+        &joints,
+        &trig,
+    );
+    let bits = |m: &nalgebra::DMatrix<f64>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&r), bits(&alone), "the fused factor differs from the QR's");
+    // The model itself is the same with the factor formed alongside or not.
+    assert_eq!(fused.value.to_bits(), plain.value.to_bits());
+    assert_eq!(bits(&fused.hessian), bits(&plain.hessian));
+    assert_eq!(
+        fused.gradient.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+        plain.gradient.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+    );
+    // Not asked, or no columns given: no factor.
+    assert!(problem.quad_model_qr(&x, 0.0, false, false).2.is_none());
+    let none = dhcal_fit::Problem {
+        qr: None,
+        ..problem.clone()
+    };
+    assert!(none.quad_model_qr(&x, 0.0, false, true).2.is_none());
 }
