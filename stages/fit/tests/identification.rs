@@ -14,6 +14,29 @@ use dhcal_core::{Kinematics, Observation};
 use dhcal_fit::{fit, FitOptions, Objective, Settings, Subproblem};
 use nalgebra::Vector3;
 
+/// The sum-norm problem over `params` (scaled by `scale`) on `pts`, no QR columns.
+fn problem_of(
+    nominal: &Robot,
+    pts: &[Observation],
+    params: Vec<dhcal_core::ParamId>,
+    scale: Vec<f64>,
+) -> dhcal_fit::Problem {
+    use std::sync::Arc;
+    let joints: Vec<f64> = pts.iter().flat_map(|o| o.joints_rad.clone()).collect();
+    dhcal_fit::Problem {
+        nominal: nominal.clone(),
+        params,
+        scale,
+        trig: Arc::new(dhcal_core::kinematics::joint_trig(&joints)),
+        joints: Arc::new(joints),
+        targets: Arc::new(pts.iter().map(|o| Vector3::from(o.position_m)).collect()),
+        dof: nominal.dof(),
+        objective: Objective::SumNorm,
+        delta: 0.0,
+        qr: None,
+    }
+}
+
 /// The points as the fit takes them.
 fn table(points: &[Observation]) -> PointTable {
     PointTable::from_points(points, points[0].joints_rad.len()).expect("sampled points make a table")
@@ -280,24 +303,12 @@ fn quadratic_model_equals_the_dense_sum_over_points() {
     // kink points split off. 70 points: 17 four-point groups and 2 alone, across one fold.
     use dhcal_fit::problem::{default_bound, default_free};
     use nalgebra::{DMatrix, DVector, Matrix3};
-    use std::sync::Arc;
     let mut rng = Rng(41);
     let nominal = paper_nominal();
     let pts = sample(&paper_truth(), 70, &mut rng, &PAPER_RANGES);
     let params = default_free(&nominal);
-    let joints: Vec<f64> = pts.iter().flat_map(|o| o.joints_rad.clone()).collect();
-    let base = dhcal_fit::Problem {
-        nominal: nominal.clone(),
-        scale: params.iter().map(|&p| default_bound(p)).collect(),
-        params,
-        trig: Arc::new(dhcal_core::kinematics::joint_trig(&joints)),
-        joints: Arc::new(joints),
-        targets: Arc::new(pts.iter().map(|o| Vector3::from(o.position_m)).collect()),
-        dof: 3,
-        objective: Objective::SumNorm,
-        delta: 0.0,
-        qr: None,
-    };
+    let scale = params.iter().map(|&p| default_bound(p)).collect();
+    let base = problem_of(&nominal, &pts, params, scale);
     let p = base.params.len();
     let x: Vec<f64> = (0..p).map(|i| 0.3 * (i as f64 * 0.7).sin()).collect();
     let (r, jm) = base.jacobian(&x);
@@ -606,23 +617,19 @@ fn a_model_build_forms_the_identifiability_qrs_factor_bit_for_bit() {
     let free = default_free(&nominal);
     let bounds: Vec<f64> = free.iter().map(|&p| default_bound(p)).collect();
     let solved: Vec<usize> = (0..free.len()).filter(|&i| i != 2 && i != 7).collect();
-    let joints: Vec<f64> = pts.iter().flat_map(|o| o.joints_rad.clone()).collect();
-    let trig = dhcal_core::kinematics::joint_trig(&joints);
     let problem = dhcal_fit::Problem {
-        nominal: nominal.clone(),
-        params: solved.iter().map(|&i| free[i]).collect(),
-        scale: solved.iter().map(|&i| bounds[i]).collect(),
-        trig: Arc::new(trig.clone()),
-        joints: Arc::new(joints.clone()),
-        targets: Arc::new(pts.iter().map(|o| Vector3::from(o.position_m)).collect()),
-        dof: 3,
-        objective: Objective::SumNorm,
-        delta: 0.0,
         qr: Some(Arc::new(dhcal_fit::problem::QrColumns {
             params: free.clone(),
             scale: bounds.clone(),
         })),
+        ..problem_of(
+            &nominal,
+            &pts,
+            solved.iter().map(|&i| free[i]).collect(),
+            solved.iter().map(|&i| bounds[i]).collect(),
+        )
     };
+    let (joints, trig) = (problem.joints.to_vec(), problem.trig.to_vec());
     let x: Vec<f64> = (0..solved.len()).map(|i| 0.4 * (i as f64 * 1.3).cos()).collect();
     let (plain, _) = problem.quad_model_split(&x, 0.0, false);
     let (fused, _, r) = problem.quad_model_qr(&x, 0.0, false, true);
