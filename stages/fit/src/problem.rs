@@ -140,6 +140,14 @@ pub struct QrColumns {
     pub scale: Vec<f64>,
 }
 
+/// What the end of a fit needs at a point, formed by a model build there (see
+/// [`Problem::quad_model_qr`]): the identifiability QR's R factor and every point's distance.
+#[derive(Debug, Clone)]
+pub struct AtSolution {
+    pub r_factor: DMatrix<f64>,
+    pub distances: Vec<f64>,
+}
+
 /// Points per work chunk. Fixed (not derived from the thread count) so that sums are formed in
 /// the same order on every machine: the results are bit-identical everywhere.
 const CHUNK: usize = 2048;
@@ -292,17 +300,19 @@ impl Problem {
         (m, kinks)
     }
 
-    /// [`Problem::quad_model_split`], and with `with_qr` (and [`Problem::qr`] set) the R factor
-    /// of the identifiability QR at `x` from the same pass over the points: the kernel forms the
-    /// QR's columns (the model's are among them) and every block of points goes to the model and
-    /// to the factor. The factor is `scaled_jacobian_trig`'s at `problem.robot_at(x)`, bit for bit.
+    /// [`Problem::quad_model_split`], and with `with_qr` (and [`Problem::qr`] set) what the end
+    /// of a fit needs at `x` from the same pass over the points: the R factor of the
+    /// identifiability QR (the kernel forms the QR's columns, the model's among them, and every
+    /// block of points goes to the model and to the factor: `scaled_jacobian_trig`'s factor at
+    /// `problem.robot_at(x)`, bit for bit) and every point's distance (those of
+    /// [`Problem::distances`]).
     pub fn quad_model_qr(
         &self,
         x: &[f64],
         threshold: f64,
         majorize: bool,
         with_qr: bool,
-    ) -> (QuadModel, Vec<Kink>, Option<DMatrix<f64>>) {
+    ) -> (QuadModel, Vec<Kink>, Option<AtSolution>) {
         let k = Kinematics::new(&self.robot_at(x));
         let p = self.params.len();
         let nl = self.nominal.links.len();
@@ -329,6 +339,7 @@ impl Problem {
             let mut jq = vec![[[0.0; LANES]; 3]; pq];
             let mut qblock = vec![0.0; 3 * MODEL_BLOCK * pq];
             let mut qstart = a;
+            let mut dist = Vec::with_capacity(if qr.is_some() { b - a } else { 0 });
             let mut value = 0.0;
             let mut g = vec![0.0; p];
             // J^T W J = A^T A with W's square root applied to each point's 3 x P block:
@@ -366,6 +377,9 @@ impl Problem {
                 for ln in 0..used {
                     let r = lane(&pos, ln) - self.targets[j + ln];
                     let n = r.norm();
+                    if tri.is_some() {
+                        dist.push(n);
+                    }
                     value += self.objective.loss(n, self.delta);
                     stats.add(n);
                     if n < threshold {
@@ -443,7 +457,7 @@ impl Problem {
                     }
                 }
             }
-            (value, g, h, kinks, stats, tri)
+            (value, g, h, kinks, stats, tri.map(|t| (t, dist)))
         });
         let mut value = 0.0;
         let mut gradient = DVector::zeros(p);
@@ -451,8 +465,12 @@ impl Problem {
         let mut kinks = Vec::new();
         let mut kink = KinkStats::default();
         let mut triangles = Vec::new();
+        let mut distances = Vec::new();
         for (v, g, h, k, st, tri) in partial {
-            triangles.extend(tri);
+            if let Some((t, d)) = tri {
+                triangles.push(t);
+                distances.extend_from_slice(&d);
+            }
             value += v;
             kink.merge(&st);
             for c in 0..p {
@@ -468,7 +486,10 @@ impl Problem {
                 hessian[(c, b)] = hessian[(b, c)];
             }
         }
-        let r = qr.map(|(q, _, _)| Triangle::merge(triangles, q.params.len()));
+        let end = qr.map(|(q, _, _)| AtSolution {
+            r_factor: Triangle::merge(triangles, q.params.len()),
+            distances,
+        });
         (
             QuadModel {
                 value,
@@ -477,7 +498,7 @@ impl Problem {
                 kink,
             },
             kinks,
-            r,
+            end,
         )
     }
 }

@@ -297,7 +297,10 @@ pub fn build<'a>(
         .iter()
         .map(|&d| problem.objective.loss(d, problem.delta))
         .sum();
-    let after = problem.distances(&outcome.x);
+    let after = outcome
+        .distances
+        .clone()
+        .unwrap_or_else(|| problem.distances(&outcome.x));
     let n = points.len();
 
     // Identifiability at the solution, over every free parameter.

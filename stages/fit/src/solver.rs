@@ -117,9 +117,11 @@ pub struct Outcome {
     pub objective_initial: f64,
     pub objective_final: f64,
     pub iterations: Vec<Iteration>,
-    /// The R factor of the problem's identifiability QR ([`Problem::qr`]) at `x`, when the last
-    /// model build (at `x`) formed it: one pass over the points fewer for the caller.
+    /// The R factor of the problem's identifiability QR ([`Problem::qr`]) at `x` and every
+    /// point's distance there, when the last model build (at `x`) formed them: passes over the
+    /// points fewer for the caller.
     pub r_factor: Option<DMatrix<f64>>,
+    pub distances: Option<Vec<f64>>,
 }
 
 /// A predicted change of the objective below this fraction of it (either sign) is rounding in
@@ -1194,6 +1196,7 @@ fn solve_pinned(
             objective_final: f0,
             iterations,
             r_factor: None,
+            distances: None,
         };
         return (outcome, None, false);
     }
@@ -1223,12 +1226,13 @@ fn solve_pinned(
     // the valley floor.
     let mut floor: Vec<(usize, Vec<f64>, f64)> = Vec::new();
     let mut secants_left = SECANTS_PER_MODEL;
-    // The identifiability QR's factor at x, when a model build there formed it; and whether the
-    // next build is expected to be the last (the step before converged quadratically), so that
-    // it forms the factor too. Only the top-level solve: a sub-solve's answer is not the end.
+    // The identifiability QR's factor and the distances at x, when a model build there formed
+    // them; and whether the next build is expected to be the last (the step before converged
+    // quadratically), so that it forms them too. Only the top-level solve: a sub-solve's answer
+    // is not the end.
     // (Once per solve: a build that was not the last after all cost the factor's work for
     // nothing, about what the pass it spares costs.)
-    let mut r_at_x: Option<DMatrix<f64>> = None;
+    let mut end_at_x: Option<crate::problem::AtSolution> = None;
     let mut expect_last = false;
     let mut qr_tries = 1;
     let mut last_predicted = f64::INFINITY;
@@ -1264,14 +1268,14 @@ fn solve_pinned(
                         0.0
                     };
                     let with_qr =
-                        jumps && expect_last && qr_tries > 0 && r_at_x.is_none() && problem.qr.is_some();
+                        jumps && expect_last && qr_tries > 0 && end_at_x.is_none() && problem.qr.is_some();
                     let (m, kinks, r) = problem.quad_model_qr(&x, threshold, majorize, with_qr);
                     if r.is_some() {
                         qr_tries -= 1;
                         if std::env::var_os("DHCAL_DEBUG").is_some() {
                             eprintln!("model build {it} forms the identifiability QR's factor too");
                         }
-                        r_at_x = r;
+                        end_at_x = r;
                     }
                     model_cache = Some(model_cache_of(problem, settings, m, kinks));
                 }
@@ -1467,7 +1471,7 @@ fn solve_pinned(
             x = trial;
             f = f_trial;
             model_cache = None;
-            r_at_x = None;
+            end_at_x = None;
             // A well-predicted step that promised less than sqrt(ftol) of the objective and a
             // thousandth of the step before puts the next prediction below ftol where the model
             // is Newton's (sum-norm's exact Hessian: quadratic convergence; Gauss-Newton's for
@@ -1569,7 +1573,7 @@ fn solve_pinned(
             if sub.objective_final < f {
                 x = sub.x;
                 f = sub.objective_final;
-                r_at_x = None;
+                end_at_x = None;
                 expect_last = false;
                 // The sub-solve's last model is at its answer and covers every variable
                 // (pinning only closes the box): no need to build it again.
@@ -1613,7 +1617,8 @@ fn solve_pinned(
         objective_initial: f0,
         objective_final: f,
         iterations,
-        r_factor: r_at_x,
+        r_factor: end_at_x.as_ref().map(|e| e.r_factor.clone()),
+        distances: end_at_x.map(|e| e.distances),
     };
     (outcome, model_cache, use_kinks)
 }

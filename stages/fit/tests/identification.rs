@@ -605,7 +605,7 @@ fn arms_with_a_prismatic_joint() {
 }
 
 #[test]
-fn a_model_build_forms_the_identifiability_qrs_factor_bit_for_bit() {
+fn a_model_build_forms_the_identifiability_qrs_factor_and_the_distances_bit_for_bit() {
     // 4200 points: two full chunks of 2048 and a short one, each ending in a partial block.
     // The model solves for a subset of the QR's columns (two free parameters left out, as held
     // ones are), so the model's columns are picked out of the QR's.
@@ -632,8 +632,15 @@ fn a_model_build_forms_the_identifiability_qrs_factor_bit_for_bit() {
     let (joints, trig) = (problem.joints.to_vec(), problem.trig.to_vec());
     let x: Vec<f64> = (0..solved.len()).map(|i| 0.4 * (i as f64 * 1.3).cos()).collect();
     let (plain, _) = problem.quad_model_split(&x, 0.0, false);
-    let (fused, _, r) = problem.quad_model_qr(&x, 0.0, false, true);
-    let r = r.expect("asked for the factor");
+    let (fused, _, end) = problem.quad_model_qr(&x, 0.0, false, true);
+    let end = end.expect("asked for the factor");
+    let (r, distances) = (end.r_factor, end.distances);
+    let bits_of = |v: &[f64]| v.iter().map(|d| d.to_bits()).collect::<Vec<_>>();
+    assert_eq!(
+        bits_of(&distances),
+        bits_of(&problem.distances(&x)),
+        "the distances differ"
+    );
     let alone = dhcal_core::identifiability::scaled_jacobian_trig(
         &problem.robot_at(&x),
         &free,
