@@ -1230,10 +1230,10 @@ fn solve_pinned(
     // them; and whether the next build is expected to be the last (the step before converged
     // quadratically), so that it forms them too. Only the top-level solve: a sub-solve's answer
     // is not the end.
-    // (Once per solve: a build that was not the last after all cost the factor's work for
-    // nothing, about what the pass it spares costs.)
     let mut end_at_x: Option<crate::problem::AtSolution> = None;
     let mut expect_last = false;
+    // (Once per solve: a build that was not the last after all cost the factor's work for
+    // nothing, about what the pass it spares costs.)
     let mut qr_tries = 1;
     let mut last_predicted = f64::INFINITY;
     for it in 1..=settings.max_iterations {
@@ -1610,6 +1610,7 @@ fn solve_pinned(
             break;
         }
     }
+    let (r_factor, distances) = end_at_x.map(|e| (e.r_factor, e.distances)).unzip();
     let outcome = Outcome {
         x,
         status,
@@ -1617,8 +1618,8 @@ fn solve_pinned(
         objective_initial: f0,
         objective_final: f,
         iterations,
-        r_factor: end_at_x.as_ref().map(|e| e.r_factor.clone()),
-        distances: end_at_x.map(|e| e.distances),
+        r_factor,
+        distances,
     };
     (outcome, model_cache, use_kinks)
 }
