@@ -1228,8 +1228,8 @@ fn solve_pinned(
     let mut secants_left = SECANTS_PER_MODEL;
     // The identifiability QR's factor and the distances at x, when a model build there formed
     // them; and whether the next build is expected to be the last (the step before converged
-    // quadratically), so that it forms them too. Only the top-level solve: a sub-solve's answer
-    // is not the end.
+    // quadratically), so that it forms them too. A sub-solve's, when its answer is taken, is
+    // the solve's at that point.
     let mut end_at_x: Option<crate::problem::AtSolution> = None;
     let mut expect_last = false;
     // (Once per solve: a build that was not the last after all cost the factor's work for
@@ -1267,8 +1267,7 @@ fn solve_pinned(
                     } else {
                         0.0
                     };
-                    let with_qr =
-                        jumps && expect_last && qr_tries > 0 && end_at_x.is_none() && problem.qr.is_some();
+                    let with_qr = expect_last && qr_tries > 0 && end_at_x.is_none() && problem.qr.is_some();
                     let (m, kinks, r) = problem.quad_model_qr(&x, threshold, majorize, with_qr);
                     if r.is_some() {
                         qr_tries -= 1;
@@ -1573,7 +1572,11 @@ fn solve_pinned(
             if sub.objective_final < f {
                 x = sub.x;
                 f = sub.objective_final;
-                end_at_x = None;
+                // (At the sub-solve's answer, like its last model.)
+                end_at_x = sub
+                    .r_factor
+                    .zip(sub.distances)
+                    .map(|(r_factor, distances)| crate::problem::AtSolution { r_factor, distances });
                 expect_last = false;
                 // The sub-solve's last model is at its answer and covers every variable
                 // (pinning only closes the box): no need to build it again.
