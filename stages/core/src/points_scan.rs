@@ -61,41 +61,35 @@ impl<'a> Cursor<'a> {
         self.ws();
         let b = self.b;
         let start = self.i;
-        let mut i = start;
-        let digits = |i: &mut usize| {
-            let s = *i;
-            while b.get(*i).is_some_and(u8::is_ascii_digit) {
-                *i += 1;
-            }
-            *i > s
-        };
-        if b.get(i) == Some(&b'-') {
-            i += 1;
-        }
+        // JSON's grammar is checked here where fast-float2's is wider (a sign other than one
+        // minus, leading zeros, `inf`/`nan`, a decimal point without a digit after it); the
+        // rest, fraction digits and an exponent with digits, the two share, and fast-float2
+        // stops where JSON's number ends, so one pass over the digits reads the value.
+        let mut i = start + usize::from(b.get(start) == Some(&b'-'));
         match b.get(i)? {
-            b'0' => i += 1,
+            b'0' => {
+                if b.get(i + 1).is_some_and(u8::is_ascii_digit) {
+                    return None;
+                }
+                i += 1;
+            }
             b'1'..=b'9' => {
-                digits(&mut i);
+                i += 1;
+                while b.get(i).is_some_and(u8::is_ascii_digit) {
+                    i += 1;
+                }
             }
             _ => return None,
         }
-        if b.get(i) == Some(&b'.') {
-            i += 1;
-            if !digits(&mut i) {
-                return None;
-            }
+        if b.get(i) == Some(&b'.') && !b.get(i + 1).is_some_and(u8::is_ascii_digit) {
+            return None;
         }
-        if let Some(b'e' | b'E') = b.get(i) {
-            i += 1;
-            if let Some(b'+' | b'-') = b.get(i) {
-                i += 1;
-            }
-            if !digits(&mut i) {
-                return None;
-            }
+        let (v, len): (f64, usize) = fast_float2::parse_partial(&b[start..]).ok()?;
+        // (It reads at least the integer part checked above.)
+        if start + len < i {
+            return None;
         }
-        let v: f64 = fast_float2::parse(&b[start..i]).ok()?;
-        self.i = i;
+        self.i = start + len;
         v.is_finite().then_some(v)
     }
 
@@ -294,9 +288,16 @@ mod tests {
     #[test]
     fn anything_outside_json_number_grammar_or_range_is_refused() {
         for s in [
-            "", "-", "+1", "01", "1.", ".5", "1e", "1e+", "inf", "NaN", "0x10", "1e400", "-1e400",
+            "", "-", "+1", "01", "1.", ".5", "1e", "1e+", "inf", "NaN", "0x10", "1e400", "-1e400", "-01",
+            "00", "0123", "1.e5", "-.5", "0.", "-0.e1", "1.5.5", "1E+", "1e-", "Infinity", "-inf", "nan",
+            "-", "--1", "-+1", "1x", "1_000", "1,5",
         ] {
             assert_eq!(scan_f64(s), None, "{s:?}");
+            assert_eq!(
+                serde_f64(s),
+                None,
+                "serde reads {s:?} (then the scanner should too)"
+            );
         }
     }
 
