@@ -125,6 +125,44 @@ impl<'a> Cursor<'a> {
         Some([x, y, z])
     }
 
+    /// `lit` next, byte for byte (no blanks skipped), consumed.
+    #[inline]
+    fn lit(&mut self, lit: &[u8]) -> Option<()> {
+        (self.b.get(self.i..self.i + lit.len())? == lit).then(|| self.i += lit.len())
+    }
+
+    /// One point in the layout dhcal's writers use, `{"id": "…", "joints_rad": [a, b, …],
+    /// "position_m": [x, y, z]}` with exactly these blanks, read by comparing its fixed bytes;
+    /// `None` with nothing consumed or appended when the point is laid out otherwise (or holds
+    /// something [`Cursor::point`] would refuse: it then decides).
+    fn plain_point(&mut self, out: &mut Columns) -> Option<()> {
+        let at = self.i;
+        let mut q = std::mem::take(&mut self.scratch);
+        q.clear();
+        let read = (|| {
+            self.lit(b"{\"id\": ")?;
+            let id = self.string()?;
+            self.lit(b", \"joints_rad\": [")?;
+            if self.b.get(self.i) != Some(&b']') {
+                loop {
+                    q.push(self.number()?);
+                    if self.lit(b", ").is_none() {
+                        break;
+                    }
+                }
+            }
+            self.lit(b"], \"position_m\": ")?;
+            let position = self.triple()?;
+            self.lit(b"}")?;
+            out.push(id, &q, position, None)
+        })();
+        self.scratch = q;
+        if read.is_none() {
+            self.i = at;
+        }
+        read
+    }
+
     /// One point object, appended to `out` (see [`Columns::push`] for what it refuses).
     fn point(&mut self, out: &mut Columns) -> Option<()> {
         self.eat(b'{')?;
@@ -199,7 +237,10 @@ pub fn scan_points(bytes: &[u8], from: usize, to: Option<usize>, dof: usize) -> 
         return Some((points, c.i + 1));
     }
     loop {
-        c.point(&mut points)?;
+        c.ws();
+        if c.plain_point(&mut points).is_none() {
+            c.point(&mut points)?;
+        }
         let at = {
             c.ws();
             c.i
