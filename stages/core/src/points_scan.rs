@@ -1,11 +1,14 @@
 //! A strict reader for the elements of a `dhcal.observations/1` `points` array in the plain
-//! shape every dhcal stage and converter writes, straight into [`Columns`]: objects of `id` (a string without escapes),
-//! `joints_rad` (numbers), `position_m` (three numbers) and optionally `sigma_m` (a number or
-//! null), in any order. It checks each number against JSON's grammar itself and reads its value
-//! with fast-float2 (correctly rounded, like serde_json's exact `float_roundtrip` path, and
-//! several times faster), so the values are the same bit for bit (tested). Anything else (an escape, another field, a duplicate key, a number out of range,
-//! bad syntax) returns `None` and the caller decodes with serde_json, whose answer and error
-//! messages are then the only ones anyone sees: this is an accelerator, never a second grammar.
+//! shape every dhcal stage and converter writes, straight into [`Columns`]: objects of `id` (a
+//! string without escapes), `joints_rad` (numbers), `position_m` (three numbers) and optionally
+//! `sigma_m` (a number or null), in any order; a point in the exact layout dhcal's writers use
+//! is matched against its fixed bytes first. It checks each number against JSON's grammar
+//! itself (where fast-float2's is wider) and reads its value with fast-float2 (correctly
+//! rounded, like serde_json's exact `float_roundtrip` path, and several times faster), so the
+//! values are the same bit for bit (tested). Anything else (an escape, another field, a
+//! duplicate key, a number out of range, bad syntax) returns `None` and the caller decodes with
+//! serde_json, whose answer and error messages are then the only ones anyone sees: this is an
+//! accelerator, never a second grammar.
 
 use crate::point_table::Columns;
 
