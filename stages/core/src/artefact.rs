@@ -73,7 +73,9 @@ pub fn read_input_large(path: &Path) -> Result<InputBytes> {
     let mut file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
     if len < LARGE_INPUT || usize::try_from(len).is_err() {
-        return read_input(path).map(InputBytes::Small);
+        let mut buf = Vec::new();
+        file.read_to_end(&mut buf).map_err(|e| Error::io(path, e))?;
+        return Ok(InputBytes::Small(buf));
     }
     let len = len as usize;
     let mut map = memmap2::MmapOptions::new()

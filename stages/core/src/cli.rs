@@ -22,7 +22,7 @@ pub fn run(stage: &str, work: impl FnOnce() -> Result<(), Error>) -> ExitCode {
 
 /// Free `value` on a thread of its own, not joined: a stage's inputs are freed while it writes
 /// its outputs, and whatever is not freed when the process exits is taken back by the system
-/// with the rest. (Freeing the 200 000 small allocations of 100 000 observation points takes
+/// with the rest. (Unmapping the tens of MB of a large input and its point table takes
 /// milliseconds the user would otherwise wait for.)
 pub fn free_in_background<T: Send + 'static>(value: T) {
     std::thread::spawn(move || drop(value));

@@ -134,8 +134,18 @@ impl<'a> Cursor<'a> {
         (self.b.get(self.i..self.i + lit.len())? == lit).then(|| self.i += lit.len())
     }
 
+    /// A `sigma_m` value: a number or `null`.
+    fn sigma(&mut self) -> Option<Option<f64>> {
+        if self.peek()? == b'n' {
+            self.lit(b"null")?;
+            return Some(None);
+        }
+        self.number().map(Some)
+    }
+
     /// One point in the layout dhcal's writers use, `{"id": "…", "joints_rad": [a, b, …],
-    /// "position_m": [x, y, z]}` with exactly these blanks, read by comparing its fixed bytes;
+    /// "position_m": [x, y, z]}` (and `, "sigma_m": s` before the brace, as dhcal's extracted
+    /// points carry) with exactly these blanks, read by comparing its fixed bytes;
     /// `None` with nothing consumed or appended when the point is laid out otherwise (or holds
     /// something [`Cursor::point`] would refuse: it then decides).
     fn plain_point(&mut self, out: &mut Columns) -> Option<()> {
@@ -156,8 +166,12 @@ impl<'a> Cursor<'a> {
             }
             self.lit(b"], \"position_m\": ")?;
             let position = self.triple()?;
+            let sigma = match self.lit(b", \"sigma_m\": ") {
+                Some(()) => self.sigma()?,
+                None => None,
+            };
             self.lit(b"}")?;
-            out.push(id, &q, position, None)
+            out.push(id, &q, position, sigma)
         })();
         self.scratch = q;
         if read.is_none() {
@@ -186,14 +200,7 @@ impl<'a> Cursor<'a> {
                         joints = true;
                     }
                     b"position_m" if position.is_none() => position = Some(self.triple()?),
-                    b"sigma_m" if sigma.is_none() => {
-                        sigma = Some(if self.peek()? == b'n' {
-                            (self.b.get(self.i..self.i + 4)? == b"null").then(|| self.i += 4)?;
-                            None
-                        } else {
-                            Some(self.number()?)
-                        });
-                    }
+                    b"sigma_m" if sigma.is_none() => sigma = Some(self.sigma()?),
                     _ => return None,
                 }
                 match self.peek()? {

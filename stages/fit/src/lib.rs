@@ -406,6 +406,7 @@ pub fn fit<'a>(nominal: &Robot, points: &'a PointTable, opts: &FitOptions) -> Re
     outcome.iterations = history;
     // (`objective_initial`, at nominal, is the report's: it has the distances there anyway.)
     // 3. Analyse at the solution.
+    let distances_at_solution = outcome.distances.take();
     let mut report = report::build(
         nominal,
         &calibrated,
@@ -416,6 +417,7 @@ pub fn fit<'a>(nominal: &Robot, points: &'a PointTable, opts: &FitOptions) -> Re
         &outcome,
         held,
         r_final,
+        distances_at_solution,
         opts,
         &mut notes,
     );

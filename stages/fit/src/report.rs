@@ -282,6 +282,7 @@ pub fn build<'a>(
     outcome: &Outcome,
     held: Vec<HeldParam>,
     r_at_solution: Option<DMatrix<f64>>,
+    distances_at_solution: Option<Vec<f64>>,
     opts: &FitOptions,
     notes: &mut Vec<String>,
 ) -> FitReport<'a> {
@@ -297,10 +298,7 @@ pub fn build<'a>(
         .iter()
         .map(|&d| problem.objective.loss(d, problem.delta))
         .sum();
-    let after = outcome
-        .distances
-        .clone()
-        .unwrap_or_else(|| problem.distances(&outcome.x));
+    let after = distances_at_solution.unwrap_or_else(|| problem.distances(&outcome.x));
     let n = points.len();
 
     // Identifiability at the solution, over every free parameter.
