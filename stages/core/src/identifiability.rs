@@ -50,6 +50,16 @@ pub struct Held {
 /// held. Pivoting keeps the strong columns, so a held parameter is named by well-conditioned
 /// combinations, never through a barely independent one. Deterministic.
 pub fn split_dependent(j: &DMatrix<f64>, tol: f64) -> Split {
+    split_dependent_deferring(j, tol, &[])
+}
+
+/// [`split_dependent`], with the columns marked in `deferred` taken only once no other column
+/// is left outside the span of those kept: of an exactly dependent group, a deferred member is
+/// held whenever an undeferred one can carry the group's combination instead. (The fit defers
+/// the parameters sitting on a bound, so that a group's member on its bound is the one held,
+/// and pinned there, while one off its bound carries the rest.) A deferred column that is
+/// independent of the others is still kept. Missing entries count as not deferred.
+pub fn split_dependent_deferring(j: &DMatrix<f64>, tol: f64, deferred: &[bool]) -> Split {
     let (m, p) = j.shape();
     let max_norm = (0..p)
         .map(|c| j.column(c).norm())
@@ -69,14 +79,21 @@ pub fn split_dependent(j: &DMatrix<f64>, tol: f64) -> Split {
                 }
             }
         }
-        let (pos, best) = remaining
-            .iter()
-            .enumerate()
-            .map(|(i, &c)| (i, resid[c].norm()))
-            .fold(
-                (0, -1.0),
-                |acc, (i, n)| if n > acc.1 * (1.0 + 1e-12) { (i, n) } else { acc },
-            );
+        let pick = |late: bool| {
+            remaining
+                .iter()
+                .enumerate()
+                .filter(|&(_, &c)| deferred.get(c).copied().unwrap_or(false) == late)
+                .map(|(i, &c)| (i, resid[c].norm()))
+                .fold(
+                    (0, -1.0),
+                    |acc, (i, n)| if n > acc.1 * (1.0 + 1e-12) { (i, n) } else { acc },
+                )
+        };
+        let (mut pos, mut best) = pick(false);
+        if best <= tol * max_norm {
+            (pos, best) = pick(true);
+        }
         if best <= tol * max_norm {
             break;
         }

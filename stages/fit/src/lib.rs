@@ -9,7 +9,9 @@ pub mod problem;
 pub mod report;
 pub mod solver;
 
-use dhcal_core::identifiability::{scaled_jacobian_trig, select_columns, split_dependent, EXACT_TOL};
+use dhcal_core::identifiability::{
+    scaled_jacobian_trig, select_columns, split_dependent_deferring, EXACT_TOL,
+};
 use dhcal_core::point_table::PointTable;
 use dhcal_core::{Error, ParamId, Result, Robot};
 use nalgebra::DMatrix;
@@ -153,8 +155,9 @@ fn identify(
     let mut r_at_solution: Option<DMatrix<f64>> = None;
     let (problem, outcome) = loop {
         rounds += 1;
-        // Candidate columns: not pinned; parameters on a bound last, so that they are the ones
-        // found dependent when a group has a member off its bound.
+        // Candidate columns: not pinned; parameters on a bound last, and deferred in the column
+        // selection, so that they are the ones found dependent (and pinned) when a group has a
+        // member off its bound, whatever their column norms.
         let mut order: Vec<usize> = (0..free.len()).filter(|i| !pinned.contains(i)).collect();
         order.sort_by_key(|&i| (at_bound(&at, i), i));
         let params_o: Vec<ParamId> = order.iter().map(|&i| free[i]).collect();
@@ -214,7 +217,8 @@ fn identify(
                     .unwrap_or_else(|| scaled_jacobian_trig(&probe, free, bounds, &joints, &trig))
             };
             let j = select_columns(&r_full, &order);
-            let split = split_dependent(&j, EXACT_TOL);
+            let deferred: Vec<bool> = order.iter().map(|&i| at_bound(&at, i)).collect();
+            let split = split_dependent_deferring(&j, EXACT_TOL, &deferred);
             let mut solve_idx: Vec<usize>;
             if opts.hold_unidentifiable {
                 solve_idx = split.kept.iter().map(|&k| order[k]).collect();
@@ -242,6 +246,20 @@ fn identify(
             }
             solve_idx.sort_unstable();
             pinned.sort_unstable();
+            if std::env::var_os("DHCAL_DEBUG").is_some() {
+                let nm = |v: &[usize]| {
+                    v.iter()
+                        .map(|&i| free[i].name(nominal))
+                        .collect::<Vec<_>>()
+                        .join(" ")
+                };
+                eprintln!(
+                    "round {rounds} decision: solve [{}] pinned [{}] held [{}]",
+                    nm(&solve_idx),
+                    nm(&pinned),
+                    held.iter().map(|h| h.name.clone()).collect::<Vec<_>>().join(" ")
+                );
+            }
             // The same decision as the round before, taken at its solution: that solution stands,
             // and the analysis at it (`r_full`) goes to the report.
             let key = Decision {
@@ -314,6 +332,17 @@ fn identify(
             history.push(it);
         }
         at = problem.robot_at(&outcome.x);
+        if std::env::var_os("DHCAL_DEBUG").is_some() {
+            eprintln!(
+                "round {rounds} solved: E {:.10} at bound [{}]",
+                outcome.objective_final,
+                (0..free.len())
+                    .filter(|&i| at_bound(&at, i))
+                    .map(|i| free[i].name(nominal))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            );
+        }
         if rounds >= 6 {
             break (problem, outcome);
         }
