@@ -109,6 +109,40 @@ impl ParamId {
         }
     }
 
+    /// An internal (SI) value in the named unit as dhcal writes it: metres as they are, an
+    /// angle in degrees by [`crate::robot::degrees_of`].
+    pub fn display(self, si: f64) -> f64 {
+        match self.kind() {
+            ParamKind::Angle => crate::robot::degrees_of(si),
+            ParamKind::Length => si,
+        }
+    }
+
+    /// `value` (SI), moved towards `nominal` by as few units in the last place as it takes for
+    /// its deviation to be within `bound` both in SI and as written (in the named unit,
+    /// `display(value) - display(nominal)` against `display(bound)`), so that a bound holds
+    /// exactly for whoever checks it in floating point from the artefacts: `0.076 - 0.005` is
+    /// 0.071, yet `0.071 - 0.076` is -0.0050000000000000044.
+    pub fn within_bound(self, nominal: f64, bound: f64, value: f64) -> f64 {
+        let inside = |v: f64| {
+            (v - nominal).abs() <= bound
+                && (self.display(v) - self.display(nominal)).abs() <= self.display(bound)
+        };
+        // Well inside: nothing rounding can break.
+        if !(value - nominal).abs().is_finite() || (value - nominal).abs() <= bound * (1.0 - 1e-9) {
+            return value;
+        }
+        let mut v = value;
+        for _ in 0..64 {
+            if inside(v) {
+                return v;
+            }
+            v = step_towards(v, nominal);
+        }
+        // (Unreachable for a finite bound: 64 steps are far more than rounding takes.)
+        nominal + bound.copysign(value - nominal) * (1.0 - 1e-12)
+    }
+
     /// The unit suffix of the name alone: `d_m`, `theta_deg`, `x_m`, `roll_deg`, ...
     pub fn suffix(self) -> &'static str {
         match self {
@@ -167,6 +201,20 @@ impl ParamId {
             ParamId::Tool(k) => robot.tool[k] = value,
         }
     }
+}
+
+/// The next float from `v` towards `target` (`v` itself when they are equal).
+fn step_towards(v: f64, target: f64) -> f64 {
+    if v == target || !v.is_finite() {
+        return v;
+    }
+    let bits = v.to_bits();
+    let up = (target > v) == (v > 0.0 || (v == 0.0 && target > 0.0));
+    if v == 0.0 {
+        let tiny = f64::from_bits(1);
+        return if target > 0.0 { tiny } else { -tiny };
+    }
+    f64::from_bits(if up { bits + 1 } else { bits - 1 })
 }
 
 /// `*` matches any run of characters, `?` one character; everything else literally.
@@ -312,5 +360,60 @@ mod tests {
         assert!(!glob_match("j1.*", "j11.d_m"));
         assert!(glob_match("j?.a_m", "j3.a_m"));
         assert!(!glob_match("j?.a_m", "j3.d_m"));
+    }
+
+    #[test]
+    fn degrees_read_back_as_written() {
+        // to_degrees alone turns 30 degrees into 29.999999999999996.
+        assert_ne!(30f64.to_radians().to_degrees(), 30.0);
+        for d in [30.0, 90.0, -90.0, 0.0, 2.0, 0.1, 89.4740, -1.025, 179.999, 1e-7] {
+            assert_eq!(crate::robot::degrees_of(f64::to_radians(d)), d, "{d}");
+        }
+        // Any angle: back as the same radians whenever to_degrees' value reads back so (not
+        // every float of radians is some float of degrees times pi / 180), else within an ulp.
+        let mut v = 0.123_f64;
+        for _ in 0..1000 {
+            v = (v * 7.77).rem_euclid(6.3) - 3.15;
+            let back = crate::robot::degrees_of(v).to_radians();
+            if v.to_degrees().to_radians() == v {
+                assert_eq!(back, v, "{v}");
+            }
+            assert!((back - v).abs() <= f64::EPSILON * v.abs(), "{v}");
+        }
+    }
+
+    #[test]
+    fn a_value_on_its_bound_is_within_it_as_written() {
+        let d = ParamId::Link {
+            link: 0,
+            field: ParamField::D,
+        };
+        // 0.076 - 0.005 = 0.071, but 0.071 - 0.076 = -0.0050000000000000044.
+        assert!((0.076f64 - 0.005 - 0.076).abs() > 0.005);
+        let v = d.within_bound(0.076, 0.005, 0.076 - 0.005);
+        assert!((v - 0.076).abs() <= 0.005);
+        assert!(
+            (0.076 - 0.005 - v).abs() <= 2.0 * f64::EPSILON * 0.076,
+            "moved by one ulp or two only"
+        );
+        // Inside the bound: unchanged, to the bit.
+        assert_eq!(d.within_bound(0.076, 0.005, 0.0731), 0.0731);
+        let alpha = ParamId::Link {
+            link: 0,
+            field: ParamField::Alpha,
+        };
+        for (nominal_deg, sign) in [
+            (90.0f64, -1.0),
+            (90.0, 1.0),
+            (-90.0, 1.0),
+            (0.0, -1.0),
+            (30.0, 1.0),
+        ] {
+            let (n, b) = (nominal_deg.to_radians(), 2f64.to_radians());
+            let v = alpha.within_bound(n, b, n + sign * b);
+            assert!((v - n).abs() <= b);
+            assert!((alpha.display(v) - alpha.display(n)).abs() <= alpha.display(b));
+            assert_eq!(alpha.display(b), 2.0);
+        }
     }
 }

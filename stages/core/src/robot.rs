@@ -223,7 +223,8 @@ impl Robot {
         })
     }
 
-    /// The document form of this model (degrees in the angle fields).
+    /// The document form of this model (degrees in the angle fields, each as [`degrees_of`]
+    /// writes it: a model read and written again keeps the angles it was given).
     pub fn to_doc(&self) -> RobotDoc {
         RobotDoc {
             schema: SCHEMA.to_string(),
@@ -236,13 +237,13 @@ impl Robot {
                     name: l.name.clone(),
                     joint: l.joint,
                     d_m: l.d,
-                    theta_deg: l.theta.to_degrees(),
+                    theta_deg: degrees_of(l.theta),
                     a_m: l.a,
-                    alpha_deg: l.alpha.to_degrees(),
+                    alpha_deg: degrees_of(l.alpha),
                     limits_deg: l
                         .limits
                         .filter(|_| l.joint == JointKind::Revolute)
-                        .map(|[lo, hi]| [lo.to_degrees(), hi.to_degrees()]),
+                        .map(|[lo, hi]| [degrees_of(lo), degrees_of(hi)]),
                     limits_m: l.limits.filter(|_| l.joint == JointKind::Prismatic),
                     extra: l.extra.clone(),
                 })
@@ -250,7 +251,7 @@ impl Robot {
             base: (self.has_base || self.base_xyz != Vector3::zeros() || self.base_rpy != Vector3::zeros())
                 .then(|| BaseDoc {
                     xyz_m: self.base_xyz.into(),
-                    rpy_deg: self.base_rpy.map(f64::to_degrees).into(),
+                    rpy_deg: self.base_rpy.map(degrees_of).into(),
                 }),
             tool: (self.has_tool || self.tool != Vector3::zeros()).then(|| ToolDoc {
                 xyz_m: self.tool.into(),
@@ -304,4 +305,25 @@ fn link_limits(l: &LinkDoc, i: usize, file: &str) -> Result<Option<[f64; 2]>> {
 /// `Rz(yaw) Ry(pitch) Rx(roll)` for `rpy = [roll, pitch, yaw]` in radians.
 pub fn rpy_matrix(rpy: Vector3<f64>) -> Matrix3<f64> {
     *Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]).matrix()
+}
+
+/// An angle in degrees as dhcal writes it: the shortest decimal number of degrees that reads
+/// back (`to_radians`, as [`Robot::from_doc`] reads it) as exactly `rad`, so that a model's
+/// `30` degrees is written as `30` again and not as the `29.999999999999996` that `to_degrees`
+/// gives, and a model read from a document is written back to read bit for bit the same.
+/// (Not every float of radians is a float of degrees times pi / 180: for a computed angle that
+/// is not, `to_degrees` itself, which reads back within an ulp.)
+pub fn degrees_of(rad: f64) -> f64 {
+    let d = rad.to_degrees();
+    if !d.is_finite() {
+        return d;
+    }
+    (1..=17)
+        .map(|digits| {
+            format!("{:.*e}", digits - 1, d)
+                .parse::<f64>()
+                .expect("a formatted number parses")
+        })
+        .find(|c| c.to_radians() == rad)
+        .unwrap_or(d)
 }

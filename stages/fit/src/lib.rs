@@ -279,7 +279,11 @@ fn identify(
         let mut anchor = nominal.clone();
         for &i in &pinned {
             let dev = free[i].get(&at) - free[i].get(nominal);
-            free[i].set(&mut anchor, free[i].get(nominal) + bounds[i].copysign(dev));
+            let nom = free[i].get(nominal);
+            free[i].set(
+                &mut anchor,
+                free[i].within_bound(nom, bounds[i], nom + bounds[i].copysign(dev)),
+            );
         }
         let problem = Problem {
             nominal: anchor,

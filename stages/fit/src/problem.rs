@@ -176,7 +176,8 @@ impl Problem {
     pub fn robot_at(&self, x: &[f64]) -> Robot {
         let mut r = self.nominal.clone();
         for ((p, s), xi) in self.params.iter().zip(&self.scale).zip(x) {
-            p.set(&mut r, p.get(&self.nominal) + s * xi);
+            let nominal = p.get(&self.nominal);
+            p.set(&mut r, p.within_bound(nominal, *s, nominal + s * xi));
         }
         r
     }

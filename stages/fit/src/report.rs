@@ -418,10 +418,11 @@ pub fn build<'a>(
                 } else {
                     "held"
                 },
-                nominal: clean(nom * scale),
-                deviation: clean((fit - nom) * scale),
-                fitted: fit * scale,
-                bound: b * scale,
+                // (As the models are written: the deviation is that of the written values.)
+                nominal: clean(p.display(nom)),
+                deviation: clean(p.display(fit) - p.display(nom)),
+                fitted: p.display(fit),
+                bound: p.display(*b),
                 at_bound,
                 standard_error: solved.and_then(|i| cov.as_ref().map(|c| c[(i, i)].sqrt() * b * scale)),
             }

@@ -10,44 +10,16 @@
 //! about 25 % above the optimum (30 of 39 seeds of this very test), off the noise floor on
 //! held-out points.
 
+mod common;
+
+use common::{link, Rng};
 use dhcal_core::point_table::PointTable;
-use dhcal_core::robot::{Convention, JointKind, Link, Robot};
+use dhcal_core::robot::{Convention, JointKind, Robot};
 use dhcal_core::{Kinematics, Observation};
 use dhcal_fit::{fit, FitOptions, Status};
 use nalgebra::Vector3;
 
 const SIGMA: f64 = 0.28e-3;
-
-struct Rng(u64);
-impl Rng {
-    fn uniform(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 + 0.5) / ((1u64 << 53) as f64)
-    }
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.uniform()
-    }
-    fn gauss(&mut self) -> f64 {
-        let (u, v) = (self.uniform(), self.uniform());
-        (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
-    }
-}
-
-fn link(name: &str, joint: JointKind, d: f64, th_deg: f64, a: f64, al_deg: f64) -> Link {
-    Link {
-        name: name.into(),
-        joint,
-        d,
-        theta: th_deg.to_radians(),
-        a,
-        alpha: al_deg.to_radians(),
-        limits: None,
-        extra: Default::default(),
-    }
-}
 
 /// The arm, nominal or with the truth's deviations (d, theta, a, alpha per link, m and deg).
 fn arm(dev: [[f64; 4]; 5]) -> Robot {
