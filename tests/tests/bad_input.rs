@@ -1,7 +1,8 @@
 //! Bad input through make: a truncated CSV, a missing marker column, a missing dwell and an
 //! unknown schema version each fail with exit code 2 from the stage, a message naming the file
 //! and the line or field, and no artefact (nor temporary file) left behind. Also the runs'
-//! base-only registration: made without the board, refused where cavities are needed.
+//! base-only registration: made without the board, refused where cavities are needed; and bad
+//! flag values and empty inputs given to dhcal-fit and dhcal-model directly.
 
 use std::path::{Path, PathBuf};
 
@@ -382,4 +383,183 @@ fn runs_register_the_base_alone_and_calibration_refuses_that() {
         "{err}"
     );
     assert!(!dir.join("obs.json").exists());
+}
+
+/// Run stage `name` with `args`: its exit code, stdout and stderr.
+fn run_stage(name: &str, args: &[String]) -> (Option<i32>, String, String) {
+    let o = std::process::Command::new(bin_dir().join(name))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        o.status.code(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+fn arg(flag: &str, p: &Path) -> String {
+    format!("{flag}={}", p.display())
+}
+
+/// One observation of the demo arm, fitted or not: what the flags are checked against.
+const ONE_POINT: &str = r#"{"schema": "dhcal.observations/1", "frame": "base", "points": [{"id": "p", "joints_rad": [0.1, -0.5, 0.2], "position_m": [0.3, 0.0, 0.2]}]}"#;
+
+#[test]
+fn fit_refuses_a_target_or_threshold_that_is_not_a_positive_number() {
+    let dir = scratch("bad-fit-flags");
+    let obs = dir.join("obs.json");
+    std::fs::write(&obs, ONE_POINT).unwrap();
+    let out = dir.join("calibrated.robot.json");
+    let report = dir.join("fit.json");
+    for (flag, value) in [
+        ("--target-mean-error-m", "nan"),
+        ("--target-mean-error-m", "inf"),
+        ("--target-mean-error-m", "0"),
+        ("--target-mean-error-m", "-0.0005"),
+        ("--huber-delta-m", "NaN"),
+        ("--huber-delta-m", "-0.001"),
+    ] {
+        let (code, _, err) = run_stage(
+            "dhcal-fit",
+            &[
+                arg("--robot", &repo_root().join("pipelines/demo/nominal.robot.json")),
+                arg("--observations", &obs),
+                arg("--output", &out),
+                arg("--report", &report),
+                format!("{flag}={value}"),
+            ],
+        );
+        assert_eq!(code, Some(2), "{flag}={value}: {err}");
+        assert!(
+            err.contains(flag) && err.contains("expected a positive finite number of metres"),
+            "{flag}={value}: {err}"
+        );
+        assert!(
+            !out.exists() && !report.exists(),
+            "{flag}={value} wrote an output"
+        );
+    }
+}
+
+#[test]
+fn fit_refuses_observations_without_points() {
+    let dir = scratch("bad-fit-no-points");
+    let obs = dir.join("empty.observations.json");
+    std::fs::write(
+        &obs,
+        r#"{"schema": "dhcal.observations/1", "frame": "base", "points": []}"#,
+    )
+    .unwrap();
+    let out = dir.join("calibrated.robot.json");
+    let (code, _, err) = run_stage(
+        "dhcal-fit",
+        &[
+            arg("--robot", &repo_root().join("pipelines/demo/nominal.robot.json")),
+            arg("--observations", &obs),
+            arg("--output", &out),
+        ],
+    );
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains(&format!(
+            "{}: field points: no observation points to fit (expected at least one)",
+            obs.display()
+        )),
+        "{err}"
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn model_fk_refuses_non_finite_or_miscounted_joint_values() {
+    let robot = repo_root().join("pipelines/demo/nominal.robot.json");
+    for (joints, needles) in [
+        (
+            "--joints-rad=0.1,0.2,nan",
+            &["--joints-rad: value 3 of 3 is NaN"][..],
+        ),
+        (
+            "--joints-rad=-inf,0.2,0.3",
+            &["--joints-rad: value 1 of 3 is -inf"],
+        ),
+        ("--joints-deg=10,inf,45", &["--joints-deg: value 2 of 3 is inf"]),
+        (
+            "--joints-deg=10,-30,45,5",
+            &["--joints-deg: model ", "got 4 joint values"],
+        ),
+        (
+            "--joints-rad=0.1,0.2",
+            &["--joints-rad: model ", "got 2 joint values"],
+        ),
+    ] {
+        let (code, out, err) = run_stage(
+            "dhcal-model",
+            &["fk".into(), arg("--robot", &robot), joints.into()],
+        );
+        assert_eq!(code, Some(2), "{joints}: {err}");
+        for n in needles {
+            assert!(
+                err.contains(n),
+                "{joints}: the message does not name {n:?}: {err}"
+            );
+        }
+        assert!(out.is_empty(), "{joints} printed {out}");
+    }
+    // The good configuration still works.
+    let (code, out, err) = run_stage(
+        "dhcal-model",
+        &[
+            "fk".into(),
+            arg("--robot", &robot),
+            "--joints-deg=10,-30,45".into(),
+        ],
+    );
+    assert_eq!(code, Some(0), "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(v["position_m"][0].as_f64().unwrap().is_finite(), "{out}");
+}
+
+#[test]
+fn fit_says_whether_the_target_was_met_and_notes_a_glob_over_two_groups() {
+    // The demo arm's last link is named "tool": `tool.*` selects its DH fields and the tool point.
+    let dir = scratch("fit-target-and-glob-note");
+    let obs = dir.join("obs.json");
+    std::fs::write(&obs, ONE_POINT).unwrap();
+    let out = dir.join("calibrated.robot.json");
+    let args = |extra: &[&str]| {
+        let mut a = vec![
+            arg("--robot", &repo_root().join("pipelines/demo/nominal.robot.json")),
+            arg("--observations", &obs),
+            arg("--output", &out),
+            "--target-mean-error-m=1e-9".to_string(),
+            "--fix=tool.*".to_string(),
+        ];
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a
+    };
+    let (code, _, err) = run_stage("dhcal-fit", &args(&[]));
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        err.contains(
+            "dhcal-fit: note: --fix \"tool.*\" matches both link \"tool\"'s parameters (tool.d_m, \
+             tool.theta_deg, tool.a_m, tool.alpha_deg) and the tool point's (tool.x_m, tool.y_m, \
+             tool.z_m)"
+        ),
+        "{err}"
+    );
+    // One point 0.1 m or so from where the nominal model puts it: 1 nm is not reached.
+    assert!(
+        err.contains("dhcal-fit: target mean error not met: ") && err.contains(" > 0.000001000 mm"),
+        "{err}"
+    );
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!(doc["provenance"]["parameters"]["target_mean_error_m"], 1e-9);
+    // --quiet: neither.
+    let (code, _, err) = run_stage("dhcal-fit", &args(&["--quiet"]));
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        !err.contains("note:") && !err.contains("target mean error"),
+        "{err}"
+    );
 }

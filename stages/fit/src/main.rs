@@ -20,9 +20,12 @@ enum ObjectiveArg {
 
 #[derive(Clone, Copy, ValueEnum)]
 enum SubproblemArg {
-    /// Quadratic steps, then exact cone steps to finish (sum-norm, Huber; up to 5000 points).
+    /// Box QP steps on the quadratic model, as `quadratic` (Gauss-Newton for least squares,
+    /// Newton on the loss for sum-norm and Huber); with sum-norm, once a point sits at (or next
+    /// to) its kink |r| = 0, those points are treated exactly, as small cones. The N-cone
+    /// program is never used here (its fallback is off in dhcal-fit; see `cone`).
     Auto,
-    /// Box QP on the quadratic model: P variables whatever N (fast).
+    /// Box QP on the quadratic model: P variables whatever N (fast); no exact kink points.
     Quadratic,
     /// Exact linearised objective as a second-order cone program (N cones).
     Cone,
@@ -68,7 +71,8 @@ struct Args {
     /// Let unidentifiable parameters move instead of holding them at nominal (not advised).
     #[arg(long)]
     keep_unidentifiable: bool,
-    /// Convex subproblem of each SCP iteration.
+    /// Convex subproblem of each SCP iteration (auto: quadratic box-QP steps, kink points of
+    /// sum-norm as exact small cones; it never switches to the N-cone program).
     #[arg(long, value_enum, default_value = "auto")]
     subproblem: SubproblemArg,
     /// Maximum SCP iterations (per identifiability round).
@@ -89,7 +93,36 @@ fn main() -> ExitCode {
     })
 }
 
+/// A length flag's value must be a positive finite number of metres.
+fn check_positive_m(flag: &str, v: f64, what: &str) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::usage(format!(
+            "{flag} {v}: expected a positive finite number of metres ({what})"
+        )))
+    }
+}
+
+/// `v` (mm) to 4 significant digits in fixed notation: 165.9, 0.5000, 0.000001000.
+fn mm4(v: f64) -> String {
+    let digits = if v.is_finite() && v != 0.0 {
+        (3 - v.abs().log10().floor() as i32).clamp(0, 15) as usize
+    } else {
+        4
+    };
+    format!("{v:.digits$}")
+}
+
 fn run(args: Args) -> Result<()> {
+    check_positive_m(
+        "--huber-delta-m",
+        args.huber_delta_m,
+        "the Huber threshold, e.g. 0.001",
+    )?;
+    if let Some(t) = args.target_mean_error_m {
+        check_positive_m("--target-mean-error-m", t, "the mean error to reach, e.g. 0.0005")?;
+    }
     let mut inputs = vec![args.robot.as_path(), args.observations.as_path()];
     artefact::check_output_not_input(&args.output, &inputs)?;
     if let Some(r) = &args.report {
@@ -113,6 +146,21 @@ fn run(args: Args) -> Result<()> {
         &obs_bytes,
         robot.dof(),
     )?;
+    // (The library refuses this too, but without the file: it does not know it.)
+    if obs.is_empty() {
+        return Err(Error::input(
+            &args.observations,
+            "field points",
+            "no observation points to fit (expected at least one)",
+        ));
+    }
+    if !args.quiet {
+        for (flag, patterns) in [("--free", &args.free), ("--fix", &args.fix)] {
+            for n in dhcal_fit::problem::glob_clashes(&robot, patterns) {
+                eprintln!("dhcal-fit: note: {flag} {n}");
+            }
+        }
+    }
     // The provenance hash of a large input is worth a core of its own while the fit runs.
     let hasher = {
         let bytes = obs_bytes.clone();
@@ -156,6 +204,7 @@ fn run(args: Args) -> Result<()> {
         "fix": opts.fix,
         "bound": opts.bounds,
         "hold_unidentifiable": opts.hold_unidentifiable,
+        "target_mean_error_m": opts.target_mean_error_m,
         "settings": opts.settings,
     });
 
@@ -169,6 +218,15 @@ fn run(args: Args) -> Result<()> {
     if !args.quiet {
         for n in &fit.notes {
             eprintln!("dhcal-fit: {n}");
+        }
+        if let (Some(target), Some(met)) = (report.target_mean_error_m, report.target_met) {
+            eprintln!(
+                "dhcal-fit: target mean error {}: {} mm {} {} mm (--target-mean-error-m)",
+                if met { "met" } else { "not met" },
+                mm4(report.error_after.mean_mm),
+                if met { "<=" } else { ">" },
+                mm4(target * 1e3)
+            );
         }
     }
     if let Some(path) = &args.report {

@@ -588,3 +588,124 @@ pub fn chunk_ranges(n: usize) -> Vec<(usize, usize)> {
 }
 
 pub use dhcal_core::par::par_map;
+
+/// The globs among `patterns` (`--free`, `--fix`) that select two groups at once only because a
+/// link is named `tool`, like the tool point: `tool.*` then matches that link's `tool.d_m`,
+/// `tool.theta_deg`, `tool.a_m`, `tool.alpha_deg` and the tool point's `tool.x_m`, `tool.y_m`,
+/// `tool.z_m`. (A link cannot be named `base`: the model document refuses it.) The matching
+/// rule stays as it is (a glob matches names); this makes the double match visible: one message
+/// per such glob, naming it, both groups and the exact names that pick one. A link parameter
+/// counts only when the match depends on the link's name (`*` or `*_m`, which match every link
+/// alike, are no clash). Exact names never clash.
+pub fn glob_clashes(nominal: &Robot, patterns: &[String]) -> Vec<String> {
+    use dhcal_core::params::{glob_match, ParamField};
+    let names = |ps: &[ParamId]| -> Vec<String> { ps.iter().map(|p| p.name(nominal)).collect() };
+    let Some(link) = nominal.links.iter().position(|l| l.name == "tool") else {
+        return Vec::new();
+    };
+    let mut notes = Vec::new();
+    for pat in patterns.iter().filter(|p| p.contains(['*', '?'])) {
+        let point: Vec<ParamId> = (0..3)
+            .map(ParamId::Tool)
+            .filter(|p| glob_match(pat, &p.name(nominal)))
+            .collect();
+        // The link's parameters the glob selects because of the link's name: it would not
+        // select them were the link named "\u{1}" (a name only `*` or `?` can match).
+        let by_name: Vec<ParamId> = ParamField::ALL
+            .iter()
+            .map(|&field| ParamId::Link { link, field })
+            .filter(|p| {
+                glob_match(pat, &p.name(nominal)) && !glob_match(pat, &format!("\u{1}.{}", p.suffix()))
+            })
+            .collect();
+        if point.is_empty() || by_name.is_empty() {
+            continue;
+        }
+        let (point, by_name) = (names(&point), names(&by_name));
+        notes.push(format!(
+            "{pat:?} matches both link \"tool\"'s parameters ({}) and the tool point's ({}), because \
+             a link is named \"tool\"; to pick one group, give its names exactly: {} (tool point) \
+             or {} (link \"tool\")",
+            by_name.join(", "),
+            point.join(", "),
+            point.join(","),
+            by_name.join(","),
+        ));
+    }
+    notes
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn robot(links: &[&str]) -> Robot {
+        let links: Vec<serde_json::Value> = links
+            .iter()
+            .map(|n| {
+                let joint = if *n == "tool" { "fixed" } else { "revolute" };
+                serde_json::json!({"name": n, "joint": joint,
+                    "d_m": 0.1, "theta_deg": 0, "a_m": 0.2, "alpha_deg": 90})
+            })
+            .collect();
+        let doc = serde_json::json!({"schema": "dhcal.robot/1", "name": "t", "convention": "dh",
+            "links": links});
+        Robot::from_doc(serde_json::from_value(doc).unwrap(), "t.json").unwrap()
+    }
+
+    fn pats(p: &[&str]) -> Vec<String> {
+        p.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn a_glob_over_a_link_named_tool_and_the_tool_point_is_a_clash() {
+        let r = robot(&["j1", "j2", "tool"]);
+        let notes = glob_clashes(&r, &pats(&["tool.*"]));
+        assert_eq!(notes.len(), 1, "{notes:?}");
+        let n = &notes[0];
+        assert!(
+            n.starts_with("\"tool.*\" matches both link \"tool\"'s parameters"),
+            "{n}"
+        );
+        assert!(
+            n.contains("(tool.d_m, tool.theta_deg, tool.a_m, tool.alpha_deg)"),
+            "{n}"
+        );
+        assert!(
+            n.contains("the tool point's (tool.x_m, tool.y_m, tool.z_m)"),
+            "{n}"
+        );
+        assert!(
+            n.contains("exactly: tool.x_m,tool.y_m,tool.z_m (tool point) or tool.d_m,"),
+            "{n}"
+        );
+        // Only the parameters the glob selects are named, one note per clashing glob.
+        let notes = glob_clashes(&r, &pats(&["tool.*_m", "j2.*", "?ool.?_m"]));
+        assert_eq!(notes.len(), 2, "{notes:?}");
+        assert!(
+            notes[0].contains("(tool.d_m, tool.a_m) and the tool point's"),
+            "{notes:?}"
+        );
+        assert!(notes[1].starts_with("\"?ool.?_m\" matches"), "{notes:?}");
+    }
+
+    #[test]
+    fn no_clash_without_the_name_or_for_name_blind_globs() {
+        // Globs that match every link alike, exact names, globs that miss one of the groups.
+        let r = robot(&["j1", "j2", "tool"]);
+        let quiet = pats(&[
+            "*",
+            "*_m",
+            "*.d_m",
+            "tool.x_m",
+            "tool.d_m",
+            "*.x_m",
+            "tool.?_deg",
+            "j*",
+        ]);
+        assert_eq!(glob_clashes(&r, &quiet), Vec::<String>::new());
+        // No link named tool: `tool.*` selects only the tool point.
+        let r = robot(&["j1", "j2", "flange"]);
+        assert!(glob_clashes(&r, &pats(&["tool.*", "*"])).is_empty());
+    }
+}

@@ -75,35 +75,45 @@ fn run(args: Args) -> Result<()> {
             joints_deg,
         } => {
             let robot_m = artefact::read_robot(&robot)?;
-            let q: Vec<f64> = match (joints_rad, joints_deg) {
-                (Some(s), None) => dhcal_core::cli::parse_list("--joints-rad", &s)?,
-                (None, Some(s)) => {
-                    let movable = robot_m
-                        .links
-                        .iter()
-                        .filter(|l| l.joint != dhcal_core::JointKind::Fixed);
-                    dhcal_core::cli::parse_list("--joints-deg", &s)?
-                        .into_iter()
-                        .zip(movable)
-                        .map(|(v, l)| {
-                            if l.joint == dhcal_core::JointKind::Prismatic {
-                                v
-                            } else {
-                                v.to_radians()
-                            }
-                        })
-                        .collect()
-                }
+            let (flag, text) = match (joints_rad, joints_deg) {
+                (Some(s), None) => ("--joints-rad", s),
+                (None, Some(s)) => ("--joints-deg", s),
                 _ => return Err(Error::usage("fk needs --joints-rad or --joints-deg")),
             };
-            if q.len() != robot_m.dof() {
+            let values = dhcal_core::cli::parse_list(flag, &text)?;
+            if let Some(k) = values.iter().position(|v| !v.is_finite()) {
                 return Err(Error::usage(format!(
-                    "model {} has {} movable joints, got {} joint values",
-                    robot.display(),
-                    robot_m.dof(),
-                    q.len()
+                    "{flag}: value {} of {} is {}; expected finite joint values",
+                    k + 1,
+                    values.len(),
+                    values[k]
                 )));
             }
+            if values.len() != robot_m.dof() {
+                return Err(Error::usage(format!(
+                    "{flag}: model {} has {} movable joints, got {} joint values (expected one per \
+                     movable link, in link order)",
+                    robot.display(),
+                    robot_m.dof(),
+                    values.len()
+                )));
+            }
+            let movable = robot_m
+                .links
+                .iter()
+                .filter(|l| l.joint != dhcal_core::JointKind::Fixed);
+            // Degrees for revolute joints only: a prismatic joint's value is in m either way.
+            let q: Vec<f64> = values
+                .into_iter()
+                .zip(movable)
+                .map(|(v, l)| {
+                    if flag == "--joints-deg" && l.joint != dhcal_core::JointKind::Prismatic {
+                        v.to_radians()
+                    } else {
+                        v
+                    }
+                })
+                .collect();
             print_json(&dhcal_model::fk(&robot_m, &q))
         }
         Command::Check {
