@@ -1,5 +1,6 @@
-//! Criterion benchmark of forward kinematics and the full parameter Jacobian per point, for the
-//! paper's 3-DOF arm and a 6-DOF arm.
+//! Criterion benchmark of forward kinematics and the full parameter Jacobian per point, for a
+//! generic standard-DH revolute arm of 3 and of 6 joints (alpha alternating 90 and 0 degrees,
+//! a = 0.3 m, growing d, a tool offset; not the paper's arm), at one fixed configuration.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use dhcal_core::robot::{Convention, JointKind, Link, Robot};

@@ -1,13 +1,18 @@
-//! Identification tests on synthetic data with known truth: the paper's arm with Table 5
-//! "normal" as the truth and 0.28 mm Vicon noise must be predicted at the noise floor on
-//! held-out points; bounds hold exactly; the identifiability analysis finds the three exact
-//! null directions of links 3-4 and the weak d2/d3 direction; a 6-DOF arm with a tool offset
-//! and 7-DOF DH and modified-DH arms with the base pose free calibrate to the noise floor too,
-//! with the base/first-link null directions named, and so do arms with a prismatic joint (a
-//! SCARA, whose parallel axes couple the z offsets, and a Stanford-type arm); the sum-norm
-//! optimum is a local minimum; cone and quadratic subproblems agree; the quadratic model equals
-//! its dense definition.
+//! Identification tests on synthetic data with known truth. The paper's arm with Table 5
+//! "normal" as the truth (checked against `shared/data/paper/tables.json` when present),
+//! calibrated on the cavities of a tilted board measured with 0.28 mm Vicon noise, must predict
+//! the cavities of a second board pose at the noise floor, whatever the objective, while the
+//! nominal model is about 13 mm off; bounds hold exactly. The other tests draw joints from
+//! boxes: the identifiability analysis finds the three exact null directions of links 3-4 and
+//! the weak d2/d3 direction; a 6-DOF arm with a tool offset and 7-DOF DH and modified-DH arms
+//! with the base pose free calibrate to the noise floor too, with the base/first-link null
+//! directions named, and so do arms with a prismatic joint (a SCARA, whose parallel axes couple
+//! the z offsets, and a Stanford-type arm); the sum-norm optimum is a local minimum; cone and
+//! quadratic subproblems agree; the quadratic model equals its dense definition.
 
+mod common;
+
+use common::{link, Rng};
 use dhcal_core::point_table::PointTable;
 use dhcal_core::robot::{Convention, JointKind, Link, Robot};
 use dhcal_core::{Kinematics, Observation};
@@ -40,37 +45,6 @@ fn problem_of(
 /// The points as the fit takes them.
 fn table(points: &[Observation]) -> PointTable {
     PointTable::from_points(points, points[0].joints_rad.len()).expect("sampled points make a table")
-}
-
-struct Rng(u64);
-impl Rng {
-    fn uniform(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 + 0.5) / ((1u64 << 53) as f64)
-    }
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.uniform()
-    }
-    fn gauss(&mut self) -> f64 {
-        let (u, v) = (self.uniform(), self.uniform());
-        (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
-    }
-}
-
-fn link(name: &str, joint: JointKind, d: f64, th_deg: f64, a: f64, al_deg: f64) -> Link {
-    Link {
-        name: name.into(),
-        joint,
-        d,
-        theta: th_deg.to_radians(),
-        a,
-        alpha: al_deg.to_radians(),
-        limits: None,
-        extra: Default::default(),
-    }
 }
 
 fn robot(name: &str, convention: Convention, links: Vec<Link>, tool: Vector3<f64>) -> Robot {
@@ -121,7 +95,8 @@ fn paper_truth() -> Robot {
 
 const SIGMA: f64 = 0.28e-3;
 
-/// Points of a tilted board in front of the arm: joints spread over the reachable front region.
+/// `n` points at joint values drawn uniformly from `ranges` (one per joint), positions from
+/// `truth` plus Gaussian noise of [`SIGMA`] per axis.
 fn sample(truth: &Robot, n: usize, rng: &mut Rng, ranges: &[(f64, f64)]) -> Vec<Observation> {
     let k = Kinematics::new(truth);
     (0..n)
@@ -164,29 +139,105 @@ fn noise_floor_mm() -> f64 {
 
 const PAPER_RANGES: [(f64, f64); 3] = [(-1.2, 0.2), (-1.4, -0.2), (0.3, 1.6)];
 
+/// A board of `nx` x `ny` cavities `pitch_m` apart, centred on `centre` and turned by
+/// `Rz(yaw) Ry(pitch) Rx(roll)` (`rpy_deg = [roll, pitch, yaw]`), as the cavity positions in the
+/// base frame.
+fn board(centre: Vector3<f64>, rpy_deg: [f64; 3], nx: usize, ny: usize, pitch_m: f64) -> Vec<Vector3<f64>> {
+    use nalgebra::Rotation3;
+    let [roll, pitch, yaw] = rpy_deg.map(f64::to_radians);
+    let r = Rotation3::from_euler_angles(roll, pitch, yaw);
+    let mut out = Vec::with_capacity(nx * ny);
+    for i in 0..nx {
+        for j in 0..ny {
+            let u = (i as f64 - 0.5 * (nx - 1) as f64) * pitch_m;
+            let v = (j as f64 - 0.5 * (ny - 1) as f64) * pitch_m;
+            out.push(centre + r * Vector3::new(u, v, 0.0));
+        }
+    }
+    out
+}
+
+/// The arm placed on every cavity of `cavities` as the truth model's IK finds it (each solve
+/// started from the last, so the whole board is on one elbow branch), observed by a Vicon with
+/// Gaussian noise of [`SIGMA`] per axis.
+fn visit(truth: &Robot, cavities: &[Vector3<f64>], start: &[f64], rng: &mut Rng) -> Vec<Observation> {
+    use dhcal_core::ik::{IkSettings, IkSolver, IkStatus};
+    let ik = IkSolver::new(
+        truth,
+        IkSettings {
+            tolerance_m: 1e-10,
+            ..IkSettings::default()
+        },
+    );
+    let mut q = start.to_vec();
+    cavities
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let sol = ik.solve_from(c, &q);
+            assert_eq!(
+                sol.status,
+                IkStatus::Converged,
+                "cavity {i} at {c:?} out of reach"
+            );
+            q = sol.joints;
+            let p = c + Vector3::new(rng.gauss(), rng.gauss(), rng.gauss()) * SIGMA;
+            Observation {
+                id: format!("c{i:03}"),
+                joints_rad: q.clone(),
+                position_m: p.into(),
+                sigma_m: Some(SIGMA),
+                extra: Default::default(),
+            }
+        })
+        .collect()
+}
+
+/// The accuracy test: the paper's arm with Table 5 "normal" as the truth, calibrated on
+/// the cavities of a tilted board measured with 0.28 mm Vicon noise, judged on a second board
+/// pose it never saw.
 #[test]
 fn paper_arm_reaches_the_noise_floor_on_held_out_points() {
+    // The calibration board: 20 x 16 cavities 16 mm apart (0.30 m x 0.24 m), in front of the
+    // arm where the paper's table stands, rolled by 15 degrees.
+    let cal_board = board(Vector3::new(0.355, -0.255, 0.03), [15.0, 0.0, 0.0], 20, 16, 0.016);
+    // The verification board: 14 x 10 cavities 22 mm apart (0.29 m x 0.20 m), pitched by
+    // -12 degrees and raised 9 cm, so no held-out point lies on the calibration plane.
+    let held_board = board(
+        Vector3::new(0.355, -0.275, 0.12),
+        [0.0, -12.0, 0.0],
+        14,
+        10,
+        0.022,
+    );
+    let truth = paper_truth();
     let mut rng = Rng(2024);
-    let cal = sample(&paper_truth(), 300, &mut rng, &PAPER_RANGES);
-    let held_out = sample(&paper_truth(), 500, &mut rng, &PAPER_RANGES);
+    let start = [-0.65, -0.8, -0.3];
+    let cal = visit(&truth, &cal_board, &start, &mut rng);
+    let held_out = visit(&truth, &held_board, &start, &mut rng);
+    assert_eq!((cal.len(), held_out.len()), (320, 140));
     let nominal = paper_nominal();
+    let before = mean_error_mm(&nominal, &held_out);
+    assert!(
+        before > 8.0 && before < 20.0,
+        "nominal held-out error {before} mm"
+    );
+    let cal_table = table(&cal);
     for objective in [Objective::SumNorm, Objective::LeastSquares, Objective::Huber] {
         let opts = FitOptions {
             objective,
             huber_delta_m: 0.5e-3,
             ..FitOptions::default()
         };
-        let cal_table = table(&cal);
         let f = fit(&nominal, &cal_table, &opts).unwrap();
-        let before = mean_error_mm(&nominal, &held_out);
         let after = mean_error_mm(&f.calibrated, &held_out);
-        assert!(before > 8.0 && before < 20.0, "nominal error {before} mm");
         assert!(
             after <= noise_floor_mm(),
             "{objective:?}: held-out mean {after} mm > {} mm",
             noise_floor_mm()
         );
-        // Bounds hold exactly.
+        // Bounds hold exactly: in the report and in the calibrated model itself.
+        assert!(!f.report.parameters.is_empty());
         for p in &f.report.parameters {
             assert!(
                 p.deviation.abs() <= p.bound,
@@ -196,7 +247,56 @@ fn paper_arm_reaches_the_noise_floor_on_held_out_points() {
                 p.bound
             );
         }
+        for p in dhcal_fit::problem::default_free(&nominal) {
+            let dev = p.get(&f.calibrated) - p.get(&nominal);
+            let bound = dhcal_fit::problem::default_bound(p);
+            assert!(
+                dev.abs() <= bound,
+                "{}: model deviation {dev} beyond {bound}",
+                p.name(&nominal)
+            );
+        }
     }
+}
+
+#[test]
+fn the_truth_is_table_5_normal() {
+    let candidates = [
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/paper/tables.json"),
+        std::path::PathBuf::from("/work/shared/data/paper/tables.json"),
+    ];
+    let Some(path) = candidates.iter().find(|p| p.is_file()) else {
+        eprintln!(
+            "SKIP: shared/data/paper/tables.json is not present (the paper's tables, kept outside the repo)"
+        );
+        return;
+    };
+    let tables: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let rows = tables["table5_fitted_dh"]["normal"]
+        .as_array()
+        .expect("Table 5 normal rows");
+    let truth = paper_truth();
+    assert_eq!(rows.len(), truth.links.len());
+    for (link, row) in truth.links.iter().zip(rows) {
+        let f = |key: &str| row[key].as_f64().unwrap_or_else(|| panic!("{key} in {row}"));
+        assert!((link.d - f("d_m")).abs() < 1e-15, "{}: d", link.name);
+        assert!(
+            (link.theta - f("theta_offset_deg").to_radians()).abs() < 1e-15,
+            "{}: theta",
+            link.name
+        );
+        assert!((link.a - f("a_m")).abs() < 1e-15, "{}: a", link.name);
+        assert!(
+            (link.alpha - f("alpha_deg").to_radians()).abs() < 1e-15,
+            "{}: alpha",
+            link.name
+        );
+    }
+    let sigma_mm = tables["vicon_sigma_mm"].as_f64().expect("vicon_sigma_mm");
+    assert!(
+        (sigma_mm * 1e-3 - SIGMA).abs() < 1e-15,
+        "Vicon sigma {sigma_mm} mm"
+    );
 }
 
 #[test]
