@@ -234,7 +234,7 @@ fn run(args: Args) -> Result<()> {
     }
     artefact::write_json_atomic(&args.output, &doc)?;
     let outcome = match fit.status {
-        Status::Converged | Status::TrustRegionCollapsed => Ok(()),
+        Status::Converged | Status::Settled | Status::TrustRegionCollapsed => Ok(()),
         s => Err(Error::Failed(format!(
             "the fit did not converge ({s:?}: {}); the outputs were written for inspection",
             report.message

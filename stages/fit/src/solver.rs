@@ -85,6 +85,11 @@ impl Default for Settings {
 pub enum Status {
     /// The predicted decrease of the convex model fell below tolerance: a KKT point.
     Converged,
+    /// After 100 accepted steps the objective fell by under 1e-8 of itself over the last ten:
+    /// settled along a flat valley (a weak direction), not shown to be a KKT point; the
+    /// parameters along that direction may still be moving. The model is usable; the weak
+    /// directions in the report say which.
+    Settled,
     /// The trust region shrank below `xtol` without further decrease.
     TrustRegionCollapsed,
     /// `max_iterations` reached.
@@ -1520,7 +1525,7 @@ fn solve_pinned(
             if history.len() > 100 {
                 let past = history[history.len() - 11];
                 if past - f <= 1e-8 * f.abs() {
-                    status = Status::Converged;
+                    status = Status::Settled;
                     message = format!(
                         "objective settled: it fell by {:.1e} (relative) over the last 10 steps; \
                          the parameters may still move along a weak direction",
