@@ -67,15 +67,63 @@ const LARGE_INPUT: u64 = 4 << 20;
 /// once per 4 KiB, a third of its time on a 17 MB file. The advice is only a hint (ignored
 /// where unsupported); a file that changes size while it is read is read again whole.
 pub fn read_input_large(path: &Path) -> Result<InputBytes> {
+    read_large(path, false).map(|(bytes, _)| bytes)
+}
+
+/// [`read_input_large`], with the input's sha256 begun on a second core while the file is read
+/// (the read copies on one core only): a large file is read in [`READ_PIECE`] pieces, each handed
+/// to a hashing thread as soon as it is in, which stops where the read ends. The caller finishes
+/// the digest when it likes with [`PartialDigest::finish`] on the same bytes; a small input, or
+/// one read again because it changed, has nothing hashed yet.
+pub fn read_input_large_hashing(path: &Path) -> Result<(InputBytes, PartialDigest)> {
+    read_large(path, true)
+}
+
+/// Bytes per read of [`read_input_large_hashing`], and what its hashing thread takes at a time.
+const READ_PIECE: usize = 1 << 20;
+
+/// A sha256 over a prefix of an input's bytes: what [`read_input_large_hashing`] hashed while it
+/// read.
+#[derive(Clone)]
+pub struct PartialDigest {
+    state: Sha256,
+    done: usize,
+}
+
+impl Default for PartialDigest {
+    fn default() -> Self {
+        PartialDigest {
+            state: Sha256::new(),
+            done: 0,
+        }
+    }
+}
+
+impl PartialDigest {
+    /// Bytes hashed so far (a prefix of the input).
+    pub fn hashed(&self) -> usize {
+        self.done
+    }
+
+    /// The sha256 (lowercase hex, as [`sha256_hex`]) of `bytes`, which must be the bytes this
+    /// digest was begun on: the prefix already hashed is skipped.
+    pub fn finish(mut self, bytes: &[u8]) -> String {
+        self.state.update(&bytes[self.done..]);
+        self.state.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    }
+}
+
+fn read_large(path: &Path, hash: bool) -> Result<(InputBytes, PartialDigest)> {
+    let none = PartialDigest::default;
     if path.as_os_str() == "-" {
-        return read_input(path).map(InputBytes::Small);
+        return Ok((InputBytes::Small(read_input(path)?), none()));
     }
     let mut file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
     if len < LARGE_INPUT || usize::try_from(len).is_err() {
         let mut buf = Vec::new();
         file.read_to_end(&mut buf).map_err(|e| Error::io(path, e))?;
-        return Ok(InputBytes::Small(buf));
+        return Ok((InputBytes::Small(buf), none()));
     }
     let len = len as usize;
     let mut map = memmap2::MmapOptions::new()
@@ -84,17 +132,60 @@ pub fn read_input_large(path: &Path) -> Result<InputBytes> {
         .map_err(|e| Error::io(path, e))?;
     let _ = map.advise(memmap2::Advice::HugePage);
     // Exactly `len` bytes, or the file changed under us: read it again the plain way.
-    match file.read_exact(&mut map[..len]) {
+    let (read, digest) = if hash {
+        read_hashing(&mut file, &mut map[..len])
+    } else {
+        (file.read_exact(&mut map[..len]), none())
+    };
+    match read {
         Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
-            return read_input(path).map(InputBytes::Small)
+            return Ok((InputBytes::Small(read_input(path)?), none()))
         }
         r => r.map_err(|e| Error::io(path, e))?,
     }
     let mut more = [0u8; 1];
     if file.read(&mut more).map_err(|e| Error::io(path, e))? != 0 {
-        return read_input(path).map(InputBytes::Small);
+        return Ok((InputBytes::Small(read_input(path)?), none()));
     }
-    Ok(InputBytes::Large { map, len })
+    Ok((InputBytes::Large { map, len }, digest))
+}
+
+/// Fill `buf` from `file` piece by piece while a scoped thread hashes the pieces already in; the
+/// hashing stops (after the piece it is on) once the read is done, so the read never waits for it.
+fn read_hashing(file: &mut std::fs::File, buf: &mut [u8]) -> (std::io::Result<()>, PartialDigest) {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let read_done = AtomicBool::new(false);
+    let (tx, rx) = std::sync::mpsc::channel::<&[u8]>();
+    std::thread::scope(|s| {
+        let hasher = s.spawn(|| {
+            let mut d = PartialDigest::default();
+            for piece in rx {
+                if read_done.load(Ordering::Relaxed) {
+                    break;
+                }
+                d.state.update(piece);
+                d.done += piece.len();
+            }
+            d
+        });
+        let mut result = Ok(());
+        for piece in buf.chunks_mut(READ_PIECE) {
+            if let Err(e) = file.read_exact(piece) {
+                result = Err(e);
+                break;
+            }
+            // (Filled: from here on only read, by the hasher. The pieces go in order, so what it
+            // hashed is always a prefix.)
+            let piece: &[u8] = piece;
+            if tx.send(piece).is_err() {
+                break;
+            }
+        }
+        read_done.store(true, Ordering::Relaxed);
+        drop(tx);
+        let digest = hasher.join().expect("the hashing thread does not panic");
+        (result, digest)
+    })
 }
 
 /// The `schema` member of a document, read without scanning the rest of it: members before it
@@ -600,4 +691,21 @@ pub fn read_observations(path: &Path, dof: Option<usize>) -> Result<crate::Obser
     let obs: crate::Observations = read_json(path, crate::observations::SCHEMA)?;
     obs.validate(&path.display().to_string(), dof)?;
     Ok(obs)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_digest_begun_on_any_prefix_finishes_to_the_whole_sha256() {
+        let bytes: Vec<u8> = (0..3000u32).map(|i| (i * 7 + i / 13) as u8).collect();
+        for k in [0, 1, 63, 64, 65, 1000, 2999, 3000] {
+            let mut d = PartialDigest::default();
+            d.state.update(&bytes[..k]);
+            d.done = k;
+            assert_eq!(d.hashed(), k);
+            assert_eq!(d.finish(&bytes), sha256_hex(&bytes), "prefix {k}");
+        }
+    }
 }

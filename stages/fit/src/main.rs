@@ -139,7 +139,17 @@ fn run(args: Args) -> Result<()> {
         dhcal_core::robot::SCHEMA,
     )?;
     let robot = dhcal_core::Robot::from_doc(robot_doc, &args.robot.display().to_string())?;
-    let obs_bytes = std::sync::Arc::new(artefact::read_input_large(&args.observations)?);
+    // (Its sha256 is begun on the other core while it is read, finished while fit.json is
+    // written: the decode and the fit have both cores to themselves.)
+    let (obs_bytes, obs_digest) = artefact::read_input_large_hashing(&args.observations)?;
+    let obs_bytes = std::sync::Arc::new(obs_bytes);
+    if std::env::var_os("DHCAL_DEBUG").is_some() {
+        eprintln!(
+            "observations hashed while read: {} of {} bytes",
+            obs_digest.hashed(),
+            obs_bytes.len()
+        );
+    }
     // The fit needs only the contract's fields of each point, as columns.
     let obs = dhcal_core::observations::decode_table(
         &args.observations.display().to_string(),
@@ -161,12 +171,6 @@ fn run(args: Args) -> Result<()> {
             }
         }
     }
-    // The provenance hash of a large input is worth a core of its own while the fit runs.
-    let hasher = {
-        let bytes = obs_bytes.clone();
-        std::thread::spawn(move || artefact::sha256_hex(&bytes))
-    };
-
     let opts = FitOptions {
         objective: match args.objective {
             ObjectiveArg::SumNorm => Objective::SumNorm,
@@ -193,28 +197,31 @@ fn run(args: Args) -> Result<()> {
     };
     let fit = dhcal_fit::fit(&robot, &obs, &opts)?;
 
-    let mut prov = Provenance::new("dhcal-fit");
-    prov.input_bytes("robot", &args.robot, &robot_bytes);
-    let obs_sha = hasher.join().expect("the hashing thread does not panic");
-    prov.input_hashed("observations", &args.observations, obs_sha);
-    prov.parameters = serde_json::json!({
-        "objective": opts.objective,
-        "huber_delta_m": opts.huber_delta_m,
-        "free": opts.free,
-        "fix": opts.fix,
-        "bound": opts.bounds,
-        "hold_unidentifiable": opts.hold_unidentifiable,
-        "target_mean_error_m": opts.target_mean_error_m,
-        "settings": opts.settings,
+    // The rest of the observations' hash runs while the report's records are encoded; the
+    // provenance (the report's last field) waits for it only when the encoder gets there.
+    let hasher = {
+        let bytes = obs_bytes.clone();
+        std::thread::spawn(move || obs_digest.finish(&bytes))
+    };
+    let provenance = Late::new(|| {
+        let mut prov = Provenance::new("dhcal-fit");
+        prov.input_bytes("robot", &args.robot, &robot_bytes);
+        let obs_sha = hasher.join().expect("the hashing thread does not panic");
+        prov.input_hashed("observations", &args.observations, obs_sha);
+        prov.parameters = serde_json::json!({
+            "objective": opts.objective,
+            "huber_delta_m": opts.huber_delta_m,
+            "free": opts.free,
+            "fix": opts.fix,
+            "bound": opts.bounds,
+            "hold_unidentifiable": opts.hold_unidentifiable,
+            "target_mean_error_m": opts.target_mean_error_m,
+            "settings": opts.settings,
+        });
+        prov
     });
 
-    let mut doc = fit.calibrated.to_doc();
-    doc.extra.insert(
-        "provenance".into(),
-        serde_json::to_value(&prov).expect("provenance is JSON"),
-    );
-    let mut report = fit.report;
-    report.provenance = Some(prov);
+    let report = fit.report;
     if !args.quiet {
         for n in &fit.notes {
             eprintln!("dhcal-fit: {n}");
@@ -230,8 +237,24 @@ fn run(args: Args) -> Result<()> {
         }
     }
     if let Some(path) = &args.report {
-        artefact::write_json_atomic(path, &report)?;
+        #[derive(serde::Serialize)]
+        #[serde(bound = "")]
+        struct WithProvenance<'r, 'a, F: FnOnce() -> Provenance> {
+            #[serde(flatten)]
+            report: &'r dhcal_fit::FitReport<'a>,
+            provenance: &'r Late<F>,
+        }
+        let out = WithProvenance {
+            report: &report,
+            provenance: &provenance,
+        };
+        artefact::write_json_atomic(path, &out)?;
     }
+    let mut doc = fit.calibrated.to_doc();
+    doc.extra.insert(
+        "provenance".into(),
+        serde_json::to_value(provenance.get()).expect("provenance is JSON"),
+    );
     artefact::write_json_atomic(&args.output, &doc)?;
     let outcome = match fit.status {
         Status::Converged | Status::Settled | Status::TrustRegionCollapsed => Ok(()),
@@ -244,4 +267,38 @@ fn run(args: Args) -> Result<()> {
     drop(report);
     dhcal_core::cli::free_in_background((obs, obs_bytes));
     outcome
+}
+
+/// A value made the first time it is needed, by a closure run once: the provenance, whose input
+/// hash may still be running when the report starts to be written. Serialised as the value.
+struct Late<F: FnOnce() -> Provenance> {
+    make: std::sync::Mutex<Option<F>>,
+    value: std::sync::OnceLock<Provenance>,
+}
+
+impl<F: FnOnce() -> Provenance> Late<F> {
+    fn new(make: F) -> Self {
+        Late {
+            make: std::sync::Mutex::new(Some(make)),
+            value: std::sync::OnceLock::new(),
+        }
+    }
+
+    fn get(&self) -> &Provenance {
+        self.value.get_or_init(|| {
+            let make = self
+                .make
+                .lock()
+                .expect("nothing panics while holding it")
+                .take()
+                .expect("made once");
+            make()
+        })
+    }
+}
+
+impl<F: FnOnce() -> Provenance> serde::Serialize for Late<F> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        self.get().serialize(s)
+    }
 }
