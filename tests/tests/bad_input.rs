@@ -563,3 +563,76 @@ fn fit_says_whether_the_target_was_met_and_notes_a_glob_over_two_groups() {
         "{err}"
     );
 }
+
+/// Eight plain observations of the demo arm, changed by `edit`, written to `dir/name`.
+fn edited_observations(dir: &Path, name: &str, edit: impl FnOnce(&mut serde_json::Value)) -> PathBuf {
+    let mut doc = serde_json::json!({"schema": "dhcal.observations/1", "frame": "base", "points": []});
+    let pts = doc["points"].as_array_mut().unwrap();
+    for i in 0..8 {
+        let q = [0.1 * i as f64, -0.3 + 0.05 * i as f64, 0.2 - 0.04 * i as f64];
+        pts.push(serde_json::json!({"id": format!("c{i:02}"), "joints_rad": q,
+            "position_m": [0.35 + 0.01 * i as f64, -0.27, 0.05], "sigma_m": 0.00028}));
+    }
+    edit(&mut doc);
+    let path = dir.join(name);
+    std::fs::write(&path, serde_json::to_vec_pretty(&doc).unwrap()).unwrap();
+    path
+}
+
+#[test]
+fn fit_and_verify_refuse_a_repeated_id_and_fit_an_overflowing_point() {
+    let dir = scratch("bad-ids");
+    let robot = repo_root().join("pipelines/demo/nominal.robot.json");
+    let dup = edited_observations(&dir, "dup.observations.json", |d| {
+        d["points"][5]["id"] = "c01".into()
+    });
+    let big = edited_observations(&dir, "big.observations.json", |d| {
+        d["points"][3]["position_m"][1] = 1e308.into()
+    });
+    let out = dir.join("calibrated.robot.json");
+    let report = dir.join("fit.json");
+    for (obs, needle) in [
+        (
+            &dup,
+            format!(
+                "{}: field points[5].id: id \"c01\" is already that of points[1]",
+                dup.display()
+            ),
+        ),
+        (
+            &big,
+            format!(
+                "{}: field points[3].position_m (id \"c03\"): its distance",
+                big.display()
+            ),
+        ),
+    ] {
+        let (code, _, err) = run_stage(
+            "dhcal-fit",
+            &[
+                arg("--robot", &robot),
+                arg("--observations", obs),
+                arg("--output", &out),
+                arg("--report", &report),
+            ],
+        );
+        assert_eq!(code, Some(2), "{err}");
+        assert!(err.contains(&needle), "{err}\nexpected: {needle}");
+        assert!(!out.exists() && !report.exists(), "an output was written");
+    }
+    let verification = dir.join("verification.json");
+    let (code, _, err) = run_stage(
+        "dhcal-verify",
+        &[
+            arg("--nominal", &robot),
+            arg("--observations", &dup),
+            arg("--output", &verification),
+        ],
+    );
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("field points[5].id: id \"c01\" is already that of points[1]"),
+        "{err}"
+    );
+    assert!(!verification.exists());
+}

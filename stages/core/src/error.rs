@@ -67,4 +67,17 @@ impl Error {
     pub fn usage(message: impl Into<String>) -> Self {
         Error::Usage(message.into())
     }
+
+    /// An input error raised by code that works on decoded data and does not know the file it
+    /// came from (an `Input` whose `file` is empty) placed in `file`; any other error unchanged.
+    pub fn in_file(self, file: impl AsRef<Path>) -> Self {
+        match self {
+            Error::Input {
+                file: f,
+                location,
+                message,
+            } if f.is_empty() => Error::input(file, location, message),
+            e => e,
+        }
+    }
 }

@@ -92,11 +92,26 @@ impl From<CoreObservations> for Observations {
 pub fn decode_table(file: &str, bytes: &[u8], dof: usize) -> Result<PointTable> {
     let pieces = crate::par::threads().min(bytes.len() / SPLIT_MIN_BYTES).max(1);
     if let Some(table) = split_decode(bytes, pieces, dof) {
+        if let Some((first, again)) = table.first_repeated_id() {
+            return Err(repeated_id(file, table.id(again), first, again));
+        }
         return Ok(table);
     }
     let doc: Observations = crate::artefact::decode_json::<CoreObservations>(file, bytes, SCHEMA)?.into();
     doc.validate(file, Some(dof))?;
     Ok(PointTable::from_points(&doc.points, dof).expect("a validated document's points make a table"))
+}
+
+/// The error for point `again` repeating the id of point `first`.
+fn repeated_id(file: &str, id: &str, first: usize, again: usize) -> Error {
+    Error::input(
+        file,
+        format!("field points[{again}].id"),
+        format!(
+            "id {id:?} is already that of points[{first}]: ids must be unique (every later artefact \
+             names a point by its id)"
+        ),
+    )
 }
 
 /// Bytes of document per thread below which splitting does not pay.
@@ -331,6 +346,12 @@ impl Observations {
                         format!("expected a positive number of metres, got {s}"),
                     ));
                 }
+            }
+        }
+        let mut seen = std::collections::HashMap::with_capacity(self.points.len());
+        for (i, p) in self.points.iter().enumerate() {
+            if let Some(first) = seen.insert(p.id.as_str(), i) {
+                return Err(repeated_id(file, &p.id, first, i));
             }
         }
         Ok(())

@@ -39,6 +39,18 @@ impl PointTable {
         self.dof
     }
 
+    /// The first point whose id an earlier point already has, as `(earlier, later)`; `None`
+    /// when every id is unique. Ids in strictly increasing order (as dhcal and most tools
+    /// write them) are seen to be unique in one pass; others are hashed.
+    pub fn first_repeated_id(&self) -> Option<(usize, usize)> {
+        let n = self.len();
+        if (1..n).all(|i| self.id(i - 1) < self.id(i)) {
+            return None;
+        }
+        let mut seen = std::collections::HashMap::with_capacity(n);
+        (0..n).find_map(|i| seen.insert(self.id(i), i).map(|first| (first, i)))
+    }
+
     /// Point `i`'s id.
     pub fn id(&self, i: usize) -> &str {
         let start = if i == 0 { 0 } else { self.id_ends[i - 1] };
@@ -161,5 +173,35 @@ impl Columns {
             positions: Arc::new(self.positions),
             sigma_m: self.sigma_m,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table(ids: &[&str]) -> PointTable {
+        let points: Vec<Observation> = ids
+            .iter()
+            .map(|id| Observation {
+                id: id.to_string(),
+                joints_rad: vec![0.0],
+                position_m: [0.0; 3],
+                sigma_m: None,
+                extra: Default::default(),
+            })
+            .collect();
+        PointTable::from_points(&points, 1).expect("a table")
+    }
+
+    #[test]
+    fn a_repeated_id_is_found_sorted_or_not() {
+        assert_eq!(table(&["a", "b", "c"]).first_repeated_id(), None);
+        assert_eq!(table(&["c", "a", "b"]).first_repeated_id(), None);
+        assert_eq!(table(&["a", "b", "b"]).first_repeated_id(), Some((1, 2)));
+        assert_eq!(table(&["b", "a", "c", "a", "b"]).first_repeated_id(), Some((1, 3)));
+        // Prefixes are other ids ("p1" < "p10"), not repeats.
+        assert_eq!(table(&["p1", "p10", "p2"]).first_repeated_id(), None);
+        assert_eq!(table(&[]).first_repeated_id(), None);
     }
 }

@@ -454,6 +454,20 @@ pub fn fit<'a>(nominal: &Robot, points: &'a PointTable, opts: &FitOptions) -> Re
         opts,
         &mut notes,
     );
+    // A point too far off for floating point (a position of 1e308 m) makes the objective
+    // overflow; nothing about such a fit means anything.
+    if let Some(i) = report.residuals.before_m.iter().position(|d| !d.is_finite()) {
+        return Err(Error::Input {
+            file: String::new(),
+            location: format!("field points[{i}].position_m (id {:?})", points.id(i)),
+            message: format!(
+                "its distance from the nominal model's prediction is not a finite number \
+                 (position {:?} m for joints {:?}): expected a position in metres within reach",
+                points.positions()[i].as_slice(),
+                &points.joints()[i * points.dof()..(i + 1) * points.dof()]
+            ),
+        });
+    }
     report.identifiability.pinned_at_bound = decision.pinned.iter().map(|&i| free[i].name(nominal)).collect();
     Ok(Fit {
         calibrated,

@@ -195,7 +195,7 @@ fn run(args: Args) -> Result<()> {
         },
         ..FitOptions::default()
     };
-    let fit = dhcal_fit::fit(&robot, &obs, &opts)?;
+    let fit = dhcal_fit::fit(&robot, &obs, &opts).map_err(|e| e.in_file(&args.observations))?;
 
     // The rest of the observations' hash runs while the report's records are encoded; the
     // provenance (the report's last field) waits for it only when the encoder gets there.
