@@ -56,10 +56,10 @@ $(O)/verification.json: $(O)/verification.observations.json $$(ROBOT) $(TRUTH) \
 # Closed loop: a run's model turns the session's targets into joint setpoints (which the arm,
 # or in simulation `dhcal-simulate --execute`, then runs); the run's recordings go through the
 # same ingest and registration as any recording, and extraction pairs them with the setpoints.
-$(O)/%/setpoints.json: $(CL_TARGETS) $$(RUN_ROBOT_$$*) $$(ROBOT) $(BIN)/dhcal-compensate
+$(O)/%/setpoints.json: $(CL_TARGETS) $$(RUN_ROBOT_$$*) $$(ROBOT) $(SESSION_JSON) $(BIN)/dhcal-compensate
 	@mkdir -p $(@D)
-	$(BIN)/dhcal-compensate --robot $(RUN_ROBOT_$*) --nominal $(ROBOT) --targets $(CL_TARGETS) \
-	  --rate-hz $(CL_RATE_HZ) --output $@
+	$(BIN)/dhcal-compensate --robot $(RUN_ROBOT_$*) --nominal $(ROBOT) --session $(SESSION_JSON) \
+	  --targets $(CL_TARGETS) --rate-hz $(CL_RATE_HZ) --output $@
 
 # `make setpoints`: every run's setpoints, to execute on the arm. Naming them here also makes
 # them files that "ought to exist", so make chains a simulated run's raw files through them.

@@ -3,19 +3,26 @@
 //! paper's Eq. 3 Cartesian cubic, sampled on a clock), find the joint commands that put the
 //! *calibrated* model's tool point on each target: damped least-squares inverse kinematics
 //! (`dhcal_core::ik`) started from the nominal model's solution, within the joint limits. The
-//! commands go out as `dhcal.setpoints/1` JSON, in radians and, when the encoder scales are known,
-//! in encoder counts; trajectories can also go out as MCAP (`/setpoints`, one message per sample).
+//! commands go out as `dhcal.setpoints/1` JSON, in radians and, when the encoder scales are known
+//! (a `dhcal.encoders/1` file, the session's `encoders` section, or the robot's per-link
+//! `encoder` fields), in encoder counts; trajectories can also go out as MCAP (`/setpoints`, one
+//! message per sample, with the same provenance in its `dhcal` metadata record).
 //!
 //! A target the calibrated model cannot reach fails the run (exit 1) with every such target
-//! named; nothing is written then.
+//! named; a trajectory that would need more than [`trajectory::MAX_SAMPLES`] samples is refused
+//! before any is made (exit 2). Nothing is written then, and neither output is left without the
+//! other.
 
 use std::collections::BTreeMap;
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use dhcal_core::artefact::{self, AtomicFile, Provenance};
 use dhcal_core::encoder::{self, Encoder, EncoderConfig};
 use dhcal_core::ik::{IkSettings, IkSolution, IkSolver, IkStatus};
+use dhcal_core::mcap_io::{self, Stream, StreamWriter};
 use dhcal_core::robot::{RobotDoc, SCHEMA as ROBOT_SCHEMA};
+use dhcal_core::session::{Session, SESSION_SCHEMA};
 use dhcal_core::setpoints::{
     Setpoint, SetpointsDoc, SetpointsSummary, TargetsDoc, TrajectorySetpoints, SETPOINTS_SCHEMA,
     TARGETS_SCHEMA,
@@ -26,9 +33,6 @@ use nalgebra::Vector3;
 
 /// Stage name, as in messages and provenance.
 pub const STAGE: &str = "dhcal-compensate";
-
-/// JSON Schema of one `/setpoints` MCAP message.
-pub const SETPOINT_MESSAGE_SCHEMA: &str = include_str!("../../../schemas/setpoint.v1.schema.json");
 
 /// What a run needs; `main.rs` builds it from the flags.
 #[derive(Debug, Clone)]
@@ -41,8 +45,11 @@ pub struct Options {
     pub output: PathBuf,
     /// Nominal model: its IK solution starts the calibrated one and is reported beside it.
     pub nominal: Option<PathBuf>,
-    /// `dhcal.encoders/1` scales (else the robot's per-link `encoder` fields, if any).
+    /// `dhcal.encoders/1` scales (else the session's, else the robot's per-link `encoder`
+    /// fields, if any).
     pub encoders: Option<PathBuf>,
+    /// `dhcal.session/1`: the encoder scales of its `encoders` section (not with `encoders`).
+    pub session: Option<PathBuf>,
     /// MCAP output of the trajectory setpoints.
     pub output_mcap: Option<PathBuf>,
     /// Trajectory sampling rate, Hz.
@@ -74,9 +81,15 @@ pub fn run(opts: &Options) -> Result<()> {
             opts.ik.tolerance_m
         )));
     }
+    if opts.encoders.is_some() && opts.session.is_some() {
+        return Err(Error::usage(
+            "--encoders and --session both give the encoder scales; give one of them",
+        ));
+    }
     let mut inputs: Vec<&Path> = vec![&opts.robot, &opts.targets];
     inputs.extend(opts.nominal.as_deref());
     inputs.extend(opts.encoders.as_deref());
+    inputs.extend(opts.session.as_deref());
     artefact::check_output_not_input(&opts.output, &inputs)?;
     if let Some(m) = &opts.output_mcap {
         artefact::check_output_not_input(m, &inputs)?;
@@ -100,21 +113,30 @@ pub fn run(opts: &Options) -> Result<()> {
         }
         None => None,
     };
-    let encoders = match &opts.encoders {
-        Some(path) => {
+    let encoders = match (&opts.encoders, &opts.session) {
+        (Some(path), _) => {
             let bytes = artefact::read_input(path)?;
             prov.input_bytes("encoders", path, &bytes);
             let file = path.display().to_string();
             let config: EncoderConfig = artefact::decode_json(&file, &bytes, encoder::SCHEMA)?;
             Some(config.for_robot(&robot, &file)?)
         }
-        None => encoder::from_robot(&robot, &opts.robot.display().to_string())?,
+        (None, Some(path)) => {
+            let bytes = artefact::read_input(path)?;
+            prov.input_bytes("session", path, &bytes);
+            let file = path.display().to_string();
+            let session: Session = artefact::decode_json(&file, &bytes, SESSION_SCHEMA)?;
+            session.check(&file)?;
+            Some(session_encoders(&session, &robot, &file)?)
+        }
+        (None, None) => encoder::from_robot(&robot, &opts.robot.display().to_string())?,
     };
     let bytes = artefact::read_input(&opts.targets)?;
     prov.input_bytes("targets", &opts.targets, &bytes);
     let file = opts.targets.display().to_string();
     let targets: TargetsDoc = artefact::decode_json(&file, &bytes, TARGETS_SCHEMA)?;
     targets.validate(&file, robot.dof())?;
+    check_sample_budget(&targets, opts.rate_hz, &file)?;
 
     prov.parameters = serde_json::json!({
         "rate_hz": opts.rate_hz,
@@ -126,11 +148,115 @@ pub fn run(opts: &Options) -> Result<()> {
     let comp = Compensator::new(&robot, nominal.as_ref(), encoders, opts.ik.clone());
     let doc = comp.compensate(&targets, opts.rate_hz, prov)?;
 
-    // Write the MCAP first: a failure there leaves no JSON that looks complete.
-    if let Some(m) = &opts.output_mcap {
-        write_mcap(m, &doc)?;
+    // Both outputs or neither: the MCAP is written whole to its temporary file first (a
+    // failure there, or a missing folder, stops the run before the JSON exists), then the JSON
+    // (a failure drops the MCAP's temporary file), and the MCAP is renamed into place last.
+    let mcap = match &opts.output_mcap {
+        Some(m) => Some(stage_mcap(m, &doc)?),
+        None => None,
+    };
+    artefact::write_json_atomic(&opts.output, &doc)?;
+    match mcap {
+        Some(m) => m.commit(),
+        None => Ok(()),
     }
-    artefact::write_json_atomic(&opts.output, &doc)
+}
+
+/// The encoder of every movable joint of `robot`, in joint order, from the session's
+/// `encoders.joints` (matched by link name: the scales `dhcal-ingest-encoders` turned the
+/// recorded counts into joint values with, so commands and recordings count alike). Every
+/// movable joint needs exactly one entry, and every entry must name a movable joint.
+pub fn session_encoders(session: &Session, robot: &Robot, file: &str) -> Result<Vec<Encoder>> {
+    let joints = &session.encoders.joints;
+    for (i, e) in joints.iter().enumerate() {
+        let at = format!("field encoders.joints[{i}].joint");
+        let movable = robot
+            .links
+            .iter()
+            .any(|l| l.name == e.joint && l.joint != JointKind::Fixed);
+        if !movable {
+            return Err(Error::input(
+                file,
+                at,
+                format!("{:?} is not a movable link of model {:?}", e.joint, robot.name),
+            ));
+        }
+        if let Some(k) = joints[..i].iter().position(|f| f.joint == e.joint) {
+            return Err(Error::input(
+                file,
+                at,
+                format!(
+                    "joint {:?} has two encoders: encoders.joints[{k}] and [{i}]",
+                    e.joint
+                ),
+            ));
+        }
+    }
+    robot
+        .links
+        .iter()
+        .filter(|l| l.joint != JointKind::Fixed)
+        .map(|l| {
+            joints
+                .iter()
+                .find(|e| e.joint == l.name)
+                .map(|e| e.encoder)
+                .ok_or_else(|| {
+                    Error::input(
+                        file,
+                        "field encoders.joints",
+                        format!(
+                            "no encoder for joint {:?} of model {:?}; every movable joint needs one",
+                            l.name, robot.name
+                        ),
+                    )
+                })
+        })
+        .collect()
+}
+
+/// Refuse targets whose trajectories would need more than [`trajectory::MAX_SAMPLES`] samples
+/// at `rate_hz`, alone or together (every sample is a setpoint held in memory and written),
+/// before any is made; `file` names the targets document. `targets` must be validated.
+pub fn check_sample_budget(targets: &TargetsDoc, rate_hz: f64, file: &str) -> Result<()> {
+    let limit = trajectory::MAX_SAMPLES;
+    let advice = "shorten the trajectory, lower --rate-hz, or split the targets over several files";
+    let mut total = 0.0;
+    for (i, t) in targets.trajectories.iter().enumerate() {
+        let waypoints: Vec<_> = t.waypoints.iter().map(|w| w.to_waypoint()).collect();
+        let Ok(segments) = trajectory::segments(&waypoints) else {
+            continue; // (validation refuses it, naming the waypoint)
+        };
+        let n = trajectory::sample_count(&segments, rate_hz);
+        let last = t.waypoints.len() - 1;
+        let (t0, t1) = (t.waypoints[0].time_s, t.waypoints[last].time_s);
+        if n.is_nan() || n > limit as f64 {
+            return Err(Error::input(
+                file,
+                format!("field trajectories[{i}].waypoints[{last}].time_s"),
+                format!(
+                    "trajectory {:?} lasts {} s (waypoints from {t0} s to {t1} s): at --rate-hz {rate_hz} \
+                     that is {n:.0} samples, above the limit of {limit} samples per run; {advice}",
+                    t.id,
+                    t1 - t0
+                ),
+            ));
+        }
+        total += n;
+        if total > limit as f64 {
+            return Err(Error::input(
+                file,
+                format!("field trajectories[{i}]"),
+                format!(
+                    "the trajectories up to this one ({:?}, {} s) need {total:.0} samples together \
+                     at --rate-hz {rate_hz}, above the limit of {limit} samples per run; {advice}",
+                    t.id,
+                    t1 - t0
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// The nominal model must drive the same joints as the calibrated one.
@@ -257,13 +383,15 @@ impl Compensator {
     }
 
     /// Setpoints for every target; a target out of reach of the calibrated model is an
-    /// [`Error::Failed`] naming it (all of them, if several).
+    /// [`Error::Failed`] naming it (all of them, if several). Trajectories needing more than
+    /// [`trajectory::MAX_SAMPLES`] samples are refused first ([`check_sample_budget`]).
     pub fn compensate(
         &self,
         targets: &TargetsDoc,
         rate_hz: f64,
         provenance: Provenance,
     ) -> Result<SetpointsDoc> {
+        check_sample_budget(targets, rate_hz, "targets")?;
         let default_reference = self.calibrated.reference();
         let reference = targets
             .reference_joints_rad
@@ -295,9 +423,11 @@ impl Compensator {
         for t in &targets.trajectories {
             let waypoints: Vec<_> = t.waypoints.iter().map(|w| w.to_waypoint()).collect();
             let segments = trajectory::segments(&waypoints).expect("validated: waypoint times increase");
-            let mut samples = Vec::new();
+            let clock = trajectory::sample(&segments, rate_hz)
+                .map_err(|e| Error::usage(format!("trajectory {:?}: {e}", t.id)))?;
+            let mut samples = Vec::with_capacity(clock.len());
             let mut previous: Option<Previous> = None;
-            for (k, s) in trajectory::sample(&segments, rate_hz).iter().enumerate() {
+            for (k, s) in clock.iter().enumerate() {
                 let start = t.seed_joints_rad.as_deref();
                 let reference = previous
                     .as_ref()
@@ -390,47 +520,43 @@ struct SetpointMessage<'a> {
     setpoint: &'a Setpoint,
 }
 
-/// Write the trajectory setpoints as MCAP: channel `/setpoints`, JSON messages with the
-/// jsonschema of [`SETPOINT_MESSAGE_SCHEMA`], `log_time` = sample time in ns, chunked and
-/// zstd-compressed single-threaded (so the bytes do not depend on the machine).
-pub fn write_mcap(path: &Path, doc: &SetpointsDoc) -> Result<()> {
-    let fail = |e: mcap::McapError| Error::Failed(format!("{}: cannot write MCAP: {e}", path.display()));
-    let file = AtomicFile::create(path)?;
-    let mut w = mcap::WriteOptions::new()
-        .compression(Some(mcap::Compression::Zstd))
-        .compression_threads(0)
-        .library(format!("{STAGE} {}", dhcal_core::VERSION))
-        .create(file)
-        .map_err(fail)?;
-    let schema = w
-        .add_schema(
-            "dhcal.setpoint/1",
-            "jsonschema",
-            SETPOINT_MESSAGE_SCHEMA.as_bytes(),
-        )
-        .map_err(fail)?;
-    let channel = w
-        .add_channel(schema, "/setpoints", "json", &BTreeMap::new())
-        .map_err(fail)?;
-    let mut sequence = 0u32;
+/// The trajectory setpoints as MCAP, by the convention of every dhcal MCAP
+/// ([`dhcal_core::mcap_io`]): channel `/setpoints` with the jsonschema `dhcal.setpoint/1`, JSON
+/// messages, `log_time` = sample time in ns, zstd chunks compressed single-threaded (the bytes do
+/// not depend on the machine), and a `dhcal` metadata record holding the schema tag and `doc`'s
+/// provenance, the same as in setpoints.json. The channel metadata holds the model (`robot`),
+/// the joint order of every vector (`joints`, a JSON array) and the sampling rate (`rate_hz`,
+/// when there are trajectories). Written whole into a temporary file beside `path`, which
+/// [`AtomicFile::commit`] renames into place (dropped, it is removed).
+pub fn stage_mcap(path: &Path, doc: &SetpointsDoc) -> Result<AtomicFile> {
+    let mut meta = BTreeMap::from([
+        ("robot".to_string(), doc.robot.clone()),
+        (
+            "joints".to_string(),
+            serde_json::to_string(&doc.joints).expect("names"),
+        ),
+    ]);
+    if let Some(t) = doc.trajectories.first() {
+        meta.insert("rate_hz".to_string(), t.rate_hz.to_string());
+    }
+    let mut w: StreamWriter<AtomicFile> =
+        mcap_io::create_file(path, Stream::Setpoints, &meta, &doc.provenance)?;
     for t in &doc.trajectories {
         for s in &t.samples {
-            let ns = (s.time_s.unwrap_or(0.0) * 1e9).round().max(0.0) as u64;
-            let data = serde_json::to_vec(&SetpointMessage {
+            let msg = SetpointMessage {
                 trajectory: &t.id,
                 setpoint: s,
-            })
-            .map_err(|e| Error::Failed(format!("cannot encode a setpoint: {e}")))?;
-            let header = mcap::records::MessageHeader {
-                channel_id: channel,
-                sequence,
-                log_time: ns,
-                publish_time: ns,
             };
-            w.write_to_known_channel(&header, &data).map_err(fail)?;
-            sequence += 1;
+            w.write(mcap_io::time_ns(s.time_s.unwrap_or(0.0)), &msg)?;
         }
     }
-    w.finish().map_err(fail)?;
-    w.into_inner().commit()
+    let mut file = w.finish()?;
+    // Out of the buffer now, so that a full disk shows here and not after the JSON is written.
+    file.flush().map_err(|e| Error::io(path, e))?;
+    Ok(file)
+}
+
+/// Write the trajectory setpoints as MCAP to `path` ([`stage_mcap`], then renamed into place).
+pub fn write_mcap(path: &Path, doc: &SetpointsDoc) -> Result<()> {
+    stage_mcap(path, doc)?.commit()
 }

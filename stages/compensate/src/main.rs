@@ -26,13 +26,20 @@ struct Args {
     /// beside it as `nominal_joints_rad` (the uncompensated command).
     #[arg(long, value_name = "FILE")]
     nominal: Option<PathBuf>,
-    /// Encoder scales (dhcal.encoders/1); default: the robot's per-link `encoder` fields, if any.
-    #[arg(long, value_name = "FILE")]
+    /// Encoder scales (dhcal.encoders/1), or else --session's; without either, the robot's
+    /// per-link `encoder` fields, if any (without scales no `encoder_counts` are written).
+    #[arg(long, value_name = "FILE", conflicts_with = "session")]
     encoders: Option<PathBuf>,
+    /// session.json (dhcal.session/1): take the encoder scales (counts per revolution, gear
+    /// ratio, zero in counts, sign) from its `encoders` section, the ones dhcal-ingest-encoders
+    /// reads the recorded counts with, matched to the robot's joints by link name.
+    #[arg(long, value_name = "FILE")]
+    session: Option<PathBuf>,
     /// Also write the trajectory setpoints as MCAP (channel /setpoints, log_time = sample time).
     #[arg(long, value_name = "FILE")]
     output_mcap: Option<PathBuf>,
-    /// Trajectory sampling rate, in Hz.
+    /// Trajectory sampling rate, in Hz. All trajectories together may take at most 1000000
+    /// samples (duration x rate, plus the end), else the run is refused (exit 2).
     #[arg(long, value_name = "HZ", default_value_t = 100.0)]
     rate_hz: f64,
     /// A target counts as reached when the calibrated model's tool point is within this
@@ -56,6 +63,7 @@ fn main() -> ExitCode {
             output: a.output,
             nominal: a.nominal,
             encoders: a.encoders,
+            session: a.session,
             output_mcap: a.output_mcap,
             rate_hz: a.rate_hz,
             ik: IkSettings {

@@ -1,6 +1,8 @@
 //! dhcal-compensate end to end: the real binary on fixture files (the paper's arm, nominal and
 //! the paper's Table 5 "normal" calibration, Table 4 points and a circle), asserting exit codes,
-//! the setpoints it writes and the MCAP; and the library on many random reachable targets.
+//! the setpoints it writes and the MCAP (its messages and its provenance record), encoder scales
+//! from a session file, the sample limit of long trajectories, and that a failure on either
+//! output leaves neither; and the library on many random reachable targets.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -276,4 +278,310 @@ fn artefacts_match_their_schemas() {
         let validator = jsonschema::validator_for(&schema).unwrap();
         assert!(validator.is_valid(&msg), "{msg}");
     }
+}
+
+/// A minimal valid `dhcal.session/1` whose encoder scales are `encoders` (entries of
+/// `encoders.joints`).
+fn session_with(encoders: serde_json::Value) -> serde_json::Value {
+    serde_json::json!({
+        "schema": "dhcal.session/1",
+        "name": "bench",
+        "robot": "robot.json",
+        "board": "board.json",
+        "markers": {
+            "base": [
+                {"name": "B1", "position_m": [0.1, 0.1, 0.0]},
+                {"name": "B2", "position_m": [-0.1, 0.1, 0.0]},
+                {"name": "B3", "position_m": [0.0, -0.1, 0.0]}
+            ],
+            "end_effector": "TCP"
+        },
+        "encoders": {"joints": encoders},
+        "recordings": [
+            {"name": "normal", "use": "calibration", "vicon": "n.csv", "encoders": "n-enc.csv",
+             "visits": ["c01"]}
+        ],
+        "fits": [{"name": "normal", "recordings": ["normal"]}]
+    })
+}
+
+fn enc(joint: &str, cpr: f64, gear: f64, zero: f64, sign: i32) -> serde_json::Value {
+    serde_json::json!({"joint": joint, "column": format!("{joint}_counts"), "counts_per_rev": cpr,
+                       "gear_ratio": gear, "zero_counts": zero, "sign": sign})
+}
+
+#[test]
+fn session_encoders_give_the_counts() {
+    // The calibrated fixture declares per-link scales of its own (j2: 4096 x 100, zero 1000,
+    // sign -1); --session takes the session's instead, matched by link name (listed here out
+    // of link order), the scales dhcal-ingest-encoders reads the recorded counts with.
+    let session = scratch("session.json");
+    let scales = serde_json::json!([
+        enc("j3", 16384.0, 50.0, 300000.0, 1),
+        enc("j1", 16384.0, 50.0, 100000.0, 1),
+        enc("j2", 16384.0, 50.0, 200000.0, -1)
+    ]);
+    std::fs::write(&session, serde_json::to_vec(&session_with(scales)).unwrap()).unwrap();
+    let out = scratch("session.sp.json");
+    let robot = fixture("calibrated.robot.json");
+    let targets = fixture("targets.json");
+    let args = [
+        "--robot",
+        s(&robot),
+        "--targets",
+        s(&targets),
+        "--session",
+        s(&session),
+    ];
+    let o = run(&[&args[..], &["--output", s(&out), "--rate-hz", "5"]].concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let doc: SetpointsDoc = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let per_rad = 16384.0 * 50.0 / std::f64::consts::TAU;
+    for sp in doc.points.iter().chain(&doc.trajectories[0].samples) {
+        let q = &sp.joints_rad;
+        let want = [
+            (100000.0 + per_rad * q[0]).round() as i64,
+            (200000.0 - per_rad * q[1]).round() as i64,
+            (300000.0 + per_rad * q[2]).round() as i64,
+        ];
+        assert_eq!(sp.encoder_counts.as_deref(), Some(&want[..]));
+    }
+    // The session is an input of the setpoints.
+    // (An absolute path is recorded by its file name.)
+    assert_eq!(doc.provenance.inputs["session"].file, "session.json");
+    assert_eq!(
+        doc.provenance.inputs["session"].sha256,
+        dhcal_core::artefact::sha256_file(&session).unwrap()
+    );
+
+    // Refused, exit 2 and nothing written: both --session and --encoders; a session missing a
+    // joint; a session entry naming a link the model does not move; a joint given twice.
+    let bad = |name: &str, extra: &[&str], scales: Option<serde_json::Value>, want: &[&str]| {
+        let path = scratch(&format!("{name}.session.json"));
+        if let Some(v) = scales {
+            std::fs::write(&path, serde_json::to_vec(&session_with(v)).unwrap()).unwrap();
+        }
+        let out = scratch(&format!("{name}.sp.json"));
+        let _ = std::fs::remove_file(&out);
+        let session = if extra.is_empty() { s(&path) } else { extra[0] };
+        let mut a = vec![
+            "--robot",
+            s(&robot),
+            "--targets",
+            s(&targets),
+            "--session",
+            session,
+        ];
+        a.extend_from_slice(&extra[extra.len().min(1)..]);
+        a.extend_from_slice(&["--output", s(&out)]);
+        let o = run(&a);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{name}: {err}");
+        for w in want {
+            assert!(err.contains(w), "{name}: {err:?} lacks {w:?}");
+        }
+        assert!(!out.exists(), "{name}: nothing is written");
+    };
+    let encoders = fixture("encoders.json");
+    bad(
+        "both",
+        &[s(&session), "--encoders", s(&encoders)],
+        None,
+        &["--encoders", "--session"],
+    );
+    let two = serde_json::json!([enc("j1", 16384.0, 50.0, 0.0, 1), enc("j2", 16384.0, 50.0, 0.0, 1)]);
+    bad(
+        "missing",
+        &[],
+        Some(two),
+        &["missing.session.json", "field encoders.joints", "\"j3\""],
+    );
+    let tool = serde_json::json!([
+        enc("j1", 1.0, 1.0, 0.0, 1),
+        enc("j2", 1.0, 1.0, 0.0, 1),
+        enc("tool", 1.0, 1.0, 0.0, 1)
+    ]);
+    bad(
+        "tool",
+        &[],
+        Some(tool),
+        &["tool.session.json", "field encoders.joints[2].joint", "\"tool\""],
+    );
+    let twice = serde_json::json!([
+        enc("j1", 1.0, 1.0, 0.0, 1),
+        enc("j2", 1.0, 1.0, 0.0, 1),
+        enc("j3", 1.0, 1.0, 0.0, 1),
+        enc("j2", 1.0, 1.0, 0.0, 1)
+    ]);
+    bad(
+        "twice",
+        &[],
+        Some(twice),
+        &[
+            "twice.session.json",
+            "field encoders.joints[3].joint",
+            "encoders.joints[1] and [3]",
+        ],
+    );
+    // A session file that is not a session: the schema tag is refused first.
+    bad("robot", &[s(&robot)], None, &["dhcal.session/1"]);
+}
+
+#[test]
+fn mcap_carries_the_setpoints_provenance() {
+    let (out, mcap) = (scratch("prov.json"), scratch("prov.mcap"));
+    let o = run(&[
+        "--robot",
+        s(&fixture("calibrated.robot.json")),
+        "--nominal",
+        s(&fixture("paper.robot.json")),
+        "--targets",
+        s(&fixture("targets.json")),
+        "--output",
+        s(&out),
+        "--output-mcap",
+        s(&mcap),
+        "--rate-hz",
+        "10",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let doc: SetpointsDoc = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    // The `dhcal` metadata record, as every dhcal MCAP has it: the schema tag (the channel's
+    // schema name) and the provenance, here exactly setpoints.json's.
+    let meta = dhcal_core::mcap_io::read_dhcal_metadata(&mcap).unwrap();
+    assert_eq!(meta["schema"], "dhcal.setpoint/1");
+    let prov: Provenance = serde_json::from_str(&meta["provenance"]).unwrap();
+    assert_eq!(prov, doc.provenance);
+    assert_eq!(prov.stage, "dhcal-compensate");
+    assert!(prov.inputs.contains_key("robot") && prov.inputs.contains_key("targets"));
+    assert_eq!(prov.parameters["rate_hz"], 10.0);
+    let data = std::fs::read(&mcap).unwrap();
+    let msgs: Vec<_> = mcap::MessageStream::new(&data)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .collect();
+    assert_eq!(msgs.len(), doc.trajectories[0].samples.len());
+    let channel = &msgs[0].channel;
+    assert_eq!(channel.schema.as_ref().unwrap().name, meta["schema"]);
+    assert_eq!(channel.metadata["joints"], r#"["j1","j2","j3"]"#);
+    assert_eq!(channel.metadata["robot"], doc.robot);
+    assert_eq!(channel.metadata["rate_hz"], "10");
+}
+
+#[test]
+fn a_trajectory_beyond_the_sample_limit_is_refused() {
+    // The audit's crash: waypoints at 0 s and 1e9 s at 100 Hz are 1e11 + 1 samples (the old
+    // code aborted allocating 800 GB). Now exit 2 naming the file, the field, the duration, the
+    // rate and the limit, and nothing written, JSON or MCAP.
+    let targets = scratch("long.targets.json");
+    std::fs::write(
+        &targets,
+        r#"{"schema": "dhcal.targets/1", "points": [{"id": "p", "position_m": [0.355, -0.275, 0.05]}],
+            "trajectories": [{"id": "long", "waypoints": [
+            {"time_s": 0, "position_m": [0.35, 0.0, 0.2]}, {"time_s": 1e9, "position_m": [0.3, 0.05, 0.2]}]}]}"#,
+    )
+    .unwrap();
+    let (out, mcap) = (scratch("long.json"), scratch("long.mcap"));
+    let _ = std::fs::remove_file(&out);
+    let _ = std::fs::remove_file(&mcap);
+    let o = run_paper(&targets, &out, &["--output-mcap", s(&mcap)]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    for want in [
+        "long.targets.json: field trajectories[0].waypoints[1].time_s:",
+        "\"long\" lasts 1000000000 s",
+        "--rate-hz 100 ",
+        "100000000001 samples",
+        "limit of 1000000 samples",
+    ] {
+        assert!(err.contains(want), "{err:?} lacks {want:?}");
+    }
+    assert!(!out.exists() && !mcap.exists(), "nothing is written");
+    // Each under the limit but over it together: 6000 s at 100 Hz is 600 001 samples each.
+    let targets = scratch("two.targets.json");
+    std::fs::write(
+        &targets,
+        r#"{"schema": "dhcal.targets/1", "trajectories": [
+            {"id": "a", "waypoints": [{"time_s": 0, "position_m": [0.35, 0.0, 0.2]}, {"time_s": 6000, "position_m": [0.3, 0.05, 0.2]}]},
+            {"id": "b", "waypoints": [{"time_s": 0, "position_m": [0.35, 0.0, 0.2]}, {"time_s": 6000, "position_m": [0.3, 0.05, 0.2]}]}]}"#,
+    )
+    .unwrap();
+    let o = run_paper(&targets, &out, &[]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("two.targets.json: field trajectories[1]:") && err.contains("1200002 samples together"),
+        "{err}"
+    );
+    assert!(!out.exists());
+    // A rate that puts a short trajectory over the limit is refused the same way.
+    let o = run_paper(&fixture("targets.json"), &out, &["--rate-hz", "1e300"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("field trajectories[0].waypoints[") && err.contains("limit of 1000000"),
+        "{err}"
+    );
+    // --help states the limit the code enforces.
+    let help = String::from_utf8(run(&["--help"]).stdout).unwrap();
+    let help = help.split_whitespace().collect::<Vec<_>>().join(" "); // (however it wraps)
+    let limit = dhcal_core::trajectory::MAX_SAMPLES.to_string();
+    assert!(help.contains(&format!("most {limit} samples")), "{help}");
+    // The library refuses it too, before any IK.
+    let doc: TargetsDoc =
+        serde_json::from_slice(&std::fs::read(scratch("long.targets.json")).unwrap()).unwrap();
+    let cal = dhcal_core::artefact::read_robot(&fixture("paper.robot.json")).unwrap();
+    let comp = Compensator::new(&cal, None, None, IkSettings::default());
+    let e = comp
+        .compensate(&doc, 100.0, Provenance::new("test"))
+        .err()
+        .unwrap();
+    assert_eq!(e.exit_code(), 2);
+    assert!(e.to_string().contains("100000000001 samples"), "{e}");
+}
+
+#[test]
+fn a_failure_on_either_output_leaves_neither() {
+    let robot = fixture("calibrated.robot.json");
+    let targets = fixture("targets.json");
+    let missing = scratch("no-such-dir");
+    let _ = std::fs::remove_dir_all(&missing);
+    // The JSON's folder is missing: the MCAP, already written to its temporary file, is not
+    // renamed into place (nor left as a temporary file).
+    let mcap = scratch("alone.mcap");
+    let _ = std::fs::remove_file(&mcap);
+    let json = missing.join("sp.json");
+    let o = run(&[
+        "--robot",
+        s(&robot),
+        "--targets",
+        s(&targets),
+        "--output",
+        s(&json),
+        "--output-mcap",
+        s(&mcap),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!mcap.exists(), "the MCAP must not be left without its JSON");
+    let leftovers: Vec<_> = std::fs::read_dir(mcap.parent().unwrap())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with(".alone.mcap."))
+        .collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+    // The MCAP's folder is missing: no JSON either.
+    let json = scratch("alone.json");
+    let _ = std::fs::remove_file(&json);
+    let o = run(&[
+        "--robot",
+        s(&robot),
+        "--targets",
+        s(&targets),
+        "--output",
+        s(&json),
+        "--output-mcap",
+        s(&missing.join("sp.mcap")),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!json.exists(), "the JSON must not be left without its MCAP");
 }

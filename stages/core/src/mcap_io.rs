@@ -1,8 +1,9 @@
 //! MCAP artefacts, as DESIGN.md fixes them: JSON messages described by a `jsonschema` schema
-//! taken from `schemas/`, one channel per stream (`/mocap/markers`, `/joints`), `log_time` = the
-//! sample time in ns, zstd-compressed chunks, and a metadata record `dhcal` holding the artefact's
-//! schema tag and provenance. Both directions stream: the writer holds one chunk at a time, the
-//! reader one chunk plus one message, so memory does not grow with the recording.
+//! taken from `schemas/`, one channel per stream (`/mocap/markers`, `/joints`, and
+//! `dhcal-compensate`'s `/setpoints`), `log_time` = the sample time in ns, zstd-compressed chunks,
+//! and a metadata record `dhcal` holding the artefact's schema tag (the channel's schema name)
+//! and provenance. Both directions stream: the writer holds one chunk at a time, the reader one
+//! chunk plus one message, so memory does not grow with the recording.
 //!
 //! Stream-level facts (marker names, joint names, rates) live in the channel metadata, so a
 //! message is just one sample; [`StreamReader::metadata`] gives them back before the first one.
@@ -18,13 +19,16 @@ use serde::{Deserialize, Serialize};
 use crate::artefact::{AtomicFile, Provenance};
 use crate::error::{Error, Result};
 
-/// One of the two MCAP streams dhcal writes.
+/// One of the MCAP streams dhcal writes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Stream {
     /// `/mocap/markers`, schema `dhcal.mocap/1`, in `mocap.mcap`.
     Markers,
     /// `/joints`, schema `dhcal.joints/1`, in `joints.mcap`.
     Joints,
+    /// `/setpoints`, schema `dhcal.setpoint/1` (one trajectory sample's joint command), in
+    /// `dhcal-compensate`'s `--output-mcap`.
+    Setpoints,
 }
 
 impl Stream {
@@ -33,6 +37,7 @@ impl Stream {
         match self {
             Stream::Markers => "/mocap/markers",
             Stream::Joints => "/joints",
+            Stream::Setpoints => "/setpoints",
         }
     }
 
@@ -41,6 +46,7 @@ impl Stream {
         match self {
             Stream::Markers => "dhcal.mocap/1",
             Stream::Joints => "dhcal.joints/1",
+            Stream::Setpoints => "dhcal.setpoint/1",
         }
     }
 
@@ -49,6 +55,7 @@ impl Stream {
         match self {
             Stream::Markers => include_bytes!("../../../schemas/mocap.v1.schema.json"),
             Stream::Joints => include_bytes!("../../../schemas/joints.v1.schema.json"),
+            Stream::Setpoints => include_bytes!("../../../schemas/setpoint.v1.schema.json"),
         }
     }
 }
@@ -389,9 +396,22 @@ mod tests {
         assert_eq!(e.exit_code(), 2);
         let md = read_dhcal_metadata(&path).unwrap();
         assert_eq!(md["schema"], "dhcal.joints/1");
+        let back: Provenance = serde_json::from_str(&md["provenance"]).unwrap();
+        assert_eq!(back, prov);
         // Deterministic bytes.
         write();
         assert_eq!(bytes1, std::fs::read(&path).unwrap());
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn setpoints_stream_names_its_schema() {
+        // The third stream follows the same convention: its topic, the schema name that the
+        // `dhcal` metadata record repeats, and the shipped JSON Schema of one message.
+        let st = Stream::Setpoints;
+        assert_eq!(st.topic(), "/setpoints");
+        assert_eq!(st.schema_name(), "dhcal.setpoint/1");
+        let schema: serde_json::Value = serde_json::from_slice(st.json_schema()).unwrap();
+        assert_eq!(schema["$id"], "dhcal.setpoint/1");
     }
 }

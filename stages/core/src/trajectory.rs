@@ -3,7 +3,8 @@
 //! conditions position and velocity at both ends. With `T = t_{i+1} - t_i` and
 //! `Δ = p_{i+1} - p_i` that gives `a0 = p_i`, `a1 = v_i`, `a2 = (3Δ - (2 v_i + v_{i+1}) T) / T²` and
 //! `a3 = (-2Δ + (v_i + v_{i+1}) T) / T³`. Position and velocity are continuous at every waypoint;
-//! acceleration in general is not. Sampling is on a fixed clock. No I/O.
+//! acceleration in general is not. Sampling is on a fixed clock, at most [`MAX_SAMPLES`] samples
+//! (a longer or faster trajectory is refused before anything is allocated). No I/O.
 
 use nalgebra::Vector3;
 
@@ -80,23 +81,117 @@ pub struct Sample {
     pub velocity: Vector3<f64>,
 }
 
+/// The most samples [`sample`] makes of one trajectory, and what `dhcal-compensate` allows over
+/// all the trajectories of one targets file: one million, e.g. 16.7 min at 1 kHz or 2.8 h at
+/// 100 Hz. Every sample becomes a setpoint held in memory and written out (about 370 bytes of
+/// JSON and as much memory with the nominal command and encoder counts, and an IK solve of a
+/// few microseconds), so the limit keeps one run within about 0.4 GB of memory and output and
+/// seconds of work; a longer programme is split into several targets files.
+pub const MAX_SAMPLES: usize = 1_000_000;
+
+/// A trajectory that would need more than [`MAX_SAMPLES`] samples at the rate asked for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TooManySamples {
+    /// Time from the first to the last waypoint, s.
+    pub duration_s: f64,
+    /// The sampling rate, Hz.
+    pub rate_hz: f64,
+    /// Samples that would be needed (see [`sample_count`]; may be infinite, or NaN for a rate
+    /// or duration that is not a number).
+    pub samples: f64,
+    /// [`MAX_SAMPLES`].
+    pub limit: usize,
+}
+
+impl std::fmt::Display for TooManySamples {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "a trajectory of {} s sampled at {} Hz needs {:.0} samples, above the limit of {} samples",
+            self.duration_s, self.rate_hz, self.samples, self.limit
+        )
+    }
+}
+
+/// How many samples [`sample`] makes of `segments` at `rate_hz`, as a float so that an absurd
+/// duration or rate gives a huge (or infinite) count instead of wrapping: the ticks
+/// `0..=floor(duration · rate)` plus the last waypoint when it does not fall on the clock.
+/// 0 for no segments; NaN when `rate_hz` is not a positive number.
+pub fn sample_count(segments: &[Cubic], rate_hz: f64) -> f64 {
+    match clock(segments, rate_hz) {
+        Some(c) => c.count,
+        None if segments.is_empty() => 0.0,
+        None => f64::NAN,
+    }
+}
+
+/// The sampling clock of `segments` at `rate_hz`: first and last time, the last tick and the
+/// sample count ([`sample`]'s arithmetic, in one place). `None` without segments or with a rate
+/// that is not a positive number.
+struct Clock {
+    t_start: f64,
+    t_end: f64,
+    /// The last tick `k` with `t_start + k / rate_hz` not after `t_end` (within 1e-9 ticks).
+    k_max: f64,
+    /// Whether the last tick is the last waypoint (else that is one more sample).
+    ends_on_tick: bool,
+    count: f64,
+}
+
+fn clock(segments: &[Cubic], rate_hz: f64) -> Option<Clock> {
+    let (first, last) = (segments.first()?, segments.last()?);
+    if rate_hz.is_nan() || rate_hz <= 0.0 {
+        return None;
+    }
+    let (t_start, t_end) = (first.t0, last.t0 + last.duration);
+    let span = (t_end - t_start) * rate_hz;
+    // (A NaN span stays NaN: `max` would turn it into 0.)
+    let k_max = if span.is_nan() {
+        span
+    } else {
+        (span + 1e-9).floor().max(0.0)
+    };
+    // Far beyond the limit (or infinite) the end does not matter to the count.
+    let ends_on_tick = k_max >= MAX_SAMPLES as f64 || (t_end - (t_start + k_max / rate_hz)) * rate_hz <= 1e-9;
+    let count = k_max + if ends_on_tick { 1.0 } else { 2.0 };
+    Some(Clock {
+        t_start,
+        t_end,
+        k_max,
+        ends_on_tick,
+        count,
+    })
+}
+
 /// Sample `segments` (consecutive, as [`segments`] builds them) at `rate_hz`: times
 /// `t_first + k / rate_hz` for `k = 0, 1, ...` up to the last waypoint, plus the last waypoint
 /// itself when it does not fall on the clock. Times are computed from `k`, never accumulated.
-pub fn sample(segments: &[Cubic], rate_hz: f64) -> Vec<Sample> {
-    let (Some(first), Some(last)) = (segments.first(), segments.last()) else {
-        return Vec::new();
+/// More than [`MAX_SAMPLES`] samples (see [`sample_count`]) are refused before any is made.
+pub fn sample(segments: &[Cubic], rate_hz: f64) -> Result<Vec<Sample>, TooManySamples> {
+    if segments.is_empty() {
+        return Ok(Vec::new());
+    }
+    let too_many = |count: f64| TooManySamples {
+        duration_s: segments[segments.len() - 1].t0 + segments[segments.len() - 1].duration - segments[0].t0,
+        rate_hz,
+        samples: count,
+        limit: MAX_SAMPLES,
     };
-    let (t_start, t_end) = (first.t0, last.t0 + last.duration);
-    let span = (t_end - t_start) * rate_hz;
-    let k_max = (span + 1e-9).floor() as usize;
-    let mut times: Vec<f64> = (0..=k_max).map(|k| t_start + k as f64 / rate_hz).collect();
-    match times.last_mut() {
-        Some(t) if (t_end - *t) * rate_hz <= 1e-9 => *t = t_end,
-        _ => times.push(t_end),
+    let Some(c) = clock(segments, rate_hz) else {
+        return Err(too_many(f64::NAN));
+    };
+    if c.count.is_nan() || c.count > MAX_SAMPLES as f64 {
+        return Err(too_many(c.count));
+    }
+    let mut times: Vec<f64> = Vec::with_capacity(c.count as usize);
+    times.extend((0..=c.k_max as usize).map(|k| c.t_start + k as f64 / rate_hz));
+    if c.ends_on_tick {
+        *times.last_mut().expect("k = 0 is always a tick") = c.t_end;
+    } else {
+        times.push(c.t_end);
     }
     let mut seg = 0;
-    times
+    Ok(times
         .into_iter()
         .map(|t| {
             while seg + 1 < segments.len() && t >= segments[seg + 1].t0 {
@@ -109,7 +204,7 @@ pub fn sample(segments: &[Cubic], rate_hz: f64) -> Vec<Sample> {
                 velocity,
             }
         })
-        .collect()
+        .collect())
 }
 
 #[cfg(test)]
@@ -148,16 +243,67 @@ mod tests {
             assert!((p1 - w[k + 1].position).norm() < 1e-14 && (v1 - w[k + 1].velocity).norm() < 1e-14);
         }
         // 2.5 s at 10 Hz: 26 samples from 1.0 to 3.5 s, ending exactly on the last waypoint.
-        let samples = sample(&s, 10.0);
+        let samples = sample(&s, 10.0).unwrap();
+        assert_eq!(sample_count(&s, 10.0), 26.0);
         assert_eq!(samples.len(), 26);
         assert_eq!(samples.last().unwrap().time_s, 3.5);
         assert!((samples.last().unwrap().position.x - 0.4).abs() < 1e-14);
         // At 3 Hz the clock misses 3.5 s (1.0 + 7/3 s is the last tick): 8 ticks + the end.
-        let samples = sample(&s, 3.0);
+        let samples = sample(&s, 3.0).unwrap();
+        assert_eq!(sample_count(&s, 3.0), 9.0);
         assert_eq!(samples.len(), 9);
         assert_eq!(samples[7].time_s, 1.0 + 7.0 / 3.0);
         assert_eq!(samples[8].time_s, 3.5);
         // Times must increase.
         assert_eq!(segments(&[wp(0.0, 0.0, 0.0), wp(0.0, 1.0, 0.0)]), Err(1));
+    }
+
+    #[test]
+    fn sample_count_is_capped_before_anything_is_allocated() {
+        // The audit's case: waypoints at 0 s and 1e9 s at 100 Hz would be 1e11 + 1 samples
+        // (800 GB of times alone); refused with the numbers, nothing allocated.
+        let long = segments(&[wp(0.0, 0.0, 0.0), wp(1e9, 1.0, 0.0)]).unwrap();
+        assert_eq!(sample_count(&long, 100.0), 1e11 + 1.0);
+        let e = sample(&long, 100.0).unwrap_err();
+        assert_eq!(
+            e,
+            TooManySamples {
+                duration_s: 1e9,
+                rate_hz: 100.0,
+                samples: 1e11 + 1.0,
+                limit: MAX_SAMPLES,
+            }
+        );
+        let msg = e.to_string();
+        assert!(msg.contains("1000000000 s") && msg.contains("100 Hz"), "{msg}");
+        assert!(
+            msg.contains("100000000001 samples") && msg.contains("limit of 1000000"),
+            "{msg}"
+        );
+        // An infinite count (a rate that overflows the tick count) and a rate that is not a
+        // positive number are refused too.
+        let short = segments(&[wp(0.0, 0.0, 0.0), wp(10.0, 1.0, 0.0)]).unwrap();
+        assert_eq!(sample_count(&short, 1e308), f64::INFINITY);
+        assert!(sample(&short, 1e308).is_err());
+        assert!(sample_count(&short, f64::NAN).is_nan());
+        assert!(sample(&short, f64::NAN).is_err());
+        assert!(sample(&short, 0.0).is_err());
+        assert!(sample(&short, -1.0).is_err());
+        assert_eq!(sample_count(&[], 100.0), 0.0);
+        assert_eq!(sample(&[], 100.0), Ok(Vec::new()));
+        // The limit itself is allowed, one more sample is not: (limit - 1) / 1000 s at 1 kHz
+        // ends on a tick (`limit` samples); add half a tick and the end is one sample more.
+        let at = (MAX_SAMPLES - 1) as f64 / 1000.0;
+        let edge = segments(&[wp(0.0, 0.0, 0.0), wp(at, 1.0, 0.0)]).unwrap();
+        assert_eq!(sample_count(&edge, 1000.0), MAX_SAMPLES as f64);
+        let all = sample(&edge, 1000.0).unwrap();
+        assert_eq!(all.len(), MAX_SAMPLES);
+        assert_eq!(all.last().unwrap().time_s, at);
+        let over = segments(&[wp(0.0, 0.0, 0.0), wp(at + 0.0005, 1.0, 0.0)]).unwrap();
+        assert_eq!(sample_count(&over, 1000.0), MAX_SAMPLES as f64 + 1.0);
+        assert_eq!(
+            sample(&over, 1000.0).unwrap_err().samples,
+            MAX_SAMPLES as f64 + 1.0
+        );
     }
 }
