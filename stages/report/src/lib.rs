@@ -21,9 +21,10 @@ pub mod html;
 pub mod plots;
 
 use std::fmt::Write as _;
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
-use dhcal_core::artefact::{self, Provenance};
+use dhcal_core::artefact::{self, AtomicFile, Provenance};
 use dhcal_core::session::Session;
 use dhcal_core::verification::{self, Verification};
 use dhcal_core::{Error, JointKind, Result, Robot};
@@ -479,7 +480,13 @@ pub fn markdown(r: &Report) -> String {
     out
 }
 
-/// Write `report.md` to `output` and, when asked, `report.html` to `html`.
+/// Write `report.md` to `output` and, when asked, `report.html` to `html`: both or neither.
+/// Both pages are rendered in memory and written whole to temporary files beside their targets
+/// (a missing folder or a full disk on either stops the run there, and the temporary files are
+/// removed); only then is each renamed into place, so a failure leaves any earlier report.md
+/// and report.html as they were. (What can still fail after the first rename is the second
+/// file's sync or rename, with its bytes already written beside it.) `-` (stdout) is written
+/// after the files are staged and before they are renamed.
 pub fn run(inp: &Inputs, output: &Path, html: Option<&Path>) -> Result<()> {
     let mut all: Vec<&Path> = vec![inp.session, inp.nominal, inp.verification];
     for f in inp.fits {
@@ -495,11 +502,26 @@ pub fn run(inp: &Inputs, output: &Path, html: Option<&Path>) -> Result<()> {
         }
     }
     let report = load(inp)?;
-    artefact::write_atomic(output, markdown(&report).as_bytes())?;
-    if let Some(h) = html {
-        artefact::write_atomic(h, html::page(&report).as_bytes())?;
+    let md = markdown(&report);
+    let page = html.map(|h| (h, html::page(&report)));
+    let outputs = std::iter::once((output, md.as_str())).chain(page.as_ref().map(|(h, p)| (*h, p.as_str())));
+    let mut staged = Vec::new();
+    let mut stdout = None;
+    for (path, text) in outputs {
+        if path.as_os_str() == "-" {
+            stdout = Some(text);
+            continue;
+        }
+        let mut f = AtomicFile::create(path)?;
+        f.write_all(text.as_bytes())
+            .and_then(|()| f.flush())
+            .map_err(|e| Error::io(path, e))?;
+        staged.push(f);
     }
-    Ok(())
+    if let Some(text) = stdout {
+        artefact::write_atomic(Path::new("-"), text.as_bytes())?;
+    }
+    staged.into_iter().try_for_each(AtomicFile::commit)
 }
 
 /// The closed-loop part of the report, computed once for both pages from

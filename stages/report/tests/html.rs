@@ -2,7 +2,8 @@
 //! truth model and three verification points. The page must hold Table 4, Table 5, the
 //! identifiability of every fit and an SVG plot of the verification error and of each fit's
 //! residuals; its `<table>` and `<svg>` tags must balance; every value taken from an input must
-//! come out escaped; and two runs on the same inputs must give the same bytes.
+//! come out escaped; and two runs on the same inputs must give the same bytes. The binary writes
+//! both pages or neither: a failure on one leaves no new file and an old one untouched.
 
 use std::path::{Path, PathBuf};
 
@@ -318,4 +319,72 @@ fn html_output_may_not_be_an_input() {
     };
     assert!(run(&inp, &dir.join("report.md"), Some(&verif)).is_err());
     assert!(run(&inp, &dir.join("report.md"), Some(&dir.join("report.md"))).is_err());
+}
+
+/// Run the dhcal-report binary on the inputs in `dir`, writing `md` and `html`.
+fn report_bin(dir: &Path, fits: &[PathBuf], md: &Path, html: &Path) -> std::process::Output {
+    let mut args: Vec<std::ffi::OsString> = vec![
+        "--session".into(),
+        dir.join("session.json").into(),
+        "--nominal".into(),
+        dir.join("robot.json").into(),
+        "--verification".into(),
+        dir.join("verification.json").into(),
+        "--truth".into(),
+        dir.join("truth.json").into(),
+    ];
+    for f in fits {
+        args.push("--fit".into());
+        args.push(f.into());
+    }
+    args.extend(["--output".into(), md.into(), "--html".into(), html.into()]);
+    std::process::Command::new(env!("CARGO_BIN_EXE_dhcal-report"))
+        .args(&args)
+        .output()
+        .unwrap()
+}
+
+/// Names in `dir` that look like a temporary output file.
+fn temporaries(dir: &Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".tmp"))
+        .collect()
+}
+
+#[test]
+fn a_failure_on_either_page_writes_neither() {
+    let (dir, fits) = inputs("both-or-neither");
+    let (md, html) = (dir.join("r.md"), dir.join("r.html"));
+    let nowhere = dir.join("nodir");
+    // The audit's case: --html into a missing folder. Exit 2 naming it, and no r.md.
+    let o = report_bin(&dir, &fits, &md, &nowhere.join("r.html"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("nodir/r.html"), "{err}");
+    assert!(!md.exists(), "r.md must not be written when r.html fails");
+    assert!(temporaries(&dir).is_empty(), "{:?}", temporaries(&dir));
+    // An r.md from before is left as it was.
+    std::fs::write(&md, "an older report\n").unwrap();
+    let o = report_bin(&dir, &fits, &md, &nowhere.join("r.html"));
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(std::fs::read_to_string(&md).unwrap(), "an older report\n");
+    // The other way round: --output into a missing folder leaves no r.html (nor an old one
+    // changed).
+    let o = report_bin(&dir, &fits, &nowhere.join("r.md"), &html);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(!html.exists(), "r.html must not be written when r.md fails");
+    std::fs::write(&html, "<p>older</p>\n").unwrap();
+    let o = report_bin(&dir, &fits, &nowhere.join("r.md"), &html);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(std::fs::read_to_string(&html).unwrap(), "<p>older</p>\n");
+    assert!(temporaries(&dir).is_empty(), "{:?}", temporaries(&dir));
+    // Both folders there: both pages replace the old ones, the same bytes as the library's.
+    let o = report_bin(&dir, &fits, &md, &html);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (lib_md, lib_html) = render(&dir, &fits);
+    assert_eq!(std::fs::read_to_string(&md).unwrap(), lib_md);
+    assert_eq!(std::fs::read_to_string(&html).unwrap(), lib_html);
 }
