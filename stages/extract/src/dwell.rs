@@ -2,6 +2,11 @@
 //! between the means of two adjacent windows (so measurement noise averages out instead of
 //! being differentiated), a sample is static below a threshold, and a run of static samples
 //! that lasts long enough is a dwell. Gaps (missing samples) neither start nor end a dwell.
+//!
+//! A dwell also says whether it touches an end of the recording (the signal was already still
+//! when the recording began, or still when it stopped): a real arm rests before and after its
+//! visits, and [`match_count`] drops such edge dwells when that, and only that, makes the count
+//! of dwells the count of visits.
 
 /// One dwell: sample index range `[first, last]` and its times, s.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -10,6 +15,11 @@ pub struct Dwell {
     pub last: usize,
     pub t0: f64,
     pub t1: f64,
+    /// No sample before the dwell was seen moving: the recording starts at rest (the first
+    /// samples, whose speed cannot be measured, are part of the same stillness).
+    pub at_start: bool,
+    /// The dwell lasts to the last sample: the recording ends at rest.
+    pub at_end: bool,
 }
 
 impl Dwell {
@@ -68,34 +78,84 @@ pub fn find(
     // Unknown samples take the state before them.
     let mut state = false;
     let mut out = Vec::new();
-    let mut start: Option<usize> = None;
+    // The current run of static samples: its first index and whether nothing moved before it.
+    let mut start: Option<(usize, bool)> = None;
+    let mut moved = false;
     for i in 0..n {
         if let Some(s) = static_[i] {
             state = s;
+            moved |= !s;
         }
         match (state, start) {
-            (true, None) => start = Some(i),
-            (false, Some(s)) => {
-                push(&mut out, times, s, i - 1, min_s);
+            (true, None) => start = Some((i, !moved)),
+            (false, Some((s, at_start))) => {
+                push(&mut out, times, (s, i - 1), (at_start, false), min_s);
                 start = None;
             }
             _ => {}
         }
     }
-    if let Some(s) = start {
-        push(&mut out, times, s, n - 1, min_s);
+    if let Some((s, at_start)) = start {
+        push(&mut out, times, (s, n - 1), (at_start, true), min_s);
     }
     out
 }
 
-fn push(out: &mut Vec<Dwell>, times: &[f64], first: usize, last: usize, min_s: f64) {
+fn push(out: &mut Vec<Dwell>, times: &[f64], (first, last): (usize, usize), edges: (bool, bool), min_s: f64) {
     if times[last] - times[first] >= min_s {
         out.push(Dwell {
             first,
             last,
             t0: times[first],
             t1: times[last],
+            at_start: edges.0,
+            at_end: edges.1,
         });
+    }
+}
+
+/// How a recording's dwells meet the number of visits it should make.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Count {
+    /// These dwells are the visits; `dropped_first` / `dropped_last` say whether a dwell at the
+    /// recording's start / end was dropped as the rest before / after them.
+    Match {
+        keep: std::ops::Range<usize>,
+        dropped_first: bool,
+        dropped_last: bool,
+    },
+    /// One dwell too many, and both the first and the last touch an end of the recording:
+    /// either may be the rest, so which one is not a visit cannot be told.
+    Ambiguous,
+    /// The counts differ, and dropping edge dwells does not make them agree.
+    Mismatch,
+}
+
+/// Match `dwells` to `expected` visits. A dwell touching the recording's first or last sample
+/// is not a visit when there are more dwells than visits: the first and/or the last is dropped
+/// when that makes the counts equal. An interior dwell is never dropped.
+pub fn match_count(dwells: &[Dwell], expected: usize) -> Count {
+    let n = dwells.len();
+    let matched = |keep: std::ops::Range<usize>| Count::Match {
+        dropped_first: keep.start > 0,
+        dropped_last: keep.end < n,
+        keep,
+    };
+    if n == expected {
+        return matched(0..n);
+    }
+    let (Some(first), Some(last)) = (dwells.first(), dwells.last()) else {
+        return Count::Mismatch;
+    };
+    if n == 1 && expected == 0 && (first.at_start || last.at_end) {
+        return matched(0..0);
+    }
+    match (n.checked_sub(expected), first.at_start, last.at_end) {
+        (Some(2), true, true) => matched(1..n - 1),
+        (Some(1), true, false) => matched(1..n),
+        (Some(1), false, true) => matched(0..n - 1),
+        (Some(1), true, true) => Count::Ambiguous,
+        _ => Count::Mismatch,
     }
 }
 
@@ -123,5 +183,79 @@ mod tests {
         assert_eq!(d.len(), 2);
         assert!(d[0].t1 < 2.0 && d[0].t1 > 1.9);
         assert!(d[1].t0 > 3.0 && d[1].t0 < 3.1);
+        // The signal is still from its first sample and to its last.
+        assert!(d[0].at_start && !d[0].at_end);
+        assert!(!d[1].at_start && d[1].at_end);
+    }
+
+    /// Still for 1 s at each of `stops` (values), moving 0.5 s between them; `lead` / `tail`
+    /// add rest at the first / last value before / after.
+    fn stops(stops: &[f64], lead: bool, tail: bool) -> Vec<Dwell> {
+        let mut v = Vec::new();
+        let rate = 100.0;
+        let hold = |v: &mut Vec<f64>, x: f64, s: f64| v.extend(std::iter::repeat_n(x, (s * rate) as usize));
+        if !lead {
+            // Arrive at the first stop moving.
+            for i in 0..50 {
+                v.push(stops[0] - 0.5 + i as f64 / 100.0);
+            }
+        }
+        for (k, &x) in stops.iter().enumerate() {
+            hold(&mut v, x, if k == 0 && lead { 3.0 } else { 1.5 });
+            if let Some(&y) = stops.get(k + 1) {
+                for i in 0..50 {
+                    v.push(x + (y - x) * i as f64 / 50.0);
+                }
+            }
+        }
+        let last = stops[stops.len() - 1];
+        if !tail {
+            for i in 1..=50 {
+                v.push(last + i as f64 / 100.0);
+            }
+        } else {
+            hold(&mut v, last, 1.5);
+        }
+        let times: Vec<f64> = (0..v.len()).map(|i| i as f64 / rate).collect();
+        find(&times, &v, &vec![true; v.len()], 1, 5, 0.05, 1.0)
+    }
+
+    #[test]
+    fn edge_flags_follow_the_recording_ends() {
+        let d = stops(&[0.0, 1.0, 2.0], false, false);
+        assert_eq!(d.len(), 3);
+        assert!(d.iter().all(|d| !d.at_start && !d.at_end), "{d:?}");
+        let d = stops(&[0.0, 1.0, 2.0], true, true);
+        assert_eq!(d.len(), 3);
+        assert!(d[0].at_start && !d[0].at_end && !d[1].at_start && !d[1].at_end);
+        assert!(!d[2].at_start && d[2].at_end);
+    }
+
+    #[test]
+    fn edge_dwells_are_dropped_only_when_that_makes_the_count() {
+        // Rest, three visits, rest.
+        let d = stops(&[0.0, 1.0, 2.0, 3.0, 4.0], true, true);
+        assert_eq!(d.len(), 5);
+        let m = |keep, f, l| Count::Match {
+            keep,
+            dropped_first: f,
+            dropped_last: l,
+        };
+        assert_eq!(match_count(&d, 3), m(1..4, true, true));
+        assert_eq!(match_count(&d, 5), m(0..5, false, false));
+        // Rest at one end only: that end's dwell goes.
+        assert_eq!(match_count(&d[..4], 3), m(1..4, true, false));
+        assert_eq!(match_count(&d[1..], 3), m(0..3, false, true));
+        // Rest at the start, and the recording stopped during the last visit: either end may be
+        // the extra one.
+        let mut stopped = d[..4].to_vec();
+        stopped[3].at_end = true;
+        assert_eq!(match_count(&stopped, 3), Count::Ambiguous);
+        // An interior dwell is never dropped: one extra in the middle stays an error.
+        assert_eq!(match_count(&d, 2), Count::Mismatch);
+        assert_eq!(match_count(&d[1..4], 2), Count::Mismatch);
+        assert_eq!(match_count(&d, 4), Count::Ambiguous);
+        assert_eq!(match_count(&d, 6), Count::Mismatch);
+        assert_eq!(match_count(&[], 1), Count::Mismatch);
     }
 }

@@ -5,7 +5,15 @@
 //! cavity visiting order (calibration) or its targets (verification), and every pair is checked
 //! against the nominal model: a dwell whose nominal position is farther than the tolerance from
 //! its cavity is an error naming the dwell's time and the cavity, as is a dwell too many or too
-//! few.
+//! few. A dwell touching the first or last sample is the arm's rest before or after the visits
+//! when there is one dwell too many at that end ([`dwell::match_count`]): it is dropped, with a
+//! note on stderr. A visiting order naming a cavity twice is refused.
+//!
+//! Neighbouring cavities are closer together than the nominal model's error, so the tolerance
+//! cannot see two visits swapped. That error is systematic and smooth over the board, though:
+//! with the median error of the recording's pairs taken off, every dwell must be nearest its
+//! own cavity of all the board's, or the visiting order is refused naming the visit, the
+//! cavity it is nearest to and both distances.
 //!
 //! The end-effector marker, when a `mocap.mcap` is given, is averaged over the same dwells (a
 //! calibration recording may lack it; a verification recording may not). The
@@ -33,7 +41,7 @@ use dhcal_core::{Error, JointKind, Kinematics, Observation, Observations, Result
 use nalgebra::Vector3;
 use serde_json::{json, Value};
 
-use crate::dwell::Dwell;
+use crate::dwell::{Count, Dwell};
 
 /// The files of one extraction.
 pub struct Inputs<'a> {
@@ -157,6 +165,137 @@ impl JointLog {
     }
 }
 
+/// Dwell times for messages: `t0-t1, ...`, s.
+pub(crate) fn list_dwells(ds: &[Dwell]) -> String {
+    ds.iter()
+        .map(|d| format!("{:.2}-{:.2}", d.t0, d.t1))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// What [`dwell::match_count`] dropped from `all`, the `noun`s (`dwell`) found in `file` with
+/// times on `clock`, for the note on stderr; `None` when nothing was.
+pub(crate) fn edge_note(
+    file: &str,
+    all: &[Dwell],
+    (first, last): (bool, bool),
+    noun: &str,
+    clock: &str,
+) -> Option<String> {
+    let at = |d: &Dwell, end: &str| format!("{:.2}-{:.2} s ({end})", d.t0, d.t1);
+    let parts: Vec<String> = [
+        first.then(|| at(&all[0], "at the recording's start")),
+        last.then(|| at(&all[all.len() - 1], "at its end")),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    let plural = if parts.len() > 1 { "s" } else { "" };
+    (!parts.is_empty()).then(|| {
+        format!(
+            "the {noun}{plural} at {} of {file} ({clock})",
+            parts.join(" and ")
+        )
+    })
+}
+
+/// Print the one line saying which edge dwells were dropped as the arm's rest before or after
+/// the visits of `what` (`recording "normal"`), if any.
+pub(crate) fn say_dropped(what: &str, joints: Option<String>, marker: Option<String>) {
+    let parts: Vec<String> = [joints, marker].into_iter().flatten().collect();
+    if !parts.is_empty() {
+        eprintln!(
+            "dhcal-extract: note: {what}: dropped {}: the arm's rest before or after the visits (a dwell touching \
+             an end of the recording, one more than the visits), not a visit",
+            parts.join(", and ")
+        );
+    }
+}
+
+/// One dwell too many of `dwells` (found in `file`, times on `clock`) with both the first and
+/// the last at an end of the recording: which one is the rest cannot be told.
+pub(crate) fn ambiguous_edges(
+    file: &str,
+    place: &str,
+    dwells: &[Dwell],
+    expected: &str,
+    clock: &str,
+) -> Error {
+    let (a, b) = (&dwells[0], &dwells[dwells.len() - 1]);
+    Error::input(
+        file,
+        place,
+        format!(
+            "found {} dwells (at {} s on the {clock}) but {expected}: one is extra, and both the first \
+             ({:.2}-{:.2} s, at the recording's start) and the last ({:.2}-{:.2} s, at its end) may be the rest \
+             before or after the visits, so which one is not a visit cannot be told; expected rest at one end only \
+             or at both: cut the rest off the recording's start, or record until the arm has left its last visit",
+            dwells.len(),
+            list_dwells(dwells),
+            a.t0,
+            a.t1,
+            b.t0,
+            b.t1
+        ),
+    )
+}
+
+/// Where the order check puts one dwell: the nearest cavity other than its own (an index into
+/// the cavities) and the distances to both, m.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Nearest {
+    pub(crate) other: usize,
+    pub(crate) own_m: f64,
+    pub(crate) other_m: f64,
+}
+
+/// The visiting-order check of a calibration recording. `nominal[k]` is the nominal model's
+/// position of dwell `k`, `own[k]` the index in `cavities` (one board pose) of the cavity it is
+/// paired with. The nominal model's error (position minus cavity) is systematic and smooth
+/// over the board, and can exceed half the distance between cavities, so the component-wise
+/// median of the pairs' errors is taken off every position first; a right pairing leaves each
+/// dwell nearest its own cavity, while a swap shows as an error the others do not share.
+/// Returns that median and, per dwell, the nearest other cavity (`other_m` is infinite when
+/// there is none).
+pub(crate) fn order_check(
+    nominal: &[Vector3<f64>],
+    own: &[usize],
+    cavities: &[Vector3<f64>],
+) -> (Vector3<f64>, Vec<Nearest>) {
+    let errors: Vec<Vector3<f64>> = nominal.iter().zip(own).map(|(x, &i)| x - cavities[i]).collect();
+    let median = Vector3::from_fn(|c, _| {
+        let mut v: Vec<f64> = errors.iter().map(|e| e[c]).collect();
+        v.sort_by(f64::total_cmp);
+        match v.len() {
+            0 => 0.0,
+            n if n % 2 == 1 => v[n / 2],
+            n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+        }
+    });
+    let nearest = nominal
+        .iter()
+        .zip(own)
+        .map(|(x, &i)| {
+            let p = x - median;
+            let (other, other_m) = cavities
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| *j != i)
+                .map(|(j, c)| (j, (p - c).norm()))
+                .fold(
+                    (usize::MAX, f64::INFINITY),
+                    |best, c| if c.1 < best.1 { c } else { best },
+                );
+            Nearest {
+                other,
+                own_m: (p - cavities[i]).norm(),
+                other_m,
+            }
+        })
+        .collect();
+    (median, nearest)
+}
+
 /// Extract one recording.
 pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
     let mut all_inputs = vec![inp.session, inp.robot, inp.joints, inp.cavities];
@@ -177,7 +316,7 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
     let settings = &session.extract;
 
     let log = JointLog::read(inp.joints, &robot, settings)?;
-    let (times, qs, dof, dwells, jfile) = (&log.times, &log.qs, log.dof, &log.dwells, &log.file);
+    let (times, qs, dof, jfile) = (&log.times, &log.qs, log.dof, &log.file);
 
     // What the dwells should be, in order.
     if rec.use_ == Use::Calibration && cav.board.is_none() {
@@ -188,69 +327,107 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
              needs the board's: register it with --board",
         ));
     }
-    let expected: Vec<(String, Vector3<f64>, Option<f64>)> = match rec.use_ {
+    let visit_field = |k: usize| format!("field recordings[{rec_idx}].visits[{k}]");
+    // (id, position, sigma, index in the cavities of a calibration recording)
+    let expected: Vec<(String, Vector3<f64>, Option<f64>, usize)> = match rec.use_ {
         Use::Calibration => rec
             .visits
             .iter()
             .enumerate()
             .map(|(k, id)| {
-                let c = cav.cavities.iter().find(|c| &c.id == id).ok_or_else(|| {
+                let i = cav.cavities.iter().position(|c| &c.id == id).ok_or_else(|| {
                     Error::input(
                         &sfile,
-                        format!("field recordings[{rec_idx}].visits[{k}]"),
+                        visit_field(k),
                         format!("cavity {id:?} is not on the board of {cfile}"),
                     )
                 })?;
-                Ok((id.clone(), Vector3::from(c.position_m), Some(c.sigma_m)))
+                let c = &cav.cavities[i];
+                Ok((id.clone(), Vector3::from(c.position_m), Some(c.sigma_m), i))
             })
             .collect::<Result<_>>()?,
         Use::Verification => rec
             .targets
             .iter()
-            .map(|t| (t.name.clone(), Vector3::from(t.position_m), None))
+            .map(|t| (t.name.clone(), Vector3::from(t.position_m), None, usize::MAX))
             .collect(),
     };
-    let list = |ds: &[Dwell]| {
-        ds.iter()
-            .map(|d| format!("{:.2}-{:.2}", d.t0, d.t1))
-            .collect::<Vec<_>>()
-            .join(", ")
+    let what = if rec.use_ == Use::Calibration {
+        "cavities"
+    } else {
+        "targets"
     };
-    if dwells.len() != expected.len() {
-        return Err(Error::input(
-            jfile,
-            "dwells",
-            format!(
-                "found {} dwells (at {} s on the encoder clock) but recording {:?} visits {} {}: a dwell \
-                 is missing or extra (thresholds: {} rad/s for at least {} s)",
-                dwells.len(),
-                list(dwells),
-                rec.name,
-                expected.len(),
-                if rec.use_ == Use::Calibration {
-                    "cavities"
-                } else {
-                    "targets"
-                },
-                settings.max_joint_speed_rad_s,
-                settings.min_dwell_s
-            ),
-        ));
+    let (dwells, joint_note) = match dwell::match_count(&log.dwells, expected.len()) {
+        Count::Match {
+            keep,
+            dropped_first,
+            dropped_last,
+        } => (
+            &log.dwells[keep],
+            edge_note(jfile, &log.dwells, (dropped_first, dropped_last), "dwell", "encoder clock"),
+        ),
+        Count::Ambiguous => {
+            return Err(ambiguous_edges(
+                jfile,
+                "dwells",
+                &log.dwells,
+                &format!("recording {:?} visits {} {what}", rec.name, expected.len()),
+                "encoder clock",
+            ))
+        }
+        Count::Mismatch => {
+            return Err(Error::input(
+                jfile,
+                "dwells",
+                format!(
+                    "found {} dwells (at {} s on the encoder clock) but recording {:?} visits {} {what}: a dwell \
+                     is missing or extra (thresholds: {} rad/s for at least {} s)",
+                    log.dwells.len(),
+                    list_dwells(&log.dwells),
+                    rec.name,
+                    expected.len(),
+                    settings.max_joint_speed_rad_s,
+                    settings.min_dwell_s
+                ),
+            ))
+        }
+    };
+
+    // After the count (a visit too many is named as such), before any pairing.
+    if rec.use_ == Use::Calibration {
+        let mut first_visit: BTreeMap<&str, usize> = BTreeMap::new();
+        for (k, id) in rec.visits.iter().enumerate() {
+            if let Some(j) = first_visit.insert(id, k) {
+                return Err(Error::input(
+                    &sfile,
+                    visit_field(k),
+                    format!(
+                        "cavity {id:?} is visited twice, at visits[{j}] and visits[{k}]; expected each cavity once \
+                         in the visiting order"
+                    ),
+                ));
+            }
+        }
     }
 
     // The end-effector marker, in the base frame, with the clock offset to the encoders.
     let marker = match inp.mocap {
-        Some(p) => read_marker(p, &session, &cav, &cfile, settings, dwells, rec.use_)?,
-        None if rec.use_ == Use::Verification => {
-            return Err(Error::usage(
-                "a verification recording needs --mocap (the end-effector marker)",
-            ))
-        }
-        None => None,
+        Some(p) => read_marker(p, &session, &cav, &cfile, settings, dwells, rec.use_),
+        None if rec.use_ == Use::Verification => Err(Error::usage(
+            "a verification recording needs --mocap (the end-effector marker)",
+        )),
+        None => Ok(None),
     };
+    let marker_note = match &marker {
+        Ok(Some(m)) => m.edge_note.clone(),
+        _ => None,
+    };
+    say_dropped(&format!("recording {:?}", rec.name), joint_note, marker_note);
+    let marker = marker?;
 
-    let mut points = Vec::new();
-    for (k, (d, (id, pos, sigma))) in dwells.iter().zip(&expected).enumerate() {
+    // Every dwell's mean joints, each checked against its cavity or target under the nominal model.
+    let mut means = Vec::with_capacity(dwells.len());
+    for (k, (d, (id, pos, _, _))) in dwells.iter().zip(&expected).enumerate() {
         let (q, spread, samples) = log.dwell_mean(k, d, settings.trim_s)?;
         let nominal = kin.position(&q);
         let off = (nominal - pos).norm();
@@ -267,6 +444,47 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
                 ),
             ));
         }
+        means.push((q, spread, samples, nominal));
+    }
+    // The tolerance cannot see two neighbouring cavities swapped (they are closer together than
+    // the nominal model's error): every dwell must also be nearer its own cavity than any other
+    // once that error, systematic over a recording, is taken off.
+    if rec.use_ == Use::Calibration {
+        let nominal: Vec<Vector3<f64>> = means.iter().map(|m| m.3).collect();
+        let own: Vec<usize> = expected.iter().map(|e| e.3).collect();
+        let board: Vec<Vector3<f64>> = cav.cavities.iter().map(|c| Vector3::from(c.position_m)).collect();
+        let (median, nearest) = order_check(&nominal, &own, &board);
+        let wrong = nearest.iter().filter(|n| n.other_m <= n.own_m).count();
+        if let Some((k, n)) = nearest.iter().enumerate().find(|(_, n)| n.other_m <= n.own_m) {
+            let (d, id) = (&dwells[k], &expected[k].0);
+            return Err(Error::input(
+                &sfile,
+                visit_field(k),
+                format!(
+                    "dwell {} at {:.2}-{:.2} s (encoder clock) is paired with cavity {id:?} but is nearer cavity {:?}: \
+                     {:.1} mm from it and {:.1} mm from {id:?} once the nominal model's median error over the \
+                     recording's {} dwells ({:.1}, {:.1}, {:.1}) mm is taken off ({wrong} of the {} dwells are nearer \
+                     another cavity than their own); check the visiting order in {sfile}",
+                    k + 1,
+                    d.t0,
+                    d.t1,
+                    cav.cavities[n.other].id,
+                    n.other_m * 1e3,
+                    n.own_m * 1e3,
+                    dwells.len(),
+                    median[0] * 1e3,
+                    median[1] * 1e3,
+                    median[2] * 1e3,
+                    dwells.len()
+                ),
+            ));
+        }
+    }
+
+    let mut points = Vec::new();
+    for (k, (d, ((id, pos, sigma, _), (q, spread, samples, _)))) in
+        dwells.iter().zip(expected.iter().zip(means)).enumerate()
+    {
         // Approach direction of each joint: the sign of its motion into the dwell.
         let before = times.partition_point(|t| *t < d.t0 - 0.3).min(d.first);
         let qb = &qs[before * dof..(before + 1) * dof];
@@ -357,6 +575,8 @@ pub(crate) struct MarkerTrack {
     pub(crate) times: Vec<f64>,
     pub(crate) pos: Vec<Option<Vector3<f64>>>,
     pub(crate) offset_s: f64,
+    /// The end-effector dwells dropped at the ends of the recording (its rest), for the note.
+    pub(crate) edge_note: Option<String>,
 }
 
 impl MarkerTrack {
@@ -473,23 +693,47 @@ pub(crate) fn read_marker(
         settings.max_marker_speed_m_s,
         settings.min_dwell_s,
     );
-    if md.len() != joint_dwells.len() {
-        return Err(Error::input(
-            &file,
-            format!("marker {ee}"),
-            format!(
-                "found {} end-effector dwells but {} joint dwells, so the Vicon and encoder clocks cannot be \
-                 aligned (threshold {} m/s for at least {} s)",
-                md.len(),
-                joint_dwells.len(),
-                settings.max_marker_speed_m_s,
-                settings.min_dwell_s
-            ),
-        ));
-    }
+    let thresholds = format!(
+        "threshold {} m/s for at least {} s",
+        settings.max_marker_speed_m_s, settings.min_dwell_s
+    );
+    let (md, edge_note) = match dwell::match_count(&md, joint_dwells.len()) {
+        Count::Match {
+            keep,
+            dropped_first,
+            dropped_last,
+        } => (
+            &md[keep],
+            edge_note(&file, &md, (dropped_first, dropped_last), "end-effector dwell", "Vicon clock"),
+        ),
+        Count::Ambiguous => {
+            return Err(ambiguous_edges(
+                &file,
+                &format!("marker {ee}"),
+                &md,
+                &format!(
+                    "there are {} joint dwells to align the Vicon and encoder clocks with ({thresholds})",
+                    joint_dwells.len()
+                ),
+                "Vicon clock",
+            ))
+        }
+        Count::Mismatch => {
+            return Err(Error::input(
+                &file,
+                format!("marker {ee}"),
+                format!(
+                    "found {} end-effector dwells but {} joint dwells, so the Vicon and encoder clocks cannot be \
+                     aligned ({thresholds})",
+                    md.len(),
+                    joint_dwells.len(),
+                ),
+            ))
+        }
+    };
     let mut diffs: Vec<f64> = joint_dwells
         .iter()
-        .zip(&md)
+        .zip(md)
         .map(|(j, m)| j.mid() - m.mid())
         .collect();
     diffs.sort_by(f64::total_cmp);
@@ -504,7 +748,12 @@ pub(crate) fn read_marker(
             ),
         ));
     }
-    Ok(Some(MarkerTrack { times, pos, offset_s }))
+    Ok(Some(MarkerTrack {
+        times,
+        pos,
+        offset_s,
+        edge_note,
+    }))
 }
 
 /// Pool observation files into one (points in file order).
@@ -537,4 +786,75 @@ pub fn merge(inputs: &[&Path], output: &Path) -> Result<()> {
         serde_json::to_value(&prov).expect("provenance"),
     );
     artefact::write_json_atomic(output, &doc)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 5 x 4 grid of cavities 20 mm apart and the nominal positions of dwells at them under a
+    /// nominal model off by about 13 mm (more than half the spacing) with a smooth gradient.
+    fn board() -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
+        let cavities: Vec<Vector3<f64>> = (0..20)
+            .map(|i| Vector3::new(0.40 + 0.02 * (i % 5) as f64, -0.28 + 0.02 * (i / 5) as f64, 0.03))
+            .collect();
+        let p0 = cavities[0];
+        let nominal = cavities
+            .iter()
+            .map(|c| c + Vector3::new(0.006, 0.011, 0.002) + 0.04 * (c - p0))
+            .collect();
+        (cavities, nominal)
+    }
+
+    #[test]
+    fn a_right_order_passes_though_the_nominal_error_exceeds_half_the_spacing() {
+        let (cavities, nominal) = board();
+        let own: Vec<usize> = (0..20).collect();
+        // Without the correction, some dwells are nearer a neighbour than their own cavity.
+        let raw_wrong = (0..20)
+            .filter(|&k| {
+                (0..20)
+                    .any(|j| j != k && (nominal[k] - cavities[j]).norm() < (nominal[k] - cavities[k]).norm())
+            })
+            .count();
+        assert!(raw_wrong > 0, "the test board must need the correction");
+        let (median, nearest) = order_check(&nominal, &own, &cavities);
+        assert!((median - Vector3::new(0.006 + 0.04 * 0.04, 0.011 + 0.04 * 0.03, 0.002)).norm() < 1e-3);
+        for (k, n) in nearest.iter().enumerate() {
+            assert!(n.other_m - n.own_m > 0.015, "dwell {k}: {n:?}");
+            assert_ne!(n.other, k);
+        }
+    }
+
+    #[test]
+    fn two_swapped_pairs_are_nearer_each_other() {
+        let (cavities, nominal) = board();
+        let mut own: Vec<usize> = (0..20).collect();
+        own.swap(0, 1);
+        own.swap(12, 17);
+        let (_, nearest) = order_check(&nominal, &own, &cavities);
+        let wrong: Vec<usize> = (0..20)
+            .filter(|&k| nearest[k].other_m <= nearest[k].own_m)
+            .collect();
+        assert_eq!(wrong, [0, 1, 12, 17]);
+        // Dwell 0 sits at cavity 0 but is paired with cavity 1.
+        assert_eq!(nearest[0].other, 0);
+        assert!(
+            nearest[0].own_m > 0.015 && nearest[0].other_m < 0.005,
+            "{:?}",
+            nearest[0]
+        );
+    }
+
+    #[test]
+    fn the_median_of_an_even_count_is_the_middle_pair_mean() {
+        let cavities = [Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0)];
+        let nominal = [Vector3::new(0.1, 0.0, 0.0), Vector3::new(1.3, 0.0, 0.0)];
+        let (median, nearest) = order_check(&nominal, &[0, 1], &cavities);
+        assert!((median - Vector3::new(0.2, 0.0, 0.0)).norm() < 1e-12);
+        assert!((nearest[0].own_m - 0.1).abs() < 1e-12 && (nearest[0].other_m - 1.1).abs() < 1e-12);
+        // A board of one cavity has no other to be nearer.
+        let (_, one) = order_check(&nominal[..1], &[0], &cavities[..1]);
+        assert!(one[0].other_m.is_infinite());
+    }
 }

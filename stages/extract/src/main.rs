@@ -9,8 +9,11 @@ use dhcal_core::Error;
 /// Find the static dwells of a recording (joint speed below a threshold in rad/s for a minimum
 /// time in s), average them, pair them with the cavities (calibration) or targets
 /// (verification) in visiting order, and write dhcal.observations/1 (joints in rad, positions in
-/// m, base frame). With --run, extract a closed-loop run (pose visits and trajectory traverses,
-/// dhcal.run/1) instead; with --merge, pool observation files.
+/// m, base frame). A dwell at the start or end of the recording that is one too many is the arm's
+/// rest and is dropped (a note on stderr); a calibration dwell nearer another cavity than its own
+/// (after the nominal model's median error is taken off) refuses the visiting order. With --run,
+/// extract a closed-loop run (pose visits and trajectory traverses, dhcal.run/1) instead; with
+/// --merge, pool observation files.
 #[derive(Parser)]
 #[command(name = "dhcal-extract", version)]
 struct Args {

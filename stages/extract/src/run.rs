@@ -5,8 +5,10 @@
 //! end, one back at its start). Every pose dwell is checked against the setpoint it executed
 //! (the nominal model's position of the dwell's mean joints against that of the commanded
 //! joints, within the session's pair tolerance); a dwell too many or too few is an error naming
-//! the counts. The end-effector marker gives the attained position of each visit (averaged over
-//! the trimmed dwell) and the executed path of each traverse (every frame between the dwells).
+//! the counts, except that the rest at either end of the recording (a dwell touching its first
+//! or last sample) is dropped when that makes the counts agree. The end-effector marker gives
+//! the attained position of each visit (averaged over the trimmed dwell) and the executed path
+//! of each traverse (every frame between the dwells).
 
 use std::path::Path;
 
@@ -18,7 +20,8 @@ use dhcal_core::setpoints::{SetpointsDoc, SETPOINTS_SCHEMA};
 use dhcal_core::{Error, Kinematics, Result};
 use serde_json::json;
 
-use crate::{provenance, read_marker, round_nano, JointLog};
+use crate::dwell::{self, Count};
+use crate::{ambiguous_edges, edge_note, provenance, read_marker, round_nano, say_dropped, JointLog};
 
 /// The files of one run's extraction.
 pub struct RunInputs<'a> {
@@ -100,37 +103,62 @@ pub fn run_closed_loop(inp: &RunInputs, output: &Path) -> Result<()> {
         })
         .collect();
     let expected = pose_dwells + path_dwells.iter().sum::<usize>();
-    if log.dwells.len() != expected {
-        return Err(Error::input(
-            &log.file,
-            "dwells",
-            format!(
-                "found {} dwells but closed-loop run {:?} makes {expected} ({} cycles x {} poses, then {} for the \
-                 trajectories); thresholds: {} rad/s for at least {} s",
-                log.dwells.len(),
-                run.name,
-                cl.pose_cycles,
-                sp.points.len(),
-                expected - pose_dwells,
-                settings.max_joint_speed_rad_s,
-                settings.min_dwell_s
-            ),
-        ));
-    }
+    let (dwells, joint_note) = match dwell::match_count(&log.dwells, expected) {
+        Count::Match {
+            keep,
+            dropped_first,
+            dropped_last,
+        } => (
+            &log.dwells[keep],
+            edge_note(&log.file, &log.dwells, (dropped_first, dropped_last), "dwell", "encoder clock"),
+        ),
+        Count::Ambiguous => {
+            return Err(ambiguous_edges(
+                &log.file,
+                "dwells",
+                &log.dwells,
+                &format!("closed-loop run {:?} makes {expected}", run.name),
+                "encoder clock",
+            ))
+        }
+        Count::Mismatch => {
+            return Err(Error::input(
+                &log.file,
+                "dwells",
+                format!(
+                    "found {} dwells but closed-loop run {:?} makes {expected} ({} cycles x {} poses, then {} for \
+                     the trajectories); thresholds: {} rad/s for at least {} s",
+                    log.dwells.len(),
+                    run.name,
+                    cl.pose_cycles,
+                    sp.points.len(),
+                    expected - pose_dwells,
+                    settings.max_joint_speed_rad_s,
+                    settings.min_dwell_s
+                ),
+            ))
+        }
+    };
     let marker = read_marker(
         inp.mocap,
         &session,
         &cav,
         &cfile,
         settings,
-        &log.dwells,
+        dwells,
         Use::Verification,
-    )?
-    .expect("a verification-use marker track is never absent");
+    );
+    let marker_note = marker.as_ref().ok().and_then(|m| m.as_ref()?.edge_note.clone());
+    say_dropped(
+        &format!("closed-loop run {:?}", run.name),
+        joint_note,
+        marker_note,
+    );
+    let marker = marker?.expect("a verification-use marker track is never absent");
     let mfile = inp.mocap.display().to_string();
 
     let mut poses = Vec::with_capacity(pose_dwells);
-    for (k, d) in log.dwells[..pose_dwells].iter().enumerate() {
+    for (k, d) in dwells[..pose_dwells].iter().enumerate() {
         let target = &sp.points[k % sp.points.len()];
         let id = target.id.clone().expect("checked");
         let (q, _, _) = log.dwell_mean(k, d, settings.trim_s)?;
@@ -166,7 +194,7 @@ pub fn run_closed_loop(inp: &RunInputs, output: &Path) -> Result<()> {
     let mut paths = Vec::new();
     let mut next = pose_dwells;
     for (t, &count) in sp.trajectories.iter().zip(&path_dwells) {
-        let ds = &log.dwells[next..next + count];
+        let ds = &dwells[next..next + count];
         next += count;
         let step = if count == cl.path_cycles + 1 { 1 } else { 2 };
         let mut traverses = Vec::new();
