@@ -386,3 +386,26 @@ fn throughput() {
         ))
     );
 }
+
+/// Two marker columns of one name (audit: two `Robot:B1`) are refused on the names row, naming
+/// both columns; so are duplicates behind derivative columns. Distinct names still read.
+#[test]
+fn duplicate_marker_name_is_refused() {
+    let dup = SMALL.replace("S:B", "S:A");
+    let (loc, msg) = input_err(&dup);
+    assert_eq!(loc, "line 3");
+    assert!(
+        msg.contains("\"S:A\"") && msg.contains("appears twice") && msg.contains("columns 3 and 6"),
+        "{msg}"
+    );
+    let with_derivatives = "Trajectories\n100\n,,R:B1,,,,,,R:B1,,\nFrame,Sub Frame,X,Y,Z,X',Y',Z',X,Y,Z\n\
+,,mm,mm,mm,mm/s,mm/s,mm/s,mm,mm,mm\n1,0,1,2,3,0,0,0,4,5,6\n";
+    let (loc, msg) = input_err(with_derivatives);
+    assert_eq!(loc, "line 3");
+    assert!(
+        msg.contains("\"R:B1\"") && msg.contains("columns 3 and 9"),
+        "{msg}"
+    );
+    let (h, f) = read_str(SMALL).unwrap();
+    check_small(&h, &f);
+}

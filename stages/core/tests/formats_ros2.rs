@@ -422,3 +422,64 @@ fn throughput() {
         cpu.map_or("CPU time unknown".into(), |c| format!("{:.0} MB/s of CPU time", payload as f64 / 1e6 / c))
     );
 }
+
+/// Every pose and joint sample carries the MCAP record of its message, the number this
+/// reader's errors use: the transforms of one TFMessage share it, consecutive messages count
+/// up by one, and a message that fails to decode is the next record after the last sample.
+#[test]
+fn samples_name_their_record() {
+    let bag = formats_support::write_bag(Some(mcap::Compression::Zstd));
+    let poses: Vec<RigidPose> = PoseReader::from_reader("bag.mcap", Cursor::new(bag.clone()), &["/tf"])
+        .collect::<Result<_, _>>()
+        .unwrap();
+    assert_eq!(poses.len(), 20);
+    for pair in poses.chunks(2) {
+        assert_eq!(pair[0].record, pair[1].record, "one TFMessage, one record");
+    }
+    assert!(poses.windows(3).all(|w| w[0].record < w[2].record));
+    // JointStates: two good ones, then one with a position missing.
+    let mut out = Cursor::new(Vec::new());
+    let mut w = mcap::WriteOptions::new().create(&mut out).unwrap();
+    let s = w.add_schema(JOINT_STATE, "ros2msg", b"").unwrap();
+    let c = w
+        .add_channel(s, "/joint_states", "cdr", &BTreeMap::new())
+        .unwrap();
+    for (k, n) in [2usize, 2, 1].iter().enumerate() {
+        let j = msg::JointState {
+            header: header(k as i32, 0, ""),
+            name: vec!["a".into(), "b".into()],
+            position: vec![1.0; *n],
+            velocity: vec![],
+            effort: vec![],
+        };
+        let h = mcap::records::MessageHeader {
+            channel_id: c,
+            sequence: k as u32,
+            log_time: k as u64,
+            publish_time: k as u64,
+        };
+        w.write_to_known_channel(&h, &encode_cdr(&j).unwrap()).unwrap();
+    }
+    w.finish().unwrap();
+    drop(w);
+    let got: Vec<_> = JointStateReader::from_reader("j.mcap", Cursor::new(out.into_inner()), &[]).collect();
+    assert_eq!(got.len(), 3);
+    let (a, b) = (got[0].as_ref().unwrap(), got[1].as_ref().unwrap());
+    assert_eq!(b.record, a.record + 1);
+    let e = got[2].as_ref().unwrap_err().to_string();
+    assert!(
+        e.starts_with(&format!("j.mcap: record {}: ", b.record + 1)),
+        "{e}"
+    );
+}
+
+#[test]
+fn static_tf_topics() {
+    use dhcal_core::formats::ros2::is_static_tf_topic;
+    for t in ["/tf_static", "tf_static", "/robot1/tf_static"] {
+        assert!(is_static_tf_topic(t), "{t}");
+    }
+    for t in ["/tf", "/tf_static_not", "/tf_static/x", "/vicon/tf_statics"] {
+        assert!(!is_static_tf_topic(t), "{t}");
+    }
+}

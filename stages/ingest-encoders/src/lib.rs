@@ -4,9 +4,13 @@
 //! configuration (counts per revolution, gear ratio, zero count, sign).
 //!
 //! It streams line by line, so memory does not depend on the log's length. A malformed log is
-//! refused with the line and column at fault: a missing column, a row with the wrong number of
-//! cells, a cell that is not a number, time that does not increase, or a last row without its
-//! line end (a truncated file).
+//! refused with the line and column at fault: a missing column, a column name the header has
+//! twice, a row with the wrong number of cells, a cell that is not a number, time that does not
+//! increase, or a last row without its line end (a truncated file). A session that maps two
+//! joints to one column is refused naming both.
+//!
+//! A ROS 2 bag's `sensor_msgs/msg/JointState` samples ([`run_ros2`]) pass the same checks as
+//! the CSV's rows ([`check_time`], [`check_value`]): finite values, strictly increasing time.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -53,15 +57,51 @@ fn load(session_path: &Path) -> Result<(Session, std::path::PathBuf, Vec<dhcal_c
             ),
         ));
     }
+    // Two joints reading one column would both get its counts.
+    for (i, e) in enc.joints.iter().enumerate() {
+        if let Some(j) = enc.joints[..i].iter().position(|f| f.column == e.column) {
+            return Err(Error::input(
+                session_path,
+                format!("field encoders.joints[{i}].column"),
+                format!(
+                    "joints {:?} (encoders.joints[{j}]) and {:?} (encoders.joints[{i}]) both read column {:?}: expected one column per joint",
+                    enc.joints[j].joint, e.joint, e.column
+                ),
+            ));
+        }
+    }
     let kinds = movable.iter().map(|l| l.joint).collect();
     Ok((session, robot_path, kinds))
+}
+
+/// The time check of every sample, CSV row or JointState message alike: `t` (s) must be finite,
+/// non-negative and after `last` (the previous sample's time, `-inf` before the first).
+pub fn check_time(t: f64, last: f64) -> std::result::Result<(), String> {
+    if t.is_finite() && t >= 0.0 && t > last {
+        Ok(())
+    } else {
+        Err(format!("expected a non-negative time after {last} s, got {t}"))
+    }
+}
+
+/// The value check of every joint value: finite (rad, m for a prismatic joint).
+pub fn check_value(v: f64) -> std::result::Result<(), String> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(format!(
+            "expected a finite joint value (rad, m for a prismatic joint), got {v}"
+        ))
+    }
 }
 
 /// Ingest the `sensor_msgs/msg/JointState` samples of a ROS 2 bag (topics `topics`, or every
 /// JointState topic when empty) into `output`. Each session joint is found among the message's
 /// names by its `column` (or, failing that, its link name); the values are taken as published
-/// (rad, m for prismatic joints): a ROS driver has already applied its encoder scale. Samples
-/// that lack one of the joints are refused with the record number.
+/// (rad, m for prismatic joints): a ROS driver has already applied its encoder scale. `time_s`
+/// counts from the first sample's header stamp. A sample that lacks one of the joints, a value
+/// that is not finite, or a stamp that is not after the previous sample's is refused naming the
+/// bag, the MCAP record, the topic and the field.
 pub fn run_ros2(input: &Path, session_path: &Path, output: &Path, topics: &[String]) -> Result<usize> {
     dhcal_core::artefact::check_output_not_input(output, &[input, session_path])?;
     let (session, robot_path, _) = load(session_path)?;
@@ -87,9 +127,19 @@ pub fn run_ros2(input: &Path, session_path: &Path, output: &Path, topics: &[Stri
         counts: None,
     };
     let mut first = None;
+    let mut last_t = f64::NEG_INFINITY;
     let mut count = 0usize;
-    for (record, sample) in dhcal_core::formats::ros2::JointStateReader::open(input, &topics)?.enumerate() {
+    for sample in dhcal_core::formats::ros2::JointStateReader::open(input, &topics)? {
         let sample = sample?;
+        let at = |field: String| {
+            format!(
+                "record {} (topic {}, JointState sample {}), field {field}",
+                sample.record,
+                sample.topic,
+                count + 1
+            )
+        };
+        let mut used = vec![usize::MAX; enc.joints.len()];
         for (k, j) in enc.joints.iter().enumerate() {
             let pos = sample
                 .names
@@ -99,7 +149,7 @@ pub fn run_ros2(input: &Path, session_path: &Path, output: &Path, topics: &[Stri
             let Some(i) = pos.filter(|&i| i < sample.positions.len()) else {
                 return Err(Error::input(
                     input,
-                    format!("record {} (topic {})", record + 1, sample.topic),
+                    at("name".to_string()),
                     format!(
                         "joint {:?} (name {:?}) is not in this JointState, which names {}",
                         j.joint,
@@ -108,10 +158,49 @@ pub fn run_ros2(input: &Path, session_path: &Path, output: &Path, topics: &[Stri
                     ),
                 ));
             };
-            msg.joints_rad[k] = sample.positions[i];
+            let name = &sample.names[i];
+            if let Some(d) = sample.names[i + 1..].iter().position(|n| n == name) {
+                return Err(Error::input(
+                    input,
+                    at(format!("name[{}]", i + 1 + d)),
+                    format!("name {name:?} appears twice (name[{i}] too): expected every joint named once"),
+                ));
+            }
+            if let Some(other) = used[..k].iter().position(|&u| u == i) {
+                return Err(Error::input(
+                    input,
+                    at(format!("name[{i}]")),
+                    format!(
+                        "joints {:?} and {:?} would both read name {name:?}: expected one JointState name per joint",
+                        enc.joints[other].joint, j.joint
+                    ),
+                ));
+            }
+            used[k] = i;
+            let v = sample.positions[i];
+            check_value(v).map_err(|m| {
+                Error::input(
+                    input,
+                    at(format!("position[{i}]")),
+                    format!("joint {:?} (name {:?}): {m}", j.joint, sample.names[i]),
+                )
+            })?;
+            msg.joints_rad[k] = v;
         }
         let t0 = *first.get_or_insert(sample.time_ns);
-        msg.time_s = (sample.time_ns - t0) as f64 * 1e-9;
+        let t = (sample.time_ns - t0) as f64 * 1e-9;
+        check_time(t, last_t).map_err(|m| {
+            Error::input(
+                input,
+                at("header.stamp".to_string()),
+                format!(
+                    "{m} (time_s counts from the first sample's stamp, {t0} ns; this one is stamped {} ns)",
+                    sample.time_ns
+                ),
+            )
+        })?;
+        last_t = t;
+        msg.time_s = t;
         w.write(mcap_io::time_ns(msg.time_s), &msg)?;
         count += 1;
     }
@@ -152,6 +241,35 @@ pub fn run(input: &Path, session_path: &Path, output: &Path, quiet: bool) -> Res
         .split(',')
         .map(str::trim)
         .collect();
+    // A name twice in the header: which of the two columns would a joint read?
+    for (c, h) in header.iter().enumerate() {
+        if let Some(d) = header[..c].iter().position(|g| g == h).filter(|_| !h.is_empty()) {
+            return Err(Error::input(
+                &file,
+                "line 1 (header)",
+                format!(
+                    "column {h:?} appears twice (columns {} and {}): expected every column name once",
+                    d + 1,
+                    c + 1
+                ),
+            ));
+        }
+    }
+    if let Some((i, j)) = enc
+        .joints
+        .iter()
+        .enumerate()
+        .find(|(_, j)| j.column == enc.time_column)
+    {
+        return Err(Error::input(
+            session_path,
+            format!("field encoders.joints[{i}].column"),
+            format!(
+                "joint {:?} reads column {:?}, the time column (encoders.time_column): expected a counts column",
+                j.joint, j.column
+            ),
+        ));
+    }
     let find = |name: &str| {
         header.iter().position(|h| *h == name).ok_or_else(|| {
             Error::input(
@@ -226,13 +344,8 @@ pub fn run(input: &Path, session_path: &Path, output: &Path, quiet: bool) -> Res
                 format!("expected a time in s, got {:?}", cells[time_col]),
             )
         })?;
-        if !(t.is_finite() && t >= 0.0 && t > last_t) {
-            return Err(Error::input(
-                &file,
-                format!("line {line_no}, column {}", enc.time_column),
-                format!("expected a non-negative time after {last_t} s, got {t}"),
-            ));
-        }
+        check_time(t, last_t)
+            .map_err(|m| Error::input(&file, format!("line {line_no}, column {}", enc.time_column), m))?;
         last_t = t;
         for (k, (&c, cfg)) in cols.iter().zip(&enc.joints).enumerate() {
             let v: i64 = cells[c].trim().parse().map_err(|_| {
@@ -242,7 +355,15 @@ pub fn run(input: &Path, session_path: &Path, output: &Path, quiet: bool) -> Res
                     format!("expected integer encoder counts, got {:?}", cells[c]),
                 )
             })?;
-            msg.joints_rad[k] = cfg.encoder.joint_value(v as f64, kinds[k]);
+            let q = cfg.encoder.joint_value(v as f64, kinds[k]);
+            check_value(q).map_err(|m| {
+                Error::input(
+                    &file,
+                    format!("line {line_no}, column {}", cfg.column),
+                    format!("{v} counts: {m} (check the session's encoder scale)"),
+                )
+            })?;
+            msg.joints_rad[k] = q;
             if let Some(cs) = msg.counts.as_mut() {
                 cs[k] = v;
             }

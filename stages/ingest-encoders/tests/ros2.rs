@@ -1,6 +1,8 @@
 //! `sensor_msgs/msg/JointState` from a ROS 2 bag into `joints.mcap`: joints found by the
 //! session's `column` names (in any order in the message), values taken as published; a sample
-//! missing one of the joints is refused naming the record.
+//! missing one of the joints, a NaN or infinite position, a stamp not after the previous one
+//! and a name the message has twice are refused (exit 2) naming the bag, the record, the topic
+//! and the field, and nothing is written.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -118,9 +120,87 @@ fn missing_joint_names_the_record() {
     let text = e.to_string();
     assert_eq!(e.exit_code(), 2);
     assert!(
-        text.contains("bag.mcap") && text.contains("record 2") && text.contains("arm_j2"),
+        text.contains("bag.mcap: record ")
+            && text.contains("(topic /joint_states, JointState sample 2), field name")
+            && text.contains("arm_j2"),
         "{text}"
     );
     assert!(!d.join("joints.mcap").exists());
     let _ = std::fs::remove_dir_all(&d);
+}
+
+/// Ingest `samples` from a fresh bag; the error text, and that nothing was written.
+fn refused(name: &str, samples: &[(i32, Vec<&str>, Vec<f64>)]) -> String {
+    let d = tmp(name);
+    let s = session(&d);
+    bag(&d.join("bag.mcap"), samples);
+    let e =
+        dhcal_ingest_encoders::run_ros2(&d.join("bag.mcap"), &s, &d.join("joints.mcap"), &[]).unwrap_err();
+    assert_eq!(e.exit_code(), 2, "{e}");
+    assert!(!d.join("joints.mcap").exists(), "nothing written");
+    let _ = std::fs::remove_dir_all(&d);
+    e.to_string()
+}
+
+const NAMES: [&str; 3] = ["arm_j1", "arm_j2", "arm_j3"];
+
+/// The audit's NaN and inf became `null` in joints.mcap; now they are refused.
+#[test]
+fn non_finite_positions_are_refused() {
+    for (k, bad) in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY]
+        .into_iter()
+        .enumerate()
+    {
+        let text = refused(
+            &format!("nonfinite{k}"),
+            &[
+                (10, NAMES.to_vec(), vec![0.1, 0.2, 0.3]),
+                (11, NAMES.to_vec(), vec![0.1, bad, 0.3]),
+            ],
+        );
+        assert!(
+            text.contains("bag.mcap: record ")
+                && text.contains("(topic /joint_states, JointState sample 2), field position[1]")
+                && text.contains("joint \"j2\" (name \"arm_j2\")")
+                && text.contains("expected a finite joint value"),
+            "{text}"
+        );
+    }
+}
+
+/// Stamps going back (the audit's time_s -1.0) or repeating are refused, like the CSV's time.
+#[test]
+fn stamps_must_increase() {
+    for (name, second) in [("back", 9), ("same", 10)] {
+        let text = refused(
+            name,
+            &[
+                (10, NAMES.to_vec(), vec![0.1, 0.2, 0.3]),
+                (second, NAMES.to_vec(), vec![0.1, 0.2, 0.3]),
+            ],
+        );
+        assert!(
+            text.contains("(topic /joint_states, JointState sample 2), field header.stamp")
+                && text.contains("expected a non-negative time after 0 s")
+                && text.contains(&format!("stamped {}000000000 ns", second)),
+            "{text}"
+        );
+    }
+}
+
+/// A name twice in one message: which position is the joint's?
+#[test]
+fn a_name_twice_in_a_joint_state_is_refused() {
+    let text = refused(
+        "twice",
+        &[(
+            10,
+            vec!["arm_j1", "arm_j2", "arm_j3", "arm_j2"],
+            vec![0.1, 0.2, 0.3, 0.4],
+        )],
+    );
+    assert!(
+        text.contains("JointState sample 1), field name[3]") && text.contains("\"arm_j2\" appears twice"),
+        "{text}"
+    );
 }

@@ -19,6 +19,14 @@
 //! more than 65535 frames; zero-length parameters. A sample is missing when its residual word is negative,
 //! a coordinate is non-finite, or all three coordinates are exactly zero.
 //!
+//! Model outputs: Vicon Nexus and pyCGM2 store joint angles (degrees), forces, moments and
+//! powers as 3D "points" beside the markers, and name them in the POINT group's lists
+//! ([`MODEL_OUTPUT_LISTS`]: `ANGLES`, `FORCES`, `MOMENTS`, `POWERS`, `SCALARS`, `REACTIONS`,
+//! each continued by `ANGLES2`, ... like `LABELS`). The reader reads every point, as the file
+//! holds them; [`C3dReader::without_model_outputs`] leaves out the points those lists name, so
+//! that an angle in degrees is never taken for a position in metres (modelled markers such as
+//! joint centres, `POINT:MODELED_MARKERS`, are positions and stay).
+//!
 //! Errors name the byte offset (`byte N`) in the file where the header, a parameter or a frame
 //! is malformed or cut short.
 
@@ -31,6 +39,11 @@ use super::{is_missing, MarkerFrame, MarkerHeader};
 use crate::error::{Error, Result};
 
 const BLOCK: usize = 512;
+
+/// The POINT group parameters that list points holding model outputs which are not positions
+/// (angles in degrees, forces, moments, powers, scalars, reaction forces), as Vicon Nexus,
+/// pyCGM2 and other modelling software write them.
+pub const MODEL_OUTPUT_LISTS: &[&str] = &["ANGLES", "FORCES", "MOMENTS", "POWERS", "SCALARS", "REACTIONS"];
 /// Largest parameter section read (the format allows 255 blocks; some writers exceed it).
 const MAX_PARAM_BYTES: usize = 16 << 20;
 
@@ -68,6 +81,9 @@ pub struct C3dInfo {
     pub manufacturer: Option<String>,
     /// Byte offset of the first frame.
     pub data_offset: u64,
+    /// The model-output lists of the POINT group that the file has ([`MODEL_OUTPUT_LISTS`]
+    /// order): the list's name and the labels it names (trimmed, blanks dropped).
+    pub model_outputs: Vec<(String, Vec<String>)>,
 }
 
 /// One parameter of the parameter section: its type, dimensions and raw bytes.
@@ -97,6 +113,11 @@ pub struct C3dReader<R: Read> {
     /// Byte offset of the next frame.
     pos: u64,
     index: u64,
+    /// The points read, by their place in the file's frames (all of them unless some were left
+    /// out), in file order; `header.markers` holds their labels.
+    kept: Vec<usize>,
+    /// Points left out, per model-output list ([`C3dReader::without_model_outputs`]).
+    left_out: Vec<(String, usize)>,
     residuals: Vec<Option<f64>>,
     done: bool,
 }
@@ -313,6 +334,25 @@ impl<R: Read> C3dReader<R> {
         for i in labels.len()..n_points {
             labels.push(format!("point{}", i + 1));
         }
+        // Model-output lists (ANGLES, ANGLES2, ...), kept aside for `without_model_outputs`.
+        let model_outputs: Vec<(String, Vec<String>)> = MODEL_OUTPUT_LISTS
+            .iter()
+            .filter_map(|list| {
+                let mut names: Vec<String> = Vec::new();
+                let mut found = false;
+                for k in 1.. {
+                    let name = if k == 1 {
+                        list.to_string()
+                    } else {
+                        format!("{list}{k}")
+                    };
+                    let Some(p) = get("POINT", &name) else { break };
+                    found = true;
+                    names.extend(p.strings().into_iter().filter(|s| !s.is_empty()));
+                }
+                found.then(|| (list.to_string(), names))
+            })
+            .collect();
 
         // Frames.
         let first_frame = num.u16(&head[6..8]) as u64;
@@ -403,6 +443,7 @@ impl<R: Read> C3dReader<R> {
             units: units.clone(),
             manufacturer,
             data_offset: data_offset as u64,
+            model_outputs,
         };
         Ok(C3dReader {
             file,
@@ -419,6 +460,8 @@ impl<R: Read> C3dReader<R> {
             buf: vec![0; frame_bytes],
             pos: data_offset as u64,
             index: 0,
+            kept: (0..n_points).collect(),
+            left_out: Vec::new(),
             residuals: vec![None; n_points],
             done: frames == 0,
         })
@@ -432,6 +475,46 @@ impl<R: Read> C3dReader<R> {
     /// Processor type, data format, scale, frame and analog counts.
     pub fn info(&self) -> &C3dInfo {
         &self.info
+    }
+
+    /// Leave out the points that the file's model-output lists name ([`MODEL_OUTPUT_LISTS`]:
+    /// angles, forces, moments, powers, ... are not positions); the header's markers and every
+    /// frame then hold the other points only, in file order. A point two lists name counts
+    /// under the first. Call it before reading frames. [`C3dReader::left_out`] says how many.
+    pub fn without_model_outputs(mut self) -> Self {
+        let mut left_out: Vec<(String, usize)> = Vec::new();
+        let mut kept = Vec::with_capacity(self.kept.len());
+        let mut markers = Vec::with_capacity(self.kept.len());
+        for (&i, label) in self.kept.iter().zip(&self.header.markers) {
+            match self
+                .info
+                .model_outputs
+                .iter()
+                .find(|(_, names)| names.contains(label))
+            {
+                Some((list, _)) => match left_out.iter_mut().find(|(l, _)| l == list) {
+                    Some(entry) => entry.1 += 1,
+                    None => left_out.push((list.clone(), 1)),
+                },
+                None => {
+                    kept.push(i);
+                    markers.push(label.clone());
+                }
+            }
+        }
+        // In the order of MODEL_OUTPUT_LISTS, whatever order the points come in.
+        left_out.sort_by_key(|(l, _)| MODEL_OUTPUT_LISTS.iter().position(|m| m == l));
+        self.residuals = vec![None; kept.len()];
+        self.kept = kept;
+        self.header.markers = markers;
+        self.left_out = left_out;
+        self
+    }
+
+    /// The points left out by [`C3dReader::without_model_outputs`]: how many per list (only
+    /// lists that named a point), in [`MODEL_OUTPUT_LISTS`] order; empty when none were.
+    pub fn left_out(&self) -> &[(String, usize)] {
+        &self.left_out
     }
 
     /// Bytes read from the input so far (for a progress bar against the file size).
@@ -465,11 +548,10 @@ impl<R: Read> C3dReader<R> {
         self.pos += self.frame_bytes as u64;
         self.index += 1;
         let num = Num(self.info.processor);
-        let n = self.header.markers.len();
         let per_m = self.per_m;
         let res_scale = self.info.point_scale.abs() / per_m;
-        let mut positions = Vec::with_capacity(n);
-        for i in 0..n {
+        let mut positions = Vec::with_capacity(self.kept.len());
+        for (j, &i) in self.kept.iter().enumerate() {
             let (xyz, word) = if self.info.float_data {
                 let b = &self.buf[16 * i..16 * i + 16];
                 let v = [
@@ -492,12 +574,12 @@ impl<R: Read> C3dReader<R> {
                 (v, num.i16(&b[6..8]) as i32)
             };
             if word < 0 {
-                self.residuals[i] = None;
+                self.residuals[j] = None;
                 positions.push(None);
                 continue;
             }
             // Low byte: the residual in units of |scale|, unsigned.
-            self.residuals[i] = Some((word & 0xff) as f64 * res_scale);
+            self.residuals[j] = Some((word & 0xff) as f64 * res_scale);
             positions.push(if is_missing(xyz) {
                 None
             } else {

@@ -5,6 +5,11 @@
 //! always in metres, and a missing sample is `None` under one rule for every format
 //! ([`is_missing`]). Every malformed input is an [`Error::Input`] naming the
 //! file and the line, record or byte where it went wrong; no reader panics on bad input.
+//!
+//! [`open_markers`] leaves out what is not a marker position: the model outputs (angles,
+//! forces, moments, powers) a C3D file lists in its POINT group ([`c3d::MODEL_OUTPUT_LISTS`]),
+//! unless [`MarkerOptions::keep_model_outputs`] asks for them; [`MarkerSource::left_out`] says
+//! how many were.
 
 pub mod c3d;
 pub mod nexus_csv;
@@ -62,6 +67,21 @@ pub trait MarkerSource: Iterator<Item = Result<MarkerFrame>> {
     fn header(&self) -> &MarkerHeader;
     /// Bytes read from the input so far (for a progress bar against the file size).
     fn bytes_read(&self) -> u64;
+    /// Points of the file that are not in the header's markers, by the list that named them
+    /// (e.g. `("ANGLES", 24)`): model outputs a C3D file holds beside its markers. Empty when
+    /// every point is read.
+    fn left_out(&self) -> &[(String, usize)] {
+        &[]
+    }
+}
+
+/// How [`open_markers_with`] reads a recording.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MarkerOptions {
+    /// C3D: keep the points the POINT group's model-output lists name (angles in degrees,
+    /// forces, moments, powers; [`c3d::MODEL_OUTPUT_LISTS`]) as if they were markers. Off by
+    /// default: they are left out.
+    pub keep_model_outputs: bool,
 }
 
 impl<R: std::io::BufRead> MarkerSource for NexusReader<R> {
@@ -80,14 +100,32 @@ impl<R: std::io::Read> MarkerSource for C3dReader<R> {
     fn bytes_read(&self) -> u64 {
         C3dReader::bytes_read(self)
     }
+    fn left_out(&self) -> &[(String, usize)] {
+        C3dReader::left_out(self)
+    }
+}
+
+/// A C3D reader as `options` ask: without its model outputs unless they are kept.
+fn c3d_with<R: std::io::Read>(r: C3dReader<R>, options: MarkerOptions) -> C3dReader<R> {
+    if options.keep_model_outputs {
+        r
+    } else {
+        r.without_model_outputs()
+    }
 }
 
 /// Open a marker recording by its extension: `.csv` and `.txt` are Nexus exports (comma- or
 /// tab-delimited), `.c3d` is C3D. `-` reads standard input and tells the two apart by content
-/// ([`markers_from_reader`]).
+/// ([`markers_from_reader`]). A C3D file's model outputs are left out
+/// ([`MarkerOptions::default`]).
 pub fn open_markers(path: &Path) -> Result<Box<dyn MarkerSource + Send>> {
+    open_markers_with(path, MarkerOptions::default())
+}
+
+/// [`open_markers`] with `options`.
+pub fn open_markers_with(path: &Path, options: MarkerOptions) -> Result<Box<dyn MarkerSource + Send>> {
     if path.as_os_str() == "-" {
-        return markers_from_reader("<stdin>", std::io::BufReader::new(std::io::stdin()));
+        return markers_from_reader_with("<stdin>", std::io::BufReader::new(std::io::stdin()), options);
     }
     let ext = path
         .extension()
@@ -96,7 +134,7 @@ pub fn open_markers(path: &Path) -> Result<Box<dyn MarkerSource + Send>> {
         .unwrap_or_default();
     match ext.as_str() {
         "csv" | "txt" => Ok(Box::new(NexusReader::open(path)?)),
-        "c3d" => Ok(Box::new(C3dReader::open(path)?)),
+        "c3d" => Ok(Box::new(c3d_with(C3dReader::open(path)?, options))),
         _ => Err(Error::input(
             path,
             "file name",
@@ -107,15 +145,27 @@ pub fn open_markers(path: &Path) -> Result<Box<dyn MarkerSource + Send>> {
 
 /// A marker recording from any reader, C3D or Nexus export told apart by the first two bytes
 /// (a C3D file starts with its parameter block number, a small binary number, and the key
-/// byte 0x50); `file_label` names it in messages.
+/// byte 0x50); `file_label` names it in messages. A C3D file's model outputs are left out.
 pub fn markers_from_reader<R: std::io::BufRead + Send + 'static>(
     file_label: &str,
+    r: R,
+) -> Result<Box<dyn MarkerSource + Send>> {
+    markers_from_reader_with(file_label, r, MarkerOptions::default())
+}
+
+/// [`markers_from_reader`] with `options`.
+pub fn markers_from_reader_with<R: std::io::BufRead + Send + 'static>(
+    file_label: &str,
     mut r: R,
+    options: MarkerOptions,
 ) -> Result<Box<dyn MarkerSource + Send>> {
     let head = r.fill_buf().map_err(|e| Error::io(file_label, e))?;
     let is_c3d = head.len() >= 2 && head[1] == 0x50 && (2..0x20).contains(&head[0]);
     if is_c3d {
-        Ok(Box::new(C3dReader::from_reader(file_label, r)?))
+        Ok(Box::new(c3d_with(
+            C3dReader::from_reader(file_label, r)?,
+            options,
+        )))
     } else {
         Ok(Box::new(NexusReader::from_reader(file_label, r)?))
     }

@@ -25,7 +25,8 @@
 //! exactly zero ([`super::is_missing`]).
 //!
 //! What it refuses, with the line number: no `Trajectories` section, a missing rate, names,
-//! `Frame,Sub Frame,X,Y,Z` or units row, a cell that is neither a number nor empty, a row with
+//! `Frame,Sub Frame,X,Y,Z` or units row, a marker name that appears twice in the names row
+//! (which of the two would a reader of the name get?), a cell that is neither a number nor empty, a row with
 //! fewer columns than the header promises, a value beyond the last marker's columns, frame
 //! numbers that do not increase, and a last data row without a line ending (a truncated file).
 //! The file is never read past the end of the `Trajectories` section.
@@ -309,6 +310,14 @@ impl<R: BufRead> NexusReader<R> {
         for (k, &start) in starts.iter().enumerate() {
             let end = starts.get(k + 1).copied().unwrap_or(used);
             let name = names[start].as_str();
+            if let Some(prev) = markers.iter().position(|m: &String| m == name) {
+                return Err(names_err(format!(
+                    "column {}: marker name {name:?} appears twice (columns {} and {}): expected every marker once",
+                    start + 1,
+                    starts[prev] + 1,
+                    start + 1
+                )));
+            }
             for (j, want) in ["X", "Y", "Z"].iter().enumerate() {
                 let c = start + j;
                 if c >= end || !axis(c).eq_ignore_ascii_case(want) {

@@ -182,6 +182,13 @@ pub const POSE_TYPES: &[&str] = &[
 /// ROS 2 type name of joint states.
 pub const JOINT_STATE: &str = "sensor_msgs/msg/JointState";
 
+/// Whether `topic` is a static-transform topic: `/tf_static`, or `tf_static` under a namespace
+/// (`/robot1/tf_static`). tf2 publishes there once, latched, the transforms that never change
+/// (often stamped 0), so they are not samples of a moving body.
+pub fn is_static_tf_topic(topic: &str) -> bool {
+    topic.rsplit('/').next() == Some("tf_static")
+}
+
 /// Encode a message as ROS 2 CDR (little-endian encapsulation header, then the fields).
 pub fn encode_cdr<T: Serialize>(value: &T) -> Result<Vec<u8>> {
     let body = cdr_encoding::to_vec::<T, byteorder::LittleEndian>(value)
@@ -238,6 +245,9 @@ pub struct RigidPose {
     pub time_ns: i64,
     /// The MCAP log time in ns (when the recorder received it).
     pub log_time_ns: u64,
+    /// The MCAP record the message came in (`record N` as in this reader's errors: the records
+    /// read so far, those inside chunks included). The transforms of one `TFMessage` share it.
+    pub record: u64,
     /// The topic it came on.
     pub topic: String,
     /// The parent frame (`header.frame_id`).
@@ -258,6 +268,8 @@ pub struct JointSample {
     pub time_ns: i64,
     /// The MCAP log time in ns.
     pub log_time_ns: u64,
+    /// The MCAP record the message came in (as [`RigidPose::record`]).
+    pub record: u64,
     /// The topic it came on.
     pub topic: String,
     /// Joint names, as published.
@@ -791,12 +803,14 @@ impl<R: Read> PoseReader<R> {
     fn fill(&mut self) -> Result<bool> {
         let sel = &mut self.selection;
         let queue = &mut self.queue;
+        let queued = queue.len();
         let got = self.stream.next_with(
             |c| sel.check(c),
             |c, log_time, data| {
                 let pose = |h: &msg::Header, body: &str, t: &msg::Vector3, q: &msg::Quaternion| RigidPose {
                     time_ns: h.stamp.ns(),
                     log_time_ns: log_time,
+                    record: 0,
                     topic: c.topic.clone(),
                     frame_id: h.frame_id.clone(),
                     body: body.to_string(),
@@ -839,6 +853,9 @@ impl<R: Read> PoseReader<R> {
                 Ok(Step::Item(()))
             },
         )?;
+        // The message just taken is the last record read.
+        let record = self.stream.st.records;
+        self.queue.iter_mut().skip(queued).for_each(|p| p.record = record);
         Ok(got.is_some())
     }
 }
@@ -928,6 +945,7 @@ impl<R: Read> Iterator for JointStateReader<R> {
                 Ok(Step::Item(JointSample {
                     time_ns: m.header.stamp.ns(),
                     log_time_ns: log_time,
+                    record: 0,
                     topic: c.topic.clone(),
                     names: m.name,
                     positions: m.position,
@@ -935,7 +953,10 @@ impl<R: Read> Iterator for JointStateReader<R> {
             },
         );
         match got {
-            Ok(Some(s)) => Some(Ok(s)),
+            Ok(Some(mut s)) => {
+                s.record = self.stream.st.records;
+                Some(Ok(s))
+            }
             Ok(None) => {
                 self.finished = true;
                 self.selection.missing().map(|m| Err(self.stream.err(m)))

@@ -1,7 +1,8 @@
 //! Test support shared by the `formats_*` tests: a tiny C3D writer (every processor type, float
-//! and integer data, labels split over LABELS/LABELS2, analog values, a zero-length parameter)
-//! so the C3D reader can be tested on files whose every byte the test controls; and a small
-//! ROS 2 bag writer (one topic of each supported type and one other).
+//! and integer data, labels split over LABELS/LABELS2, analog values, a zero-length parameter,
+//! further POINT lists such as ANGLES) so the C3D reader can be tested on files whose every
+//! byte the test controls; and a small ROS 2 bag writer (one topic of each supported type and
+//! one other).
 
 #![allow(dead_code)]
 
@@ -35,6 +36,8 @@ pub struct C3dSpec {
     pub frames: Vec<Vec<Sample>>,
     /// More than 65535 frames: say so in TRIAL:ACTUAL_*_FIELD (Vicon) or POINT:LONG_FRAMES.
     pub long: LongFrames,
+    /// Further POINT string lists, e.g. `("ANGLES", ["LHipAngles"])` (model outputs).
+    pub point_lists: Vec<(&'static str, Vec<String>)>,
 }
 
 /// How a file of more than 65535 frames says its length.
@@ -198,6 +201,13 @@ pub fn write_c3d(spec: &C3dSpec) -> Vec<u8> {
             body: Some(chars(&[8, l2.len() as u8], l2)),
         });
     }
+    for (name, list) in &spec.point_lists {
+        recs.push(Rec {
+            group_id: 1,
+            name,
+            body: Some(chars(&[12, list.len() as u8], list)),
+        });
+    }
     // Parameter section: 2 blocks (blocks 2 and 3), data from block 4.
     let mut params = vec![1u8, 0x50, 2, 83 + p as u8 + 1];
     let last = recs.len() - 1;
@@ -281,6 +291,7 @@ pub fn small_spec(processor: Processor, float: bool) -> C3dSpec {
         units: "mm".into(),
         analog_per_frame: 5,
         long: LongFrames::LongFramesFloat,
+        point_lists: Vec::new(),
         frames: vec![
             vec![
                 s(100.5, -20.5, 3.0, 0x0210),
