@@ -636,3 +636,26 @@ fn fit_and_verify_refuse_a_repeated_id_and_fit_an_overflowing_point() {
     );
     assert!(!verification.exists());
 }
+
+#[test]
+fn an_output_in_a_missing_folder_is_named_as_an_output() {
+    let dir = scratch("bad-output-folder");
+    let out = dir.join("no-such-folder").join("calibrated.robot.json");
+    let (code, _, err) = run_stage(
+        "dhcal-fit",
+        &[
+            arg("--robot", &repo_root().join("pipelines/demo/nominal.robot.json")),
+            arg(
+                "--observations",
+                &edited_observations(&dir, "ok.observations.json", |_| {}),
+            ),
+            arg("--output", &out),
+            "-q".into(),
+        ],
+    );
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains(&format!("{}: cannot create this output here: ", out.display())),
+        "{err}"
+    );
+}

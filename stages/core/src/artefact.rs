@@ -622,8 +622,12 @@ fn open_beside(target: &Path) -> Result<(PathBuf, std::fs::File)> {
         .file_name()
         .ok_or_else(|| Error::usage(format!("output {} is not a file name", target.display())))?;
     let tmp = dir.join(format!(".{}.{}.tmp", name.to_string_lossy(), std::process::id()));
-    // (The error names the file the user asked for, not the temporary one.)
-    let file = std::fs::File::create(&tmp).map_err(|e| Error::io(target, e))?;
+    // (The error names the file the user asked for, not the temporary one, and says it is an
+    // output: "No such file or directory" alone reads as if an input were missing.)
+    let file = std::fs::File::create(&tmp).map_err(|e| {
+        let why = format!("cannot create this output here: {e}");
+        Error::io(target, std::io::Error::new(e.kind(), why))
+    })?;
     Ok((tmp, file))
 }
 

@@ -115,7 +115,7 @@ impl<W: Write + Seek> StreamWriter<W> {
         metadata: &BTreeMap<String, String>,
         provenance: &Provenance,
     ) -> Result<Self> {
-        let fail = |e: mcap::McapError| Error::Failed(format!("{target}: cannot write MCAP: {e}"));
+        let fail = |e: mcap::McapError| mcap_failure(target, "write", e);
         // Single-threaded zstd: its output does not depend on the machine's core count.
         let mut mcap = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
@@ -171,7 +171,7 @@ impl<W: Write + Seek> StreamWriter<W> {
         self.sequence = self.sequence.wrapping_add(1);
         self.mcap
             .write_to_known_channel(&header, json)
-            .map_err(|e| Error::Failed(format!("{}: cannot write MCAP: {e}", self.target)))
+            .map_err(|e| mcap_failure(&self.target, "write", e))
     }
 
     /// Add a metadata record `name` (e.g. `dhcal.gaps`, written after the messages, when the
@@ -182,14 +182,14 @@ impl<W: Write + Seek> StreamWriter<W> {
                 name: name.to_string(),
                 metadata,
             })
-            .map_err(|e| Error::Failed(format!("{}: cannot write MCAP: {e}", self.target)))
+            .map_err(|e| mcap_failure(&self.target, "write", e))
     }
 
     /// Write the summary and return the sink.
     pub fn finish(mut self) -> Result<W> {
         self.mcap
             .finish()
-            .map_err(|e| Error::Failed(format!("{}: cannot finish MCAP: {e}", self.target)))?;
+            .map_err(|e| mcap_failure(&self.target, "finish", e))?;
         Ok(self.mcap.into_inner())
     }
 }
@@ -358,9 +358,29 @@ pub fn read_dhcal_metadata(path: &Path) -> Result<BTreeMap<String, String>> {
     Err(Error::input(path, "metadata", "no `dhcal` metadata record"))
 }
 
+/// An MCAP writer's failure on `target`, with the operating system's reason when it is one
+/// (`McapError::Io` alone prints only "I/O error from writing, or reading a compression
+/// stream", losing e.g. "No space left on device").
+fn mcap_failure(target: &str, what: &str, e: mcap::McapError) -> Error {
+    match e {
+        mcap::McapError::Io(io) => Error::Failed(format!("{target}: cannot {what} MCAP: {io}")),
+        other => Error::Failed(format!("{target}: cannot {what} MCAP: {other}")),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_write_failure_keeps_the_operating_systems_reason() {
+        let io = std::io::Error::other("No space left on device (os error 28)");
+        let e = mcap_failure("full/x.mcap", "write", mcap::McapError::Io(io)).to_string();
+        assert_eq!(
+            e,
+            "full/x.mcap: cannot write MCAP: No space left on device (os error 28)"
+        );
+    }
 
     #[test]
     fn round_trip_streams() {
