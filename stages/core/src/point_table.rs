@@ -199,7 +199,10 @@ mod tests {
         assert_eq!(table(&["a", "b", "c"]).first_repeated_id(), None);
         assert_eq!(table(&["c", "a", "b"]).first_repeated_id(), None);
         assert_eq!(table(&["a", "b", "b"]).first_repeated_id(), Some((1, 2)));
-        assert_eq!(table(&["b", "a", "c", "a", "b"]).first_repeated_id(), Some((1, 3)));
+        assert_eq!(
+            table(&["b", "a", "c", "a", "b"]).first_repeated_id(),
+            Some((1, 3))
+        );
         // Prefixes are other ids ("p1" < "p10"), not repeats.
         assert_eq!(table(&["p1", "p10", "p2"]).first_repeated_id(), None);
         assert_eq!(table(&[]).first_repeated_id(), None);
