@@ -400,6 +400,22 @@ pub fn execute(x: &Execute) -> Result<Vec<PathBuf>> {
 
     let kin = Kinematics::new(&truth);
     let mut drive = Drive::new(&kin, &sc.effects);
+    // The arm has come to the start (the last point target) the way every cycle comes to it:
+    // one unrecorded cycle through the point targets sets the gear play, so that the first
+    // recorded visit of each pose is approached like every later one (ISO 9283's cycles
+    // assume it). Without it the first visit of the first pose is off by the play, which
+    // alone inflated its RP several times over.
+    let mut warm = Commands {
+        q: vec![first.joints_rad.clone()],
+    };
+    let mut warm_at = first.target_m;
+    for p in &sp.points {
+        warm.move_to(&p.joints_rad, move_time(&warm_at, &p.target_m));
+        warm_at = p.target_m;
+    }
+    for q in &warm.q {
+        drive.tip(q);
+    }
     let tip: Vec<Vector3<f64>> = cmd.q.iter().map(|q| drive.tip(q)).collect();
     let motion = Motion { motor: cmd.q, tip };
     let board_pose = sc
