@@ -534,6 +534,7 @@ fn fit_says_whether_the_target_was_met_and_notes_a_glob_over_two_groups() {
             arg("--output", &out),
             "--target-mean-error-m=1e-9".to_string(),
             "--fix=tool.*".to_string(),
+            "--bound=tool.*=0.001".to_string(),
         ];
         a.extend(extra.iter().map(|s| s.to_string()));
         a
@@ -546,6 +547,11 @@ fn fit_says_whether_the_target_was_met_and_notes_a_glob_over_two_groups() {
              tool.theta_deg, tool.a_m, tool.alpha_deg) and the tool point's (tool.x_m, tool.y_m, \
              tool.z_m)"
         ),
+        "{err}"
+    );
+    // A bound's key is a glob too.
+    assert!(
+        err.contains("dhcal-fit: note: --bound \"tool.*\" matches both link \"tool\"'s parameters"),
         "{err}"
     );
     // One point 0.1 m or so from where the nominal model puts it: 1 nm is not reached.

@@ -165,7 +165,17 @@ fn run(args: Args) -> Result<()> {
         ));
     }
     if !args.quiet {
-        for (flag, patterns) in [("--free", &args.free), ("--fix", &args.fix)] {
+        // (A bound's key is a field, a name or a glob: the part before `=`.)
+        let bound_keys: Vec<String> = args
+            .bound
+            .iter()
+            .map(|b| b.split_once('=').map_or(b.as_str(), |(k, _)| k).to_string())
+            .collect();
+        for (flag, patterns) in [
+            ("--free", &args.free),
+            ("--fix", &args.fix),
+            ("--bound", &bound_keys),
+        ] {
             for n in dhcal_fit::problem::glob_clashes(&robot, patterns) {
                 eprintln!("dhcal-fit: note: {flag} {n}");
             }
