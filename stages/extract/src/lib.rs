@@ -175,7 +175,7 @@ pub(crate) fn list_dwells(ds: &[Dwell]) -> String {
 
 /// What [`dwell::match_count`] dropped from `all`, the `noun`s (`dwell`) found in `file` with
 /// times on `clock`, for the note on stderr; `None` when nothing was.
-pub(crate) fn edge_note(
+fn edge_note(
     file: &str,
     all: &[Dwell],
     (first, last): (bool, bool),
@@ -199,6 +199,39 @@ pub(crate) fn edge_note(
     })
 }
 
+/// Where a series of dwells came from, for [`visits`]' note and errors: the file, the place in
+/// it, what one dwell is called (`dwell`, `end-effector dwell`) and the clock of its times.
+pub(crate) struct DwellSource<'a> {
+    pub file: &'a str,
+    pub place: &'a str,
+    pub noun: &'a str,
+    pub clock: &'a str,
+}
+
+/// The dwells of `all` that are visits when `expected` are ([`dwell::match_count`]), with the
+/// note on the edge dwells dropped as the arm's rest; otherwise the error at `src`: that which
+/// end is the rest cannot be told (`wanted` says what was expected), or `mismatch`.
+pub(crate) fn visits<'d>(
+    all: &'d [Dwell],
+    expected: usize,
+    src: &DwellSource,
+    wanted: impl FnOnce() -> String,
+    mismatch: impl FnOnce() -> String,
+) -> Result<(&'d [Dwell], Option<String>)> {
+    match dwell::match_count(all, expected) {
+        Count::Match {
+            keep,
+            dropped_first,
+            dropped_last,
+        } => Ok((
+            &all[keep],
+            edge_note(src.file, all, (dropped_first, dropped_last), src.noun, src.clock),
+        )),
+        Count::Ambiguous => Err(ambiguous_edges(src.file, src.place, all, &wanted(), src.clock)),
+        Count::Mismatch => Err(Error::input(src.file, src.place, mismatch())),
+    }
+}
+
 /// Print the one line saying which edge dwells were dropped as the arm's rest before or after
 /// the visits of `what` (`recording "normal"`), if any.
 pub(crate) fn say_dropped(what: &str, joints: Option<String>, marker: Option<String>) {
@@ -214,7 +247,7 @@ pub(crate) fn say_dropped(what: &str, joints: Option<String>, marker: Option<Str
 
 /// One dwell too many of `dwells` (found in `file`, times on `clock`) with both the first and
 /// the last at an end of the recording: which one is the rest cannot be told.
-pub(crate) fn ambiguous_edges(
+fn ambiguous_edges(
     file: &str,
     place: &str,
     dwells: &[Dwell],
@@ -357,29 +390,18 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
     } else {
         "targets"
     };
-    let (dwells, joint_note) = match dwell::match_count(&log.dwells, expected.len()) {
-        Count::Match {
-            keep,
-            dropped_first,
-            dropped_last,
-        } => (
-            &log.dwells[keep],
-            edge_note(jfile, &log.dwells, (dropped_first, dropped_last), "dwell", "encoder clock"),
-        ),
-        Count::Ambiguous => {
-            return Err(ambiguous_edges(
-                jfile,
-                "dwells",
-                &log.dwells,
-                &format!("recording {:?} visits {} {what}", rec.name, expected.len()),
-                "encoder clock",
-            ))
-        }
-        Count::Mismatch => {
-            return Err(Error::input(
-                jfile,
-                "dwells",
-                format!(
+    let (dwells, joint_note) = visits(
+        &log.dwells,
+        expected.len(),
+        &DwellSource {
+            file: jfile,
+            place: "dwells",
+            noun: "dwell",
+            clock: "encoder clock",
+        },
+        || format!("recording {:?} visits {} {what}", rec.name, expected.len()),
+        || {
+            format!(
                     "found {} dwells (at {} s on the encoder clock) but recording {:?} visits {} {what}: a dwell \
                      is missing or extra (thresholds: {} rad/s for at least {} s)",
                     log.dwells.len(),
@@ -388,10 +410,9 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
                     expected.len(),
                     settings.max_joint_speed_rad_s,
                     settings.min_dwell_s
-                ),
-            ))
-        }
-    };
+                            )
+        },
+    )?;
 
     // After the count (a visit too many is named as such), before any pairing.
     if rec.use_ == Use::Calibration {
@@ -697,40 +718,31 @@ pub(crate) fn read_marker(
         "threshold {} m/s for at least {} s",
         settings.max_marker_speed_m_s, settings.min_dwell_s
     );
-    let (md, edge_note) = match dwell::match_count(&md, joint_dwells.len()) {
-        Count::Match {
-            keep,
-            dropped_first,
-            dropped_last,
-        } => (
-            &md[keep],
-            edge_note(&file, &md, (dropped_first, dropped_last), "end-effector dwell", "Vicon clock"),
-        ),
-        Count::Ambiguous => {
-            return Err(ambiguous_edges(
-                &file,
-                &format!("marker {ee}"),
-                &md,
-                &format!(
-                    "there are {} joint dwells to align the Vicon and encoder clocks with ({thresholds})",
-                    joint_dwells.len()
-                ),
-                "Vicon clock",
-            ))
-        }
-        Count::Mismatch => {
-            return Err(Error::input(
-                &file,
-                format!("marker {ee}"),
-                format!(
-                    "found {} end-effector dwells but {} joint dwells, so the Vicon and encoder clocks cannot be \
-                     aligned ({thresholds})",
-                    md.len(),
-                    joint_dwells.len(),
-                ),
-            ))
-        }
-    };
+    let place = format!("marker {ee}");
+    let (md, edge_note) = visits(
+        &md,
+        joint_dwells.len(),
+        &DwellSource {
+            file: &file,
+            place: &place,
+            noun: "end-effector dwell",
+            clock: "Vicon clock",
+        },
+        || {
+            format!(
+                "there are {} joint dwells to align the Vicon and encoder clocks with ({thresholds})",
+                joint_dwells.len()
+            )
+        },
+        || {
+            format!(
+                "found {} end-effector dwells but {} joint dwells, so the Vicon and encoder clocks cannot be \
+                 aligned ({thresholds})",
+                md.len(),
+                joint_dwells.len(),
+            )
+        },
+    )?;
     let mut diffs: Vec<f64> = joint_dwells
         .iter()
         .zip(md)

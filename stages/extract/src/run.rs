@@ -20,8 +20,7 @@ use dhcal_core::setpoints::{SetpointsDoc, SETPOINTS_SCHEMA};
 use dhcal_core::{Error, Kinematics, Result};
 use serde_json::json;
 
-use crate::dwell::{self, Count};
-use crate::{ambiguous_edges, edge_note, provenance, read_marker, round_nano, say_dropped, JointLog};
+use crate::{provenance, read_marker, round_nano, say_dropped, visits, DwellSource, JointLog};
 
 /// The files of one run's extraction.
 pub struct RunInputs<'a> {
@@ -103,29 +102,18 @@ pub fn run_closed_loop(inp: &RunInputs, output: &Path) -> Result<()> {
         })
         .collect();
     let expected = pose_dwells + path_dwells.iter().sum::<usize>();
-    let (dwells, joint_note) = match dwell::match_count(&log.dwells, expected) {
-        Count::Match {
-            keep,
-            dropped_first,
-            dropped_last,
-        } => (
-            &log.dwells[keep],
-            edge_note(&log.file, &log.dwells, (dropped_first, dropped_last), "dwell", "encoder clock"),
-        ),
-        Count::Ambiguous => {
-            return Err(ambiguous_edges(
-                &log.file,
-                "dwells",
-                &log.dwells,
-                &format!("closed-loop run {:?} makes {expected}", run.name),
-                "encoder clock",
-            ))
-        }
-        Count::Mismatch => {
-            return Err(Error::input(
-                &log.file,
-                "dwells",
-                format!(
+    let (dwells, joint_note) = visits(
+        &log.dwells,
+        expected,
+        &DwellSource {
+            file: &log.file,
+            place: "dwells",
+            noun: "dwell",
+            clock: "encoder clock",
+        },
+        || format!("closed-loop run {:?} makes {expected}", run.name),
+        || {
+            format!(
                     "found {} dwells but closed-loop run {:?} makes {expected} ({} cycles x {} poses, then {} for \
                      the trajectories); thresholds: {} rad/s for at least {} s",
                     log.dwells.len(),
@@ -135,10 +123,9 @@ pub fn run_closed_loop(inp: &RunInputs, output: &Path) -> Result<()> {
                     expected - pose_dwells,
                     settings.max_joint_speed_rad_s,
                     settings.min_dwell_s
-                ),
-            ))
-        }
-    };
+                            )
+        },
+    )?;
     let marker = read_marker(
         inp.mocap,
         &session,
