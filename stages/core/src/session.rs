@@ -371,6 +371,20 @@ impl Session {
                 "expected at least three base markers",
             ));
         }
+        let base = &self.markers.base;
+        if let Some((i, j)) = first_repeat(base.iter().map(|m| m.name.as_str())) {
+            return Err(Error::input(
+                file,
+                format!("field markers.base[{j}].name"),
+                format!(
+                    "base marker {:?} appears twice: markers.base[{i}] at {} and markers.base[{j}] at {}; \
+                     expected unique names (each names one marker of the recording)",
+                    base[j].name,
+                    xyz(&base[i].position_m),
+                    xyz(&base[j].position_m)
+                ),
+            ));
+        }
         if self.encoders.joints.is_empty() {
             return Err(Error::input(
                 file,
@@ -483,24 +497,75 @@ impl Board {
     /// Read and check `path`.
     pub fn read(path: &Path) -> Result<Self> {
         let b: Board = crate::artefact::read_json(path, BOARD_SCHEMA)?;
-        let file = path.display().to_string();
-        if b.markers.len() < 3 {
+        b.check(&path.display().to_string())?;
+        Ok(b)
+    }
+
+    /// The checks of a layout the schema cannot make, `file` naming it in errors: a finite
+    /// `cavity_sigma_m` of 0 m (the default: exact machining) or more, at least three markers,
+    /// and no marker name or cavity id used twice (both entries named: a repeated name would
+    /// pair one recorded marker with two layout points, showing only as a baffling
+    /// registration residual).
+    pub fn check(&self, file: &str) -> Result<()> {
+        let sigma = self.cavity_sigma_m;
+        if !(sigma.is_finite() && sigma >= 0.0) {
             return Err(Error::input(
-                &file,
+                file,
+                "field cavity_sigma_m",
+                format!(
+                    "expected the cavities' 1-sigma machining uncertainty, a finite number of m >= 0 \
+                     (0 when exact), got {sigma}"
+                ),
+            ));
+        }
+        if self.markers.len() < 3 {
+            return Err(Error::input(
+                file,
                 "field markers",
                 "expected at least three board markers",
             ));
         }
-        let mut ids = BTreeSet::new();
-        for (i, c) in b.cavities.iter().enumerate() {
-            if !ids.insert(c.id.clone()) {
-                return Err(Error::input(
-                    &file,
-                    format!("field cavities[{i}].id"),
-                    format!("cavity {:?} appears twice", c.id),
-                ));
-            }
+        let m = &self.markers;
+        if let Some((i, j)) = first_repeat(m.iter().map(|m| m.name.as_str())) {
+            return Err(Error::input(
+                file,
+                format!("field markers[{j}].name"),
+                format!(
+                    "marker {:?} appears twice: markers[{i}] at {} and markers[{j}] at {}; \
+                     expected unique names (each names one marker of the recording)",
+                    m[j].name,
+                    xyz(&m[i].position_m),
+                    xyz(&m[j].position_m)
+                ),
+            ));
         }
-        Ok(b)
+        let c = &self.cavities;
+        if let Some((i, j)) = first_repeat(c.iter().map(|c| c.id.as_str())) {
+            return Err(Error::input(
+                file,
+                format!("field cavities[{j}].id"),
+                format!(
+                    "cavity {:?} appears twice: cavities[{i}] at {} and cavities[{j}] at {}; \
+                     expected unique ids",
+                    c[j].id,
+                    xyz(&c[i].position_m),
+                    xyz(&c[j].position_m)
+                ),
+            ));
+        }
+        Ok(())
     }
+}
+
+/// A position for a message: `[x, y, z] m`.
+fn xyz(p: &[f64; 3]) -> String {
+    format!("[{}, {}, {}] m", p[0], p[1], p[2])
+}
+
+/// The first name that an earlier one repeats, as `(earlier, later)` indices.
+fn first_repeat<'a>(names: impl Iterator<Item = &'a str>) -> Option<(usize, usize)> {
+    let mut seen = BTreeMap::new();
+    names
+        .enumerate()
+        .find_map(|(j, n)| seen.insert(n, j).map(|i| (i, j)))
 }

@@ -247,13 +247,7 @@ pub(crate) fn say_dropped(what: &str, joints: Option<String>, marker: Option<Str
 
 /// One dwell too many of `dwells` (found in `file`, times on `clock`) with both the first and
 /// the last at an end of the recording: which one is the rest cannot be told.
-fn ambiguous_edges(
-    file: &str,
-    place: &str,
-    dwells: &[Dwell],
-    expected: &str,
-    clock: &str,
-) -> Error {
+fn ambiguous_edges(file: &str, place: &str, dwells: &[Dwell], expected: &str, clock: &str) -> Error {
     let (a, b) = (&dwells[0], &dwells[dwells.len() - 1]);
     Error::input(
         file,

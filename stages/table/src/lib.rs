@@ -6,11 +6,11 @@
 //! fit (Kabsch/Umeyama without scale) registers board -> Vicon and base -> Vicon; a cavity `c` of
 //! the board is then `T_base^-1 T_board c` in the base frame. A marker that is missing, that
 //! moved, or whose registration residual is above the session's tolerance is an input error
-//! naming it. Before any of that the layouts are checked ([`read_board`], [`check_markers`]): a
-//! negative or non-finite `cavity_sigma_m`, and a marker name or cavity id used twice (in the
-//! board, in the session's base markers, or by both), are refused naming both entries — a
-//! duplicate name would otherwise pair one recorded marker with two layout points and show up
-//! only as a baffling registration residual.
+//! naming it. Before any of that the layouts are checked (`Board::check`, `Session::check`,
+//! [`check_markers`]): a negative or non-finite `cavity_sigma_m`, and a marker name or cavity id
+//! used twice (in the board, in the session's base markers, or by both), are refused naming
+//! both entries — a duplicate name would otherwise pair one recorded marker with two layout
+//! points and show up only as a baffling registration residual.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -18,7 +18,7 @@ use std::path::Path;
 use dhcal_core::artefact::{self, Provenance};
 use dhcal_core::cavities::{BaseCavity, Cavities, MarkerMean, Registration, SCHEMA};
 use dhcal_core::mcap_io::{MarkerMsg, Stream, StreamReader};
-use dhcal_core::session::{Board, NamedPoint, Session, BOARD_SCHEMA};
+use dhcal_core::session::{Board, NamedPoint, Session};
 use dhcal_core::{Error, Result};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
@@ -26,110 +26,28 @@ fn xyz(p: &[f64; 3]) -> String {
     format!("[{}, {}, {}] m", p[0], p[1], p[2])
 }
 
-/// Read `board.json` (`dhcal.board/1`) and check it ([`check_board`]).
-pub fn read_board(path: &Path) -> Result<Board> {
-    let board: Board = artefact::read_json(path, BOARD_SCHEMA)?;
-    check_board(&board, &path.display().to_string())?;
-    Ok(board)
-}
-
-/// The checks of a board layout the schema cannot make, `file` naming it in errors: a finite
-/// `cavity_sigma_m` of 0 m (the default: exact machining) or more, at least three markers,
-/// and no marker name or cavity id used twice (both entries named).
-pub fn check_board(board: &Board, file: &str) -> Result<()> {
-    let sigma = board.cavity_sigma_m;
-    if !(sigma.is_finite() && sigma >= 0.0) {
-        return Err(Error::input(
-            file,
-            "field cavity_sigma_m",
-            format!(
-                "expected the cavities' 1-sigma machining uncertainty, a finite number of m >= 0 \
-                 (0 when exact), got {sigma}"
-            ),
-        ));
-    }
-    if board.markers.len() < 3 {
-        return Err(Error::input(
-            file,
-            "field markers",
-            "expected at least three board markers",
-        ));
-    }
-    let mut seen: BTreeMap<&str, usize> = BTreeMap::new();
-    for (j, m) in board.markers.iter().enumerate() {
-        if let Some(&i) = seen.get(m.name.as_str()) {
-            return Err(Error::input(
-                file,
-                format!("field markers[{j}].name"),
-                format!(
-                    "marker {:?} appears twice: markers[{i}] at {} and markers[{j}] at {}; \
-                     expected unique names (each names one marker of the recording)",
-                    m.name,
-                    xyz(&board.markers[i].position_m),
-                    xyz(&m.position_m)
-                ),
-            ));
-        }
-        seen.insert(&m.name, j);
-    }
-    let mut seen: BTreeMap<&str, usize> = BTreeMap::new();
-    for (j, c) in board.cavities.iter().enumerate() {
-        if let Some(&i) = seen.get(c.id.as_str()) {
-            return Err(Error::input(
-                file,
-                format!("field cavities[{j}].id"),
-                format!(
-                    "cavity {:?} appears twice: cavities[{i}] at {} and cavities[{j}] at {}; \
-                     expected unique ids",
-                    c.id,
-                    xyz(&board.cavities[i].position_m),
-                    xyz(&c.position_m)
-                ),
-            ));
-        }
-        seen.insert(&c.id, j);
-    }
-    Ok(())
-}
-
-/// Every marker the registrations use is one marker of the recording, so its name must be
-/// unique among the session's base markers (`session_file` names session.json) and the board's
-/// (`board`: the layout and its file, when registering the board too).
+/// Every marker the registrations use is one marker of the recording, so a board marker must
+/// not share its name with a base marker of the session (`session_file` names session.json);
+/// each list's own names are unique already ([`Board::check`], [`Session::check`]).
 pub fn check_markers(board: Option<(&Board, &Path)>, session: &Session, session_file: &str) -> Result<()> {
     let base = &session.markers.base;
-    let mut seen: BTreeMap<&str, usize> = BTreeMap::new();
-    for (j, m) in base.iter().enumerate() {
-        if let Some(&i) = seen.get(m.name.as_str()) {
+    let Some((board, path)) = board else {
+        return Ok(());
+    };
+    for (i, m) in board.markers.iter().enumerate() {
+        if let Some(j) = base.iter().position(|b| b.name == m.name) {
             return Err(Error::input(
-                session_file,
-                format!("field markers.base[{j}].name"),
+                path,
+                format!("field markers[{i}].name"),
                 format!(
-                    "base marker {:?} appears twice: markers.base[{i}] at {} and markers.base[{j}] at {}; \
-                     expected unique names (each names one marker of the recording)",
+                    "marker {:?} (markers[{i}], at {} on the board) is also base marker \
+                     markers.base[{j}] of {session_file} (at {} on the base); expected board \
+                     and base markers to have distinct names",
                     m.name,
-                    xyz(&base[i].position_m),
-                    xyz(&m.position_m)
+                    xyz(&m.position_m),
+                    xyz(&base[j].position_m)
                 ),
             ));
-        }
-        seen.insert(&m.name, j);
-    }
-    if let Some((board, path)) = board {
-        for (i, m) in board.markers.iter().enumerate() {
-            if let Some(&j) = seen.get(m.name.as_str()) {
-                return Err(Error::input(
-                    path,
-                    format!("field markers[{i}].name"),
-                    format!(
-                        "marker {:?} (markers[{i}], at {} on the board) is also base marker \
-                         markers.base[{j}] of {session_file} (at {} on the base); expected board \
-                         and base markers to have distinct names",
-                        m.name,
-                        xyz(&m.position_m),
-                        xyz(&base[j].position_m)
-                    ),
-                ));
-            }
         }
     }
     Ok(())
@@ -232,7 +150,7 @@ pub fn run(board_path: Option<&Path>, mocap_path: &Path, session_path: &Path, ou
     let mut inputs = vec![mocap_path, session_path];
     inputs.extend(board_path);
     artefact::check_output_not_input(output, &inputs)?;
-    let board = board_path.map(read_board).transpose()?;
+    let board = board_path.map(Board::read).transpose()?;
     let session = Session::read(session_path)?;
     check_markers(
         board.as_ref().zip(board_path),
