@@ -31,6 +31,7 @@ pub mod iso9283;
 pub mod kinematics;
 pub mod layout;
 pub mod mcap_io;
+pub mod names;
 pub mod observations;
 pub mod par;
 pub mod params;

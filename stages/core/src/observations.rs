@@ -348,11 +348,8 @@ impl Observations {
                 }
             }
         }
-        let mut seen = std::collections::HashMap::with_capacity(self.points.len());
-        for (i, p) in self.points.iter().enumerate() {
-            if let Some(first) = seen.insert(p.id.as_str(), i) {
-                return Err(repeated_id(file, &p.id, first, i));
-            }
+        if let Some((first, i)) = crate::names::first_repeat(self.points.iter().map(|p| p.id.as_str())) {
+            return Err(repeated_id(file, &self.points[i].id, first, i));
         }
         Ok(())
     }

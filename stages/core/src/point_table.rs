@@ -47,8 +47,7 @@ impl PointTable {
         if (1..n).all(|i| self.id(i - 1) < self.id(i)) {
             return None;
         }
-        let mut seen = std::collections::HashMap::with_capacity(n);
-        (0..n).find_map(|i| seen.insert(self.id(i), i).map(|first| (first, i)))
+        crate::names::first_repeat((0..n).map(|i| self.id(i)))
     }
 
     /// Point `i`'s id.

@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::encoder::Encoder;
 use crate::error::{Error, Result};
+use crate::names::first_repeat;
 
 /// Schema tag of a session document.
 pub const SESSION_SCHEMA: &str = "dhcal.session/1";
@@ -560,12 +561,4 @@ impl Board {
 /// A position for a message: `[x, y, z] m`.
 fn xyz(p: &[f64; 3]) -> String {
     format!("[{}, {}, {}] m", p[0], p[1], p[2])
-}
-
-/// The first name that an earlier one repeats, as `(earlier, later)` indices.
-fn first_repeat<'a>(names: impl Iterator<Item = &'a str>) -> Option<(usize, usize)> {
-    let mut seen = BTreeMap::new();
-    names
-        .enumerate()
-        .find_map(|(j, n)| seen.insert(n, j).map(|i| (i, j)))
 }

@@ -396,32 +396,30 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
         || format!("recording {:?} visits {} {what}", rec.name, expected.len()),
         || {
             format!(
-                    "found {} dwells (at {} s on the encoder clock) but recording {:?} visits {} {what}: a dwell \
-                     is missing or extra (thresholds: {} rad/s for at least {} s)",
-                    log.dwells.len(),
-                    list_dwells(&log.dwells),
-                    rec.name,
-                    expected.len(),
-                    settings.max_joint_speed_rad_s,
-                    settings.min_dwell_s
-                            )
+                "found {} dwells (at {} s on the encoder clock) but recording {:?} visits {} {what}: a dwell \
+                 is missing or extra (thresholds: {} rad/s for at least {} s)",
+                log.dwells.len(),
+                list_dwells(&log.dwells),
+                rec.name,
+                expected.len(),
+                settings.max_joint_speed_rad_s,
+                settings.min_dwell_s
+            )
         },
     )?;
 
     // After the count (a visit too many is named as such), before any pairing.
     if rec.use_ == Use::Calibration {
-        let mut first_visit: BTreeMap<&str, usize> = BTreeMap::new();
-        for (k, id) in rec.visits.iter().enumerate() {
-            if let Some(j) = first_visit.insert(id, k) {
-                return Err(Error::input(
-                    &sfile,
-                    visit_field(k),
-                    format!(
-                        "cavity {id:?} is visited twice, at visits[{j}] and visits[{k}]; expected each cavity once \
-                         in the visiting order"
-                    ),
-                ));
-            }
+        if let Some((j, k)) = dhcal_core::names::first_repeat(&rec.visits) {
+            let id = &rec.visits[k];
+            return Err(Error::input(
+                &sfile,
+                visit_field(k),
+                format!(
+                    "cavity {id:?} is visited twice, at visits[{j}] and visits[{k}]; expected each cavity once \
+                     in the visiting order"
+                ),
+            ));
         }
     }
 

@@ -114,16 +114,16 @@ pub fn run_closed_loop(inp: &RunInputs, output: &Path) -> Result<()> {
         || format!("closed-loop run {:?} makes {expected}", run.name),
         || {
             format!(
-                    "found {} dwells but closed-loop run {:?} makes {expected} ({} cycles x {} poses, then {} for \
-                     the trajectories); thresholds: {} rad/s for at least {} s",
-                    log.dwells.len(),
-                    run.name,
-                    cl.pose_cycles,
-                    sp.points.len(),
-                    expected - pose_dwells,
-                    settings.max_joint_speed_rad_s,
-                    settings.min_dwell_s
-                            )
+                "found {} dwells but closed-loop run {:?} makes {expected} ({} cycles x {} poses, then {} for \
+                 the trajectories); thresholds: {} rad/s for at least {} s",
+                log.dwells.len(),
+                run.name,
+                cl.pose_cycles,
+                sp.points.len(),
+                expected - pose_dwells,
+                settings.max_joint_speed_rad_s,
+                settings.min_dwell_s
+            )
         },
     )?;
     let marker = read_marker(
