@@ -167,52 +167,13 @@ pub fn run(opts: &Options) -> Result<()> {
 /// recorded counts into joint values with, so commands and recordings count alike). Every
 /// movable joint needs exactly one entry, and every entry must name a movable joint.
 pub fn session_encoders(session: &Session, robot: &Robot, file: &str) -> Result<Vec<Encoder>> {
-    let joints = &session.encoders.joints;
-    for (i, e) in joints.iter().enumerate() {
-        let at = format!("field encoders.joints[{i}].joint");
-        let movable = robot
-            .links
-            .iter()
-            .any(|l| l.name == e.joint && l.joint != JointKind::Fixed);
-        if !movable {
-            return Err(Error::input(
-                file,
-                at,
-                format!("{:?} is not a movable link of model {:?}", e.joint, robot.name),
-            ));
-        }
-        if let Some(k) = joints[..i].iter().position(|f| f.joint == e.joint) {
-            return Err(Error::input(
-                file,
-                at,
-                format!(
-                    "joint {:?} has two encoders: encoders.joints[{k}] and [{i}]",
-                    e.joint
-                ),
-            ));
-        }
-    }
-    robot
-        .links
+    let entries: Vec<(&str, Encoder)> = session
+        .encoders
+        .joints
         .iter()
-        .filter(|l| l.joint != JointKind::Fixed)
-        .map(|l| {
-            joints
-                .iter()
-                .find(|e| e.joint == l.name)
-                .map(|e| e.encoder)
-                .ok_or_else(|| {
-                    Error::input(
-                        file,
-                        "field encoders.joints",
-                        format!(
-                            "no encoder for joint {:?} of model {:?}; every movable joint needs one",
-                            l.name, robot.name
-                        ),
-                    )
-                })
-        })
-        .collect()
+        .map(|e| (e.joint.as_str(), e.encoder))
+        .collect();
+    dhcal_core::encoder::by_joint(&entries, robot, file, "encoders.joints", "joint")
 }
 
 /// Refuse targets whose trajectories would need more than [`trajectory::MAX_SAMPLES`] samples

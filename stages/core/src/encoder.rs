@@ -102,44 +102,66 @@ impl EncoderConfig {
     pub fn for_robot(&self, robot: &Robot, file: &str) -> Result<Vec<Encoder>> {
         for (i, e) in self.joints.iter().enumerate() {
             e.encoder.validate(file, &format!("joints[{i}]"))?;
-            let movable = robot
-                .links
-                .iter()
-                .any(|l| l.name == e.name && l.joint != JointKind::Fixed);
-            if !movable {
-                return Err(Error::input(
-                    file,
-                    format!("field joints[{i}].name"),
-                    format!("{:?} is not a movable link of model {:?}", e.name, robot.name),
-                ));
-            }
-            if self.joints[..i].iter().any(|f| f.name == e.name) {
-                return Err(Error::input(
-                    file,
-                    format!("field joints[{i}].name"),
-                    format!("{:?} appears twice", e.name),
-                ));
-            }
         }
-        robot
+        let entries: Vec<(&str, Encoder)> =
+            self.joints.iter().map(|e| (e.name.as_str(), e.encoder)).collect();
+        by_joint(&entries, robot, file, "joints", "name")
+    }
+}
+
+/// The encoder of every movable joint of `robot`, in joint order, from `(link name, encoder)`
+/// entries, the list at field `list` of `file` whose entries name their link in `key`
+/// (`joints[i].name` of a `dhcal.encoders/1` file, `encoders.joints[i].joint` of a session).
+/// Every movable joint needs exactly one entry, and every entry must name a movable joint.
+pub fn by_joint(
+    entries: &[(&str, Encoder)],
+    robot: &Robot,
+    file: &str,
+    list: &str,
+    key: &str,
+) -> Result<Vec<Encoder>> {
+    for (i, (name, _)) in entries.iter().enumerate() {
+        let at = format!("field {list}[{i}].{key}");
+        let movable = robot
             .links
             .iter()
-            .filter(|l| l.joint != JointKind::Fixed)
-            .map(|l| {
-                self.joints
-                    .iter()
-                    .find(|e| e.name == l.name)
-                    .map(|e| e.encoder)
-                    .ok_or_else(|| {
-                        Error::input(
-                            file,
-                            "field joints",
-                            format!("no encoder for joint {:?}; every movable joint needs one", l.name),
-                        )
-                    })
-            })
-            .collect()
+            .any(|l| l.name == *name && l.joint != JointKind::Fixed);
+        if !movable {
+            return Err(Error::input(
+                file,
+                at,
+                format!("{name:?} is not a movable link of model {:?}", robot.name),
+            ));
+        }
+        if let Some(k) = entries[..i].iter().position(|(f, _)| f == name) {
+            return Err(Error::input(
+                file,
+                at,
+                format!("joint {name:?} has two encoders: {list}[{k}] and [{i}]"),
+            ));
+        }
     }
+    robot
+        .links
+        .iter()
+        .filter(|l| l.joint != JointKind::Fixed)
+        .map(|l| {
+            entries
+                .iter()
+                .find(|(name, _)| *name == l.name)
+                .map(|(_, e)| *e)
+                .ok_or_else(|| {
+                    Error::input(
+                        file,
+                        format!("field {list}"),
+                        format!(
+                            "no encoder for joint {:?} of model {:?}; every movable joint needs one",
+                            l.name, robot.name
+                        ),
+                    )
+                })
+        })
+        .collect()
 }
 
 /// The encoders a robot document declares (`"encoder": {...}` on every movable link), in joint
