@@ -14,7 +14,8 @@
 //! pass between the session stages (`cavities`, `closed_loop`, `verification`), and a terminal-only progress
 //! line (`progress`).
 //!
-//! The maths modules (`kinematics`, `params`, `ik`, `trajectory`, `iso9283`, `urdf`) do no I/O;
+//! The maths modules (`kinematics`, `params`, `ik`, `trajectory`, `iso9283`, `registration`,
+//! `urdf`) do no I/O;
 //! `artefact`, `mcap_io`, `formats`, `session` and `cli` are the only places that touch files,
 //! and `cli` alone process exit codes.
 
@@ -38,6 +39,7 @@ pub mod params;
 pub mod point_table;
 pub mod points_scan;
 pub mod progress;
+pub mod registration;
 pub mod robot;
 pub mod session;
 pub mod setpoints;

@@ -14,6 +14,36 @@ use crate::point_table::{Columns, PointTable};
 /// Schema tag of an observations document.
 pub const SCHEMA: &str = "dhcal.observations/1";
 
+/// The frame the positions of a document are in (its `frame` field).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Frame {
+    /// `"base"`: the robot base frame, the frame the model's `base` places link 0 in.
+    #[default]
+    Base,
+    /// `"measurement"`: the measuring instrument's own frame (a tracker, a camera); where the
+    /// robot's base sits in it is unknown, and the fit finds it (see dhcal-fit's registration).
+    Measurement,
+}
+
+impl Frame {
+    /// The frame named by a document's `frame` field, `None` for any other value.
+    pub fn parse(s: &str) -> Option<Frame> {
+        match s {
+            "base" => Some(Frame::Base),
+            "measurement" => Some(Frame::Measurement),
+            _ => None,
+        }
+    }
+
+    /// The field's value.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Frame::Base => "base",
+            Frame::Measurement => "measurement",
+        }
+    }
+}
+
 /// One static pose.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Observation {
@@ -99,7 +129,10 @@ pub fn decode_table(file: &str, bytes: &[u8], dof: usize) -> Result<PointTable> 
     }
     let doc: Observations = crate::artefact::decode_json::<CoreObservations>(file, bytes, SCHEMA)?.into();
     doc.validate(file, Some(dof))?;
-    Ok(PointTable::from_points(&doc.points, dof).expect("a validated document's points make a table"))
+    let frame = Frame::parse(&doc.frame).expect("a validated document's frame is known");
+    Ok(PointTable::from_points(&doc.points, dof)
+        .expect("a validated document's points make a table")
+        .in_frame(frame))
 }
 
 /// The error for point `again` repeating the id of point `first`.
@@ -187,10 +220,11 @@ pub fn split_decode(bytes: &[u8], pieces: usize, dof: usize) -> Option<PointTabl
     head.extend_from_slice(&bytes[..open + 1]);
     head.extend_from_slice(&bytes[close - 1..]);
     let doc: CoreObservations = serde_json::from_slice(&head).ok()?;
-    if !doc.points.is_empty() || doc.schema != SCHEMA || doc.frame != "base" {
+    let frame = Frame::parse(&doc.frame)?;
+    if !doc.points.is_empty() || doc.schema != SCHEMA {
         return None;
     }
-    Some(points.finish())
+    Some(points.finish().in_frame(frame))
 }
 
 /// Offset of the `[` opening the value of `key` in the top-level object, by a structural scan
@@ -299,16 +333,25 @@ impl Observations {
         }
     }
 
+    /// The document's frame (`Base` for an unknown value, which [`Self::validate`] refuses).
+    pub fn frame(&self) -> Frame {
+        Frame::parse(&self.frame).unwrap_or_default()
+    }
+
     /// Check the schema tag, the frame, finiteness and that every point has `dof` joint values.
     pub fn validate(&self, file: &str, dof: Option<usize>) -> Result<()> {
         if self.schema != SCHEMA {
             return Err(crate::artefact::schema_mismatch(file, &self.schema, SCHEMA));
         }
-        if self.frame != "base" {
+        if Frame::parse(&self.frame).is_none() {
             return Err(Error::input(
                 file,
                 "field frame",
-                format!("expected \"base\", got {:?}", self.frame),
+                format!(
+                    "expected \"base\" (the robot base frame) or \"measurement\" (the measuring \
+                     instrument's frame), got {:?}",
+                    self.frame
+                ),
             ));
         }
         for (i, p) in self.points.iter().enumerate() {

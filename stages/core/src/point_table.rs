@@ -8,7 +8,7 @@ use std::sync::Arc;
 
 use nalgebra::Vector3;
 
-use crate::observations::Observation;
+use crate::observations::{Frame, Observation};
 
 /// Points as columns, every point with the same number of joint values (`dof`). Built through
 /// [`Columns`]; read-only once built (the joint and position columns are shared, not copied, by
@@ -22,9 +22,22 @@ pub struct PointTable {
     joints: Arc<Vec<f64>>,
     positions: Arc<Vec<Vector3<f64>>>,
     sigma_m: Vec<Option<f64>>,
+    /// The document's frame.
+    frame: Frame,
 }
 
 impl PointTable {
+    /// The frame the positions are in (the document's `frame`).
+    pub fn frame(&self) -> Frame {
+        self.frame
+    }
+
+    /// The same points, their positions said to be in `frame`.
+    pub fn in_frame(mut self, frame: Frame) -> PointTable {
+        self.frame = frame;
+        self
+    }
+
     /// Number of points.
     pub fn len(&self) -> usize {
         self.id_ends.len()
@@ -79,17 +92,37 @@ impl PointTable {
     /// Every `stride`-th point (from the first), as a table of its own.
     pub fn every(&self, stride: usize) -> PointTable {
         let stride = stride.max(1);
-        let mut c = Columns::new(self.dof, self.len().div_ceil(stride));
-        for i in (0..self.len()).step_by(stride) {
+        let picked: Vec<usize> = (0..self.len()).step_by(stride).collect();
+        self.subset(&picked)
+    }
+
+    /// The points at `indices` (in that order), as a table of its own in the same frame.
+    pub fn subset(&self, indices: &[usize]) -> PointTable {
+        let mut c = Columns::new(self.dof, indices.len());
+        for &i in indices {
             c.push(
                 self.id(i),
                 self.joints_of(i),
                 self.positions[i].into(),
                 self.sigma_m[i],
             )
-            .expect("a table's own points fit its shape");
+            .expect("a table's points are valid");
         }
-        c.finish()
+        c.finish().in_frame(self.frame)
+    }
+
+    /// The same points with every position replaced by `f` of it (a change of frame): the ids,
+    /// joints and sigmas are shared or copied, the frame is `frame`.
+    pub fn map_positions(&self, frame: Frame, f: impl Fn(&Vector3<f64>) -> Vector3<f64>) -> PointTable {
+        PointTable {
+            dof: self.dof,
+            ids: self.ids.clone(),
+            id_ends: self.id_ends.clone(),
+            joints: self.joints.clone(),
+            positions: Arc::new(self.positions.iter().map(f).collect()),
+            sigma_m: self.sigma_m.clone(),
+            frame,
+        }
     }
 
     /// The table of `points`, which have `dof` joint values each; `None` if one has not, or has
@@ -171,6 +204,7 @@ impl Columns {
             joints: Arc::new(self.joints),
             positions: Arc::new(self.positions),
             sigma_m: self.sigma_m,
+            frame: Frame::Base,
         }
     }
 }

@@ -18,9 +18,10 @@ use std::path::Path;
 use dhcal_core::artefact::{self, Provenance};
 use dhcal_core::cavities::{BaseCavity, Cavities, MarkerMean, Registration, SCHEMA};
 use dhcal_core::mcap_io::{MarkerMsg, Stream, StreamReader};
+use dhcal_core::registration::rigid_fit;
 use dhcal_core::session::{Board, NamedPoint, Session};
 use dhcal_core::{Error, Result};
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::{Rotation3, Vector3};
 
 fn xyz(p: &[f64; 3]) -> String {
     format!("[{}, {}, {}] m", p[0], p[1], p[2])
@@ -51,31 +52,6 @@ pub fn check_markers(board: Option<(&Board, &Path)>, session: &Session, session_
         }
     }
     Ok(())
-}
-
-/// Least-squares rigid transform with `b_i ~ R a_i + t` (Kabsch), for at least three
-/// non-collinear pairs.
-pub fn rigid_fit(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Option<(Matrix3<f64>, Vector3<f64>)> {
-    let n = a.len() as f64;
-    if a.len() < 3 || a.len() != b.len() {
-        return None;
-    }
-    let ca = a.iter().sum::<Vector3<f64>>() / n;
-    let cb = b.iter().sum::<Vector3<f64>>() / n;
-    let mut h = Matrix3::zeros();
-    for (p, q) in a.iter().zip(b) {
-        h += (p - ca) * (q - cb).transpose();
-    }
-    let svd = h.svd(true, true);
-    let (u, vt) = (svd.u?, svd.v_t?);
-    // The second singular value vanishes for collinear points: the rotation is then undefined.
-    if svd.singular_values[1] < 1e-12 * svd.singular_values[0].max(1e-300) {
-        return None;
-    }
-    let v = vt.transpose();
-    let d = (v * u.transpose()).determinant().signum();
-    let r = v * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * u.transpose();
-    Some((r, cb - r * ca))
 }
 
 struct Acc {
@@ -297,27 +273,4 @@ pub fn run(board_path: Option<&Path>, mocap_path: &Path, session_path: &Path, ou
         provenance: prov,
     };
     artefact::write_json_atomic(output, &doc)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn kabsch_recovers_a_transform() {
-        let r = *Rotation3::from_euler_angles(0.2, -0.3, 1.1).matrix();
-        let t = Vector3::new(1.0, -2.0, 0.5);
-        let a = vec![
-            Vector3::new(0.1, 0.0, 0.0),
-            Vector3::new(0.0, 0.2, 0.0),
-            Vector3::new(0.0, 0.0, 0.3),
-            Vector3::new(0.1, 0.1, 0.1),
-        ];
-        let b: Vec<_> = a.iter().map(|p| r * p + t).collect();
-        let (r2, t2) = rigid_fit(&a, &b).unwrap();
-        assert!((r2 - r).norm() < 1e-12);
-        assert!((t2 - t).norm() < 1e-12);
-        let collinear = vec![Vector3::zeros(), Vector3::x(), Vector3::x() * 2.0];
-        assert!(rigid_fit(&collinear, &collinear).is_none());
-    }
 }
