@@ -278,13 +278,18 @@ fn is_glob(s: &str) -> bool {
     s.contains(['*', '?'])
 }
 
-/// Resolve the free set: default, plus `free`, minus `fix`; an exact name in `free` beats a
-/// glob in `fix`. Returned in parameter-index order.
+/// Resolve the free set: the default set, plus every parameter a `free` pattern matches, minus
+/// every one a `fix` pattern matches, with this precedence where both match: `--free` beats a
+/// glob in `--fix` (`--fix '*' --free 'base.*'` fits the base pose alone), and an exact name in
+/// `--fix` beats a glob in `--free` (`--free 'base.*' --fix base.z_m`). The same exact name in
+/// both is refused as a contradiction. Returned in parameter-index order.
 pub fn resolve_free(robot: &Robot, free: &[String], fix: &[String]) -> Result<Vec<ParamId>> {
     let mut set: Vec<ParamId> = default_free(robot);
+    let mut freed = Vec::new();
     let mut exact_free = Vec::new();
     for pat in free {
         for p in select(pat, robot)? {
+            freed.push(p);
             if !is_glob(pat) {
                 exact_free.push(p);
             }
@@ -295,7 +300,15 @@ pub fn resolve_free(robot: &Robot, free: &[String], fix: &[String]) -> Result<Ve
     }
     for pat in fix {
         let hits = select(pat, robot)?;
-        set.retain(|p| !hits.contains(p) || (is_glob(pat) && exact_free.contains(p)));
+        if !is_glob(pat) {
+            if let Some(p) = hits.iter().find(|p| exact_free.contains(p)) {
+                return Err(Error::usage(format!(
+                    "{} is named both by --free and by --fix: say which",
+                    p.name(robot)
+                )));
+            }
+        }
+        set.retain(|p| !hits.contains(p) || (is_glob(pat) && freed.contains(p)));
     }
     set.sort_by_key(|p| p.index(robot.links.len()));
     Ok(set)
@@ -352,6 +365,50 @@ pub fn resolve_bounds(robot: &Robot, params: &[ParamId], flags: &[String]) -> Re
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn arm() -> Robot {
+        let doc: crate::robot::RobotDoc = serde_json::from_str(
+            r#"{"schema": "dhcal.robot/1", "name": "t", "convention": "dh", "links": [
+                {"name": "j1", "joint": "revolute", "d_m": 0.1, "theta_deg": 0, "a_m": 0, "alpha_deg": 90},
+                {"name": "j2", "joint": "revolute", "d_m": 0, "theta_deg": 0, "a_m": 0.4, "alpha_deg": 0}]}"#,
+        )
+        .expect("a document");
+        Robot::from_doc(doc, "t.json").expect("a model")
+    }
+
+    fn names(robot: &Robot, free: &[&str], fix: &[&str]) -> Vec<String> {
+        let s = |v: &[&str]| v.iter().map(|p| p.to_string()).collect::<Vec<_>>();
+        resolve_free(robot, &s(free), &s(fix))
+            .expect("resolved")
+            .iter()
+            .map(|p| p.name(robot))
+            .collect()
+    }
+
+    #[test]
+    fn free_beats_a_fix_glob_and_an_exact_fix_beats_a_free_glob() {
+        let r = arm();
+        assert_eq!(
+            names(&r, &["base.*"], &["*"]),
+            [
+                "base.x_m",
+                "base.y_m",
+                "base.z_m",
+                "base.roll_deg",
+                "base.pitch_deg",
+                "base.yaw_deg"
+            ]
+        );
+        assert_eq!(names(&r, &["j2.a_m"], &["*"]), ["j2.a_m"]);
+        assert_eq!(
+            names(&r, &["tool.*"], &["tool.z_m", "j*"]),
+            ["tool.x_m", "tool.y_m"]
+        );
+        assert!(names(&r, &[], &["*"]).is_empty());
+        // The same exact name both ways is a contradiction.
+        let both = resolve_free(&r, &["j1.d_m".into()], &["j1.d_m".into()]).unwrap_err();
+        assert!(both.to_string().contains("j1.d_m is named both"), "{both}");
+    }
 
     #[test]
     fn globs() {

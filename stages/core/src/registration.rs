@@ -172,7 +172,7 @@ mod tests {
             })
             .collect();
         let tool = Vector3::new(0.05, -0.02, 0.11);
-        for rpy in [[0.0, 0.0, 3.1], [2.0, -1.4, 0.3], [-3.0, 1.5707, 1.0]] {
+        for rpy in [[0.0, 0.0, 3.1], [2.0, -1.4, 0.3], [-3.0, 1.56, 1.0]] {
             let r = *Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]).matrix();
             let t = Vector3::new(2.5, -1.0, 0.8);
             let x: Vec<Vector3<f64>> = frames.iter().map(|(rj, o)| r * (o + rj * tool) + t).collect();

@@ -5,6 +5,7 @@
 //! the calibrated model plus a `dhcal.fit/1` report: objective history, per-parameter deviation,
 //! bound, standard error, per-point residuals, and the identifiability analysis at the solution.
 
+pub mod frame;
 pub mod problem;
 pub mod report;
 pub mod solver;
@@ -67,6 +68,9 @@ pub struct Fit<'a> {
     pub status: Status,
     /// Messages for stderr (held parameters, weak directions).
     pub notes: Vec<String>,
+    /// Why the result cannot be trusted although the solver stopped well (a base pose piled on
+    /// its bounds): the binary exits 1 with it.
+    pub failure: Option<String>,
 }
 
 pub use dhcal_core::identifiability::scaled_jacobian;
@@ -395,6 +399,11 @@ pub fn fit<'a>(nominal: &Robot, points: &'a PointTable, opts: &FitOptions) -> Re
         )));
     }
     let free = problem::resolve_free(nominal, &opts.free, &opts.fix)?;
+    if free.is_empty() {
+        return Err(Error::usage(
+            "--free and --fix leave no parameter to fit (see dhcal-fit --help for their precedence)",
+        ));
+    }
     let bounds = problem::resolve_bounds(nominal, &free, &opts.bounds)?;
     if !(opts.huber_delta_m.is_finite() && opts.huber_delta_m > 0.0) {
         return Err(Error::usage(
@@ -469,10 +478,102 @@ pub fn fit<'a>(nominal: &Robot, points: &'a PointTable, opts: &FitOptions) -> Re
         });
     }
     report.identifiability.pinned_at_bound = decision.pinned.iter().map(|&i| free[i].name(nominal)).collect();
+    let (outliers, rule) = frame::outliers(&report.residuals.after_m);
+    if !outliers.is_empty() {
+        let worst: Vec<String> = outliers
+            .iter()
+            .map(|&i| format!("{} ({:.1} mm)", points.id(i), report.residuals.after_m[i] * 1e3))
+            .collect();
+        notes.push(format!(
+            "outliers: {} of {} points have a residual above {:.3} mm (5 x the robust sigma {:.3} mm): {}; \
+             --reject-outliers refits without them",
+            outliers.len(),
+            points.len(),
+            rule.threshold_mm,
+            rule.robust_sigma_mm,
+            worst.join(", ")
+        ));
+    }
+    report.outliers = outliers.iter().map(|&i| points.id(i)).collect();
+    report.outlier_rule = rule;
+    let failure = bound_failure(&report, points.frame());
+    report.warnings = warnings(nominal, &report);
+    for w in &report.warnings {
+        notes.push(format!("warning: {w}"));
+    }
     Ok(Fit {
         calibrated,
         status: outcome.status,
         report,
         notes,
+        failure,
     })
+}
+
+/// A base-frame fit whose base pose ends on a bound: the data put the robot farther from its
+/// nominal base than the bounds allow, so every other parameter was bent to make up for it.
+fn bound_failure(report: &FitReport, frame: dhcal_core::observations::Frame) -> Option<String> {
+    let on: Vec<&str> = report
+        .parameters
+        .iter()
+        .filter(|p| p.at_bound && p.status == "fitted" && p.name.starts_with("base."))
+        .map(|p| p.name.as_str())
+        .collect();
+    if on.is_empty() || frame == dhcal_core::observations::Frame::Measurement {
+        return None;
+    }
+    Some(format!(
+        "{} ended on {} bound: the base pose the data need lies beyond the box, and the other \
+         parameters were bent to make up for it (the result is not a calibration). If the positions \
+         are in a tracker's frame, give the observations \"frame\": \"measurement\" (dhcal-fit then \
+         registers the base in closed form, unbounded); else widen the box (--bound 'base.*_m=0.5' \
+         --bound 'base.*_deg=30')",
+        on.join(", "),
+        if on.len() == 1 { "its" } else { "their" }
+    ))
+}
+
+/// What looks wrong without being certainly wrong: most fitted parameters on their bounds, and
+/// angles of the model that look like radians written as degrees.
+fn warnings(nominal: &Robot, report: &FitReport) -> Vec<String> {
+    let mut out = Vec::new();
+    let fitted: Vec<&report::ParamReport> = report
+        .parameters
+        .iter()
+        .filter(|p| p.status == "fitted")
+        .collect();
+    let on = fitted.iter().filter(|p| p.at_bound).count();
+    if fitted.len() >= 4 && 2 * on > fitted.len() {
+        out.push(format!(
+            "{on} of {} fitted parameters ended on their bounds: the nominal model is far from the \
+             data (a wrong unit or a wrong nominal value?) or the bounds are too tight",
+            fitted.len()
+        ));
+    }
+    let radians = [
+        std::f64::consts::FRAC_PI_2,
+        std::f64::consts::PI,
+        std::f64::consts::FRAC_PI_4,
+    ];
+    for l in &nominal.links {
+        for (field, v) in [("alpha_deg", l.alpha), ("theta_deg", l.theta)] {
+            let deg = v.to_degrees().abs();
+            if radians.iter().any(|r| deg > 0.5 && (deg - r).abs() < 1e-3) {
+                out.push(format!(
+                    "{}.{field} is {:.4} degrees, which is {} in radians: is it an angle in \
+                     radians written as degrees?",
+                    l.name,
+                    v.to_degrees(),
+                    if (deg - std::f64::consts::PI).abs() < 1e-3 {
+                        "pi"
+                    } else if (deg - std::f64::consts::FRAC_PI_2).abs() < 1e-3 {
+                        "pi/2"
+                    } else {
+                        "pi/4"
+                    }
+                ));
+            }
+        }
+    }
+    out
 }

@@ -5,6 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, ValueEnum};
 use dhcal_core::artefact::{self, Provenance};
+use dhcal_core::observations::Frame;
 use dhcal_core::{Error, Result};
 use dhcal_fit::{FitOptions, Objective, Settings, Status, Subproblem};
 
@@ -32,6 +33,11 @@ enum SubproblemArg {
 }
 
 /// Identify DH deviations from static poses under box bounds (the paper's Eq. 4).
+///
+/// Observations in the "measurement" frame (positions in a tracker's own frame) are first
+/// registered in closed form (the robot's base pose in that frame and the tool point, global over
+/// rotations); the base pose and the tool point are then fitted about that registration with the
+/// DH set, and the calibrated model's base is the robot's pose in the tracker's frame.
 #[derive(Parser)]
 #[command(name = "dhcal-fit", version, about, long_about = None)]
 struct Args {
@@ -57,7 +63,9 @@ struct Args {
     /// set: d, a, alpha of every link and theta of every moving link.
     #[arg(long, value_name = "PATTERN", value_delimiter = ',')]
     free: Vec<String>,
-    /// Hold these parameters at nominal (names or globs). An exact name in --free beats a glob here.
+    /// Hold these parameters at nominal (names or globs). Where both match, --free beats a glob
+    /// here (`--fix '*' --free 'base.*'` fits the base alone) and an exact name here beats a
+    /// glob in --free.
     #[arg(long, value_name = "PATTERN", value_delimiter = ',')]
     fix: Vec<String>,
     /// Box bound KEY=VALUE, in the key's unit: a field (d_m=0.005, theta_deg=2, a_m=0.005,
@@ -68,6 +76,10 @@ struct Args {
     /// Report whether the mean error after the fit is at most this (m): the paper's E <= k a.
     #[arg(long, value_name = "M")]
     target_mean_error_m: Option<f64>,
+    /// Fit once, then again without the points the first fit names as outliers (residual above
+    /// 5 robust sigmas); fit.json records the ids left out (`rejected`).
+    #[arg(long)]
+    reject_outliers: bool,
     /// Let unidentifiable parameters move instead of holding them at nominal (not advised).
     #[arg(long)]
     keep_unidentifiable: bool,
@@ -205,7 +217,63 @@ fn run(args: Args) -> Result<()> {
         },
         ..FitOptions::default()
     };
-    let fit = dhcal_fit::fit(&robot, &obs, &opts).map_err(|e| e.in_file(&args.observations))?;
+    let in_file = |e: Error| e.in_file(&args.observations);
+    // Tracker-frame points are registered first and fitted in the model's frame (see
+    // dhcal_fit::frame); base-frame points are checked for plausibility as they are.
+    let registered = match obs.frame() {
+        Frame::Measurement => Some(dhcal_fit::frame::register(&robot, &obs).map_err(in_file)?),
+        Frame::Base => {
+            let (model, measured) = dhcal_fit::frame::sample_points(&robot, &obs);
+            dhcal_fit::frame::plausibility(&robot, &obs, &model, &measured).map_err(in_file)?;
+            None
+        }
+    };
+    let opts = match &registered {
+        Some(_) => dhcal_fit::frame::measurement_options(&opts),
+        None => opts,
+    };
+    let (start, points) = match &registered {
+        Some(r) => (&r.robot, &r.points),
+        None => (&robot, &obs),
+    };
+    let mut fit = dhcal_fit::fit(start, points, &opts).map_err(in_file)?;
+    // --reject-outliers: once more without the first fit's outliers.
+    let kept;
+    if args.reject_outliers && !fit.report.outliers.is_empty() {
+        let rejected: Vec<String> = fit.report.outliers.iter().map(|s| s.to_string()).collect();
+        let out: std::collections::BTreeSet<&str> = fit.report.outliers.iter().copied().collect();
+        let keep: Vec<usize> = (0..points.len())
+            .filter(|&i| !out.contains(points.id(i)))
+            .collect();
+        kept = points.subset(&keep);
+        let first_notes = std::mem::take(&mut fit.notes);
+        fit = dhcal_fit::fit(start, &kept, &opts).map_err(in_file)?;
+        fit.notes.splice(0..0, first_notes);
+        fit.notes.push(format!(
+            "--reject-outliers: refitted on {} of {} points, without {}",
+            keep.len(),
+            points.len(),
+            rejected.join(", ")
+        ));
+        fit.report.rejected = Some(rejected);
+    }
+    if let Some(r) = &registered {
+        fit.calibrated = dhcal_fit::frame::to_measurement_frame(&fit.calibrated, &r.registration);
+        fit.report.registration = Some(r.report.clone());
+        fit.report.frame = Frame::Measurement.as_str();
+        if !args.quiet {
+            let e = &r.report.error;
+            eprintln!(
+                "dhcal-fit: registered the robot in the measurement frame: base at {:?} m, rpy {:?} deg, \
+                 tool point {:?} m; registration alone leaves {} mm mean, {} mm RMS",
+                r.report.base_xyz_m.map(|v| (v * 1e6).round() / 1e6),
+                r.report.base_rpy_deg.map(|v| (v * 1e4).round() / 1e4),
+                r.report.tool_xyz_m.map(|v| (v * 1e6).round() / 1e6),
+                mm4(e.mean_mm),
+                mm4(e.rms_mm)
+            );
+        }
+    }
 
     // The rest of the observations' hash runs while the report's records are encoded; the
     // provenance (the report's last field) waits for it only when the encoder gets there.
@@ -225,6 +293,7 @@ fn run(args: Args) -> Result<()> {
             "fix": opts.fix,
             "bound": opts.bounds,
             "hold_unidentifiable": opts.hold_unidentifiable,
+            "reject_outliers": args.reject_outliers,
             "target_mean_error_m": opts.target_mean_error_m,
             "settings": opts.settings,
         });
@@ -267,6 +336,10 @@ fn run(args: Args) -> Result<()> {
     );
     artefact::write_json_atomic(&args.output, &doc)?;
     let outcome = match fit.status {
+        _ if fit.failure.is_some() => Err(Error::Failed(format!(
+            "{}; the outputs were written for inspection",
+            fit.failure.as_deref().unwrap_or_default()
+        ))),
         Status::Converged | Status::Settled | Status::TrustRegionCollapsed => Ok(()),
         s => Err(Error::Failed(format!(
             "the fit did not converge ({s:?}: {}); the outputs were written for inspection",

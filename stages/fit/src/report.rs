@@ -236,6 +236,8 @@ pub struct FitReport<'a> {
     pub status: Status,
     pub message: String,
     pub points: usize,
+    /// The observations' frame: `base`, or `measurement` (registered first; see `registration`).
+    pub frame: &'static str,
     /// Objective before and after, in m (sum-norm, Huber) or m^2 (least squares).
     pub objective_before: f64,
     pub objective_after: f64,
@@ -246,6 +248,18 @@ pub struct FitReport<'a> {
     pub sse_after_m2: f64,
     pub error_before: ErrorStats,
     pub error_after: ErrorStats,
+    /// Measurement frame: the closed-form registration the fit started from. `error_before`
+    /// and every base and tool deviation are then relative to it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub registration: Option<crate::frame::RegistrationReport>,
+    /// Ids of the points whose residual after the fit is far beyond the robust scale.
+    pub outliers: Vec<&'a str>,
+    pub outlier_rule: crate::frame::OutlierRule,
+    /// With `--reject-outliers`: the ids left out of this fit (outliers of a first fit on all).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rejected: Option<Vec<String>>,
+    /// What looks wrong without being certainly wrong (also on stderr).
+    pub warnings: Vec<String>,
     /// `--target-mean-error-m` and whether the paper's E <= k a holds after the fit.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub target_mean_error_m: Option<f64>,
@@ -261,7 +275,8 @@ pub struct FitReport<'a> {
     pub provenance: Option<Provenance>,
 }
 
-fn stats(d: &[f64]) -> ErrorStats {
+/// Mean, RMS and maximum of distances in metres, in mm.
+pub fn stats(d: &[f64]) -> ErrorStats {
     let n = d.len().max(1) as f64;
     ErrorStats {
         mean_mm: d.iter().sum::<f64>() / n * 1e3,
@@ -440,6 +455,7 @@ pub fn build<'a>(
         status: outcome.status,
         message: outcome.message.clone(),
         points: n,
+        frame: points.frame().as_str(),
         objective_before,
         objective_after: outcome.objective_final,
         e_before_m: before.iter().sum(),
@@ -448,6 +464,11 @@ pub fn build<'a>(
         sse_after_m2: sse,
         error_before: stats(&before),
         error_after: stats(&after),
+        registration: None,
+        outliers: vec![],
+        outlier_rule: crate::frame::outliers(&[]).1,
+        rejected: None,
+        warnings: vec![],
         target_mean_error_m: opts.target_mean_error_m,
         target_met,
         iterations: outcome.iterations.clone(),
