@@ -43,6 +43,7 @@ pub mod registration;
 pub mod robot;
 pub mod session;
 pub mod setpoints;
+pub mod stats;
 pub mod trajectory;
 pub mod urdf;
 pub mod verification;

@@ -60,23 +60,7 @@ pub fn parse_model(arg: &str, role: &str) -> ModelInput {
     }
 }
 
-/// Two-sided 95% quantile of Student's t with `df` degrees of freedom (Cornish–Fisher
-/// expansion; exact values for df < 4).
-pub fn t975(df: usize) -> f64 {
-    match df {
-        0 => f64::NAN,
-        1 => 12.7062,
-        2 => 4.3027,
-        3 => 3.1824,
-        _ => {
-            let z: f64 = 1.959964;
-            let d = df as f64;
-            z + (z.powi(3) + z) / (4.0 * d)
-                + (5.0 * z.powi(5) + 16.0 * z.powi(3) + 3.0 * z) / (96.0 * d * d)
-                + (3.0 * z.powi(7) + 19.0 * z.powi(5) + 17.0 * z.powi(3) - 15.0 * z) / (384.0 * d.powi(3))
-        }
-    }
-}
+pub use dhcal_core::stats::t975;
 
 /// Run the stage: `models` on the held-out `observations`, and the closed-loop `runs` judged
 /// with `path_points` normal planes per trajectory (ISO 9283 §8).
