@@ -29,7 +29,14 @@ include pipelines/session.mk
 ifneq ($(filter-out help build test bench clean,$(or $(MAKECMDGOALS),help)),)
 include $(O)/plan.mk
 endif
+# A static-pose session (session.json of schema dhcal.pose-session/1: a URDF and a table of
+# measured poses) has a pipeline of its own; a recorded one (Vicon + encoders) the calibration
+# table's. (Before plan.mk exists SESSION_KIND is empty: make then remakes plan.mk and starts again.)
+ifeq ($(SESSION_KIND),poses)
+include pipelines/poses.mk
+else
 include pipelines/calibrate.mk
+endif
 include pipelines/render.mk
 
 .PHONY: help build test bench calibrate setpoints render clean

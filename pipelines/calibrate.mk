@@ -16,12 +16,6 @@
 #   models (+ runs)    -> verification.json           dhcal-verify
 #   everything         -> report.md + report.html     dhcal-report
 
-SESSION_JSON := $(RAW)/session.json
-
-$(O)/plan.mk: $(SESSION_JSON) $(BIN)/dhcal-plan
-	@mkdir -p $(@D)
-	$(BIN)/dhcal-plan --session $< --output $@
-
 $(O)/%/mocap.mcap: $$(VICON_$$*) $(BIN)/dhcal-ingest-vicon
 	@mkdir -p $(@D)
 	$(BIN)/dhcal-ingest-vicon --input $< --output $@
@@ -43,7 +37,7 @@ $(O)/fit-%/calibration.observations.json: $$(foreach r,$$(FIT_$$*),$(O)/$$(r)/ob
 
 $(O)/fit-%/calibrated.robot.json $(O)/fit-%/fit.json: $(O)/fit-%/calibration.observations.json $$(ROBOT) $(BIN)/dhcal-fit
 	$(BIN)/dhcal-fit --robot $(ROBOT) --observations $< --output $(O)/fit-$*/calibrated.robot.json \
-	  --report $(O)/fit-$*/fit.json --quiet $(FIT_FLAGS)
+	  --report $(O)/fit-$*/fit.json --quiet $(FITFLAGS_$*) $(FIT_FLAGS)
 
 $(O)/verification.observations.json: $$(foreach r,$$(VERIFICATION),$(O)/$$(r)/observations.json) $(BIN)/dhcal-extract
 	$(BIN)/dhcal-extract --merge $(filter %.json,$^) --output $@

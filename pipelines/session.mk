@@ -22,6 +22,12 @@ TRUTH := $(wildcard $(RAW)/truth.robot.json)
 endif
 
 O := $(OUT)/$(NAME)
+SESSION_JSON := $(RAW)/session.json
+
+# The session's plan: which kind of session (recorded or static poses) and its variables.
+$(O)/plan.mk: $(SESSION_JSON) $(BIN)/dhcal-plan
+	@mkdir -p $(@D)
+	$(BIN)/dhcal-plan --session $< --output $@
 
 # A simulated session (the demo, or a folder dhcal-simulate wrote, which holds the scenario) has
 # its closed-loop runs executed by the simulator once dhcal-compensate has made their setpoints:

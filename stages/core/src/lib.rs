@@ -38,6 +38,7 @@ pub mod par;
 pub mod params;
 pub mod point_table;
 pub mod points_scan;
+pub mod pose_session;
 pub mod progress;
 pub mod registration;
 pub mod robot;

@@ -39,7 +39,7 @@ fn comment_safe(s: &str) -> String {
     s.replace("--", "-\\u002d")
 }
 
-const STYLE: &str = "\
+pub const STYLE: &str = "\
 body{font-family:system-ui,-apple-system,'Segoe UI',Roboto,Helvetica,Arial,sans-serif;\
 max-width:72rem;margin:2rem auto;padding:0 1rem;color:#1b1f24;line-height:1.45}\
 h1{font-size:1.6rem}h2{font-size:1.3rem;margin-top:2.2rem;border-bottom:1px solid #d0d7de}\

@@ -19,6 +19,7 @@
 
 pub mod html;
 pub mod plots;
+pub mod poses;
 
 use std::fmt::Write as _;
 use std::io::Write as _;
@@ -504,7 +505,13 @@ pub fn run(inp: &Inputs, output: &Path, html: Option<&Path>) -> Result<()> {
     let report = load(inp)?;
     let md = markdown(&report);
     let page = html.map(|h| (h, html::page(&report)));
-    let outputs = std::iter::once((output, md.as_str())).chain(page.as_ref().map(|(h, p)| (*h, p.as_str())));
+    write_pages(output, &md, page.as_ref().map(|(h, p)| (*h, p.as_str())))
+}
+
+/// Write report.md (and report.html): both staged beside their targets, renamed only once
+/// both are written, so the two are written both or neither.
+fn write_pages(output: &Path, md: &str, page: Option<(&Path, &str)>) -> Result<()> {
+    let outputs = std::iter::once((output, md)).chain(page);
     let mut staged = Vec::new();
     let mut stdout = None;
     for (path, text) in outputs {
@@ -522,6 +529,25 @@ pub fn run(inp: &Inputs, output: &Path, html: Option<&Path>) -> Result<()> {
         artefact::write_atomic(Path::new("-"), text.as_bytes())?;
     }
     staged.into_iter().try_for_each(AtomicFile::commit)
+}
+
+/// The report of a static-pose session (see [`poses`]).
+pub fn run_poses(inp: &poses::PoseInputs, output: &Path, html: Option<&Path>) -> Result<()> {
+    let mut all: Vec<&Path> = vec![inp.session, inp.nominal, inp.crossval, inp.urdf];
+    for f in inp.fits {
+        all.push(&f.fit);
+    }
+    artefact::check_output_not_input(output, &all)?;
+    if let Some(h) = html {
+        artefact::check_output_not_input(h, &all)?;
+        if h == output {
+            return Err(Error::usage("--html and --output name the same file"));
+        }
+    }
+    let report = poses::load(inp)?;
+    let md = poses::markdown(&report);
+    let page = html.map(|h| (h, poses::page(&report)));
+    write_pages(output, &md, page.as_ref().map(|(h, p)| (*h, p.as_str())))
 }
 
 /// The closed-loop part of the report, computed once for both pages from
