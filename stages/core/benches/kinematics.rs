@@ -22,6 +22,8 @@ fn arm(n: usize) -> Robot {
                 0.0
             },
             limits: None,
+            mass: None,
+            com: None,
             extra: Default::default(),
         })
         .collect();

@@ -55,6 +55,12 @@ pub struct LinkDoc {
     /// `[lower, upper]` joint value of a prismatic link, m.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub limits_m: Option<[f64; 2]>,
+    /// Mass of everything rigidly attached to this link, kg (e.g. from a URDF's `<inertial>`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mass_kg: Option<f64>,
+    /// Centre of that mass, m, in this link's own frame (the frame after its DH/MDH transform).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub com_m: Option<[f64; 3]>,
     /// Optional further per-link fields (encoder scales, ...), kept sorted.
     #[serde(flatten)]
     pub extra: BTreeMap<String, Value>,
@@ -103,6 +109,10 @@ pub struct Link {
     pub alpha: f64,
     /// `[lower, upper]` of the joint value (rad for revolute, m for prismatic), if known.
     pub limits: Option<[f64; 2]>,
+    /// Mass rigidly attached to this link (kg), if known.
+    pub mass: Option<f64>,
+    /// Its centre of mass in this link's frame (m), if known.
+    pub com: Option<Vector3<f64>>,
     /// Optional further document fields of this link, carried through.
     pub extra: BTreeMap<String, Value>,
 }
@@ -178,6 +188,20 @@ impl Robot {
             }
             let f = |v: f64, what: &str| finite(v, file, &format!("links[{i}].{what}"));
             let limits = link_limits(l, i, file)?;
+            if let Some(m) = l.mass_kg {
+                if !(m.is_finite() && m >= 0.0) {
+                    return Err(Error::input(
+                        file,
+                        format!("field links[{i}].mass_kg"),
+                        format!("expected a finite mass >= 0, got {m}"),
+                    ));
+                }
+            }
+            if let Some(c) = l.com_m {
+                for (k, v) in c.iter().enumerate() {
+                    f(*v, &format!("com_m[{k}]"))?;
+                }
+            }
             links.push(Link {
                 name: l.name.clone(),
                 joint: l.joint,
@@ -186,6 +210,8 @@ impl Robot {
                 a: f(l.a_m, "a_m")?,
                 alpha: f(l.alpha_deg, "alpha_deg")?.to_radians(),
                 limits,
+                mass: l.mass_kg,
+                com: l.com_m.map(Vector3::from),
                 extra: l.extra.clone(),
             });
         }
@@ -245,6 +271,8 @@ impl Robot {
                         .filter(|_| l.joint == JointKind::Revolute)
                         .map(|[lo, hi]| [degrees_of(lo), degrees_of(hi)]),
                     limits_m: l.limits.filter(|_| l.joint == JointKind::Prismatic),
+                    mass_kg: l.mass,
+                    com_m: l.com.map(Into::into),
                     extra: l.extra.clone(),
                 })
                 .collect(),

@@ -25,6 +25,8 @@ fn random_robot(rng: &mut Lcg, n: usize, convention: Convention) -> Robot {
             a: rng.range(-0.4, 0.4),
             alpha: rng.range(-3.0, 3.0),
             limits: None,
+            mass: None,
+            com: None,
             extra: Default::default(),
         });
     }
@@ -36,6 +38,8 @@ fn random_robot(rng: &mut Lcg, n: usize, convention: Convention) -> Robot {
         a: 0.05,
         alpha: 0.7,
         limits: None,
+        mass: None,
+        com: None,
         extra: Default::default(),
     });
     common::random_placed("random", convention, links)

@@ -31,6 +31,8 @@ fn random_robot(rng: &mut Lcg, n: usize, convention: Convention) -> Robot {
             a: rng.range(-0.4, 0.4),
             alpha: rng.range(-3.0, 3.0),
             limits,
+            mass: None,
+            com: None,
             extra: Default::default(),
         });
     }

@@ -36,6 +36,8 @@ pub fn link(name: &str, joint: JointKind, d: f64, th_deg: f64, a: f64, al_deg: f
         a,
         alpha: al_deg.to_radians(),
         limits: None,
+        mass: None,
+        com: None,
         extra: Default::default(),
     }
 }
