@@ -14,6 +14,7 @@
 pub mod c3d;
 pub mod nexus_csv;
 pub mod ros2;
+pub mod urdf;
 
 use std::path::Path;
 
