@@ -95,7 +95,8 @@ enum Command {
         /// URDF file to read.
         #[arg(long, value_name = "FILE")]
         urdf: PathBuf,
-        /// Link the chain starts from; the model's base frame is this link's frame.
+        /// Link the chain starts from: the model's positions are in its frame (the base places DH
+        /// frame 0 in it).
         #[arg(long, value_name = "LINK")]
         base: String,
         /// Link the chain ends at (a descendant of --base).

@@ -497,7 +497,7 @@ fn chain_axes(urdf: &Urdf, chain: &[usize]) -> Result<(Vec<Axis>, Isometry3<f64>
         t *= u.origin;
         if u.kind.is_movable() {
             let n = u.axis.norm();
-            if !(n > 1e-12) {
+            if n <= 1e-12 || n.is_nan() {
                 return Err(Error::input(
                     &urdf.file,
                     format!("{here} <axis xyz>"),
@@ -770,9 +770,13 @@ fn xml_escape(s: &str) -> String {
         .replace('"', "&quot;")
 }
 
+/// A movable link's joint axis at zero: the link's index, a point on the axis and its unit
+/// direction.
+type ModelAxis = (usize, Vector3<f64>, Vector3<f64>);
+
 /// The world (= base link) frames of `robot` at zero: per link, the frame after it, and per
-/// movable link, its joint axis (point, unit direction), with `robot`'s own base.
-fn model_geometry(robot: &Robot) -> (Vec<Isometry3<f64>>, Vec<(usize, Vector3<f64>, Vector3<f64>)>) {
+/// movable link, its joint axis, with `robot`'s own base.
+fn model_geometry(robot: &Robot) -> (Vec<Isometry3<f64>>, Vec<ModelAxis>) {
     let frames: Vec<Isometry3<f64>> = Kinematics::new(robot)
         .frames(&vec![0.0; robot.dof()])
         .into_iter()
@@ -985,13 +989,15 @@ mod tests {
     #[test]
     fn rpy_of_composes_back_even_at_gimbal_lock() {
         let h = std::f64::consts::FRAC_PI_2;
+        // TIAGo's URDF writes right angles as 1.57079632679, 4.9e-12 short of pi / 2.
+        let t = h - 4.9e-12;
         for rpy in [
             [0.3, -0.2, 1.1],
-            [1.57079632679, -1.57079632679, -1.57079632679],
-            [-1.57079632679, -1.57079632679, 0.0],
+            [t, -t, -t],
+            [-t, -t, 0.0],
             [0.2, h, -0.4],
             [0.2, -h, 2.9],
-            [3.0, 1.5707963, -3.0],
+            [3.0, h - 3e-8, -3.0],
         ] {
             let q = rpy_rotation(Vector3::from(rpy));
             let back = rpy_rotation(rpy_of(q.to_rotation_matrix().matrix()));
