@@ -9,7 +9,7 @@
 //! documents (`setpoints`), URDF export (`urdf`) and the ISO 9283 and Table 6 figures
 //! (`iso9283`).
 //!
-//! And the session side of the pipeline: the raw-recording readers (`formats`), the MCAP
+//! And the session side of the pipeline: the raw-recording and URDF readers (`formats`), the MCAP
 //! artefacts (`mcap_io`), the session and board documents (`session`), the artefact types that
 //! pass between the session stages (`cavities`, `closed_loop`, `verification`), and a terminal-only progress
 //! line (`progress`).

@@ -1,5 +1,6 @@
 //! Readers of the raw recordings a lab brings: Vicon Nexus CSV exports (`nexus_csv`), C3D files
-//! (`c3d`) and ROS 2 MCAP bags (`ros2`). The marker readers share one shape: a header
+//! (`c3d`) and ROS 2 MCAP bags (`ros2`); and of the robot's own description, URDF (`urdf`: import
+//! of a chain as a model, and the calibrated model written back onto it). The marker readers share one shape: a header
 //! ([`MarkerHeader`]) parsed when the file is opened, then a streaming iterator of
 //! [`MarkerFrame`]s whose memory does not grow with the length of the recording. Positions are
 //! always in metres, and a missing sample is `None` under one rule for every format

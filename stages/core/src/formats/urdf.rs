@@ -740,9 +740,9 @@ fn base_iso(robot: &Robot) -> Isometry3<f64> {
 }
 
 /// A number for the URDF text: the shortest decimal that reads back as the same float, `0` for
-/// magnitudes below 1e-15 (and never `-0`).
+/// magnitudes below 1e-13 (rounding noise: 1e-13 m, or 1e-13 rad at a 1 m lever; never `-0`).
 fn num(v: f64) -> String {
-    if v.abs() < 1e-15 {
+    if v.abs() < 1e-13 {
         "0".to_string()
     } else {
         format!("{v}")
@@ -1011,6 +1011,7 @@ mod tests {
     #[test]
     fn numbers_round_trip() {
         assert_eq!(num(-1e-17), "0");
+        assert_eq!(num(1.2e-14), "0");
         assert_eq!(num(0.15505), "0.15505");
         assert_eq!(num(-2.0), "-2");
         let v = 0.1 + 0.2;
