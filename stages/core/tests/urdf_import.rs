@@ -476,6 +476,21 @@ fn nearly_parallel_axes_get_a_fixed_tilt_link() {
 }
 
 #[test]
+fn perpendicular_axes_far_apart_keep_their_common_normal() {
+    // A gantry-like chain: a vertical axis, then a horizontal one 5 m up.
+    let r = check_chain(
+        "far apart",
+        &[
+            js("revolute", [0.0, 0.0, 0.0], [0.0; 3], [0.0, 0.0, 1.0]),
+            js("revolute", [0.5, 0.0, 5.0], [0.0; 3], [0.0, 1.0, 0.0]),
+            js("prismatic", [0.0, 0.0, -3.0], [0.0; 3], [1.0, 0.0, 0.0]),
+        ],
+    );
+    assert!(r.links.iter().all(|l| l.joint != JointKind::Fixed));
+    assert!((r.links[0].d - 5.0).abs() < 1e-12 && (r.links[0].a - 0.5).abs() < 1e-12);
+}
+
+#[test]
 fn random_chains() {
     let mut rng = Lcg(77);
     for n in 0..40 {
@@ -495,7 +510,18 @@ fn random_chains() {
                 js(kind, xyz, rpy, axis)
             })
             .collect();
-        check_chain(&format!("random chain {n}"), &specs);
+        let what = format!("random chain {n}");
+        check_chain(&what, &specs);
+        let point = Vector3::new(0.01, -0.02, 0.03);
+        write_back_text(
+            &what,
+            &chain_urdf(&specs),
+            "l0",
+            &format!("l{k}"),
+            point,
+            n % 2 == 0,
+            n as u64,
+        );
     }
 }
 
@@ -678,6 +704,19 @@ fn perturbed(robot: &Robot, rng: &mut Lcg, move_base: bool) -> Robot {
 
 fn write_back(rel: &str, base: &str, tip: &str, point: Vector3<f64>, move_base: bool, seed: u64) {
     let (file, text) = data(rel);
+    write_back_text(&file, &text, base, tip, point, move_base, seed);
+}
+
+fn write_back_text(
+    rel: &str,
+    text: &str,
+    base: &str,
+    tip: &str,
+    point: Vector3<f64>,
+    move_base: bool,
+    seed: u64,
+) {
+    let (file, text) = (rel.to_string(), text.to_string());
     let urdf = Urdf::parse(&file, &text).unwrap();
     let nominal = import(&urdf, base, tip, point).unwrap().robot;
     let mut rng = Lcg(seed);
@@ -767,6 +806,61 @@ fn write_back(rel: &str, base: &str, tip: &str, point: Vector3<f64>, move_base: 
         rest_out.starts_with(rest.trim_end_matches("</robot>")),
         "all other lines kept"
     );
+}
+
+#[test]
+fn calibrated_synthetic_chain_with_fixed_joints_and_a_missing_origin() {
+    let specs = [
+        js("prismatic", [0.0, 0.0, 0.5], [0.0; 3], [0.0, 0.0, 1.0]),
+        js("fixed", [0.1, 0.0, 0.05], [0.3, 0.2, -0.4], [0.0, 0.0, 0.0]),
+        js("continuous", [0.0, 0.1, 0.0], [0.0, 0.5, 0.0], [0.0, 1.0, 0.0]),
+        js("revolute", [0.0, 0.0, 0.0], [0.0; 3], [1.0, 0.0, 0.0]),
+        js("revolute", [0.0, 0.0, 0.3], [0.0, 1e-7, 0.0], [1.0, 0.0, 0.0]),
+        js("fixed", [0.0, 0.0, 0.3], [0.1, 0.2, 0.3], [1.0, 0.0, 0.0]),
+    ];
+    // j4 has no <origin> at all (identity): the write-back inserts one.
+    let text = chain_urdf(&specs).replace("    <origin xyz=\"0 0 0\" rpy=\"0 0 0\"/>\n", "");
+    assert_eq!(
+        text.matches("<joint").count(),
+        text.matches("<origin xyz=").count() + 1 - 7
+    );
+    let urdf = Urdf::parse("s.urdf", &text).unwrap();
+    let point = Vector3::new(0.0, 0.1, 0.0);
+    let nominal = import(&urdf, "l0", "l6", point).unwrap().robot;
+    assert!(
+        nominal.links.iter().any(|l| l.joint == JointKind::Fixed),
+        "a tilt link"
+    );
+    let mut rng = Lcg(8);
+    let cal = perturbed(&nominal, &mut rng, true);
+    let out = calibrated_onto(&OntoInputs {
+        text: &text,
+        urdf: &urdf,
+        base: "l0",
+        tip: "l6",
+        point,
+        calibrated: &cal,
+        calibrated_file: "cal.json",
+        note: "",
+    })
+    .unwrap();
+    let joints = joints_by_child(&out);
+    let chain = path(&joints, "l0", "l6_measured_point");
+    let meas = joints[MEASUREMENT_FRAME].origin;
+    let kin = Kinematics::new(&cal);
+    for _ in 0..200 {
+        let (q, by_name) = random_q(&mut rng, &chain);
+        let p = meas.inverse() * urdf_fk(&chain, &by_name) * Point3::origin();
+        let e = (kin.position(&q) - p.coords).norm();
+        assert!(e <= 1e-9, "{e}\n{out}");
+    }
+    let before = joints_by_child(&text);
+    for fixed in ["l2", "l6"] {
+        assert_eq!(
+            joints[fixed].origin, before[fixed].origin,
+            "fixed joint into {fixed} unchanged"
+        );
+    }
 }
 
 #[test]

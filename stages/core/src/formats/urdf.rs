@@ -15,8 +15,10 @@
 //! unique common normal; intersecting ones `a = 0`; parallel ones `d = 0` (the normal through the
 //! previous origin). `x_i` is taken with `|theta| <= 90 deg` where the sign is free. Axes so
 //! nearly parallel that their common normal's foot lies more than [`FAR_FOOT_M`] away (where
-//! DH's `d` would lose the precision the model must keep) get, instead, the parallel-axis link
-//! followed by a fixed link `<joint>_to_<next joint>` that tilts `z` onto the next axis exactly.
+//! DH's `d` is ill-conditioned, and at rounding-error angles would lose the precision the model
+//! must keep) get, instead, the parallel-axis link followed by a fixed link
+//! `<joint>_to_<next joint>` that tilts `z` onto the next axis exactly, about a line through the
+//! point where that axis crosses the previous frame's `xy` plane.
 //! The last link is `d = theta = a = alpha = 0` (the last frame turns with the last joint), and
 //! the tool point is the measured point in it. The DH `z` of every joint points along the URDF
 //! `+axis`, so a joint value is the URDF joint position: revolute and continuous joints add to
@@ -46,9 +48,14 @@ use crate::error::{Error, Result};
 use crate::kinematics::Kinematics;
 use crate::robot::{Convention, JointKind, Link, Robot};
 
-/// A common normal whose foot lies farther than this (m) from the previous frame's origin is
-/// replaced by the parallel-axis link and a fixed tilt link (see the module documentation).
-pub const FAR_FOOT_M: f64 = 10.0;
+/// The common normal of two nearly parallel axes (`|z_{i-1} x z_i|` below
+/// [`NEARLY_PARALLEL_SIN`]) whose foot lies farther than this (m) from the previous frame's
+/// origin is replaced by the parallel-axis link and a fixed tilt link (see the module
+/// documentation): DH's `d` would be large and ill-conditioned there, and lose precision.
+pub const FAR_FOOT_M: f64 = 2.0;
+
+/// `|z_{i-1} x z_i|` below which two axes count as nearly parallel (about 5.7 deg).
+pub const NEARLY_PARALLEL_SIN: f64 = 0.1;
 
 /// Below this `|z_{i-1} x z_i|` two consecutive axes are taken as exactly parallel.
 const PARALLEL_SIN: f64 = 1e-12;
@@ -645,7 +652,9 @@ pub fn import(urdf: &Urdf, base: &str, tip: &str, point: Vector3<f64>) -> Result
                 } else {
                     (0.0, Vector3::zeros())
                 };
-                if s >= PARALLEL_SIN && t.abs() <= FAR_FOOT_M {
+                // (Only nearly parallel axes, within ~6 deg, can have a far foot that the tilt
+                // link should replace; any other far foot is the robot's real size.)
+                if s >= PARALLEL_SIN && (t.abs() <= FAR_FOOT_M || s > NEARLY_PARALLEL_SIN) {
                     let mut x = c / s;
                     if x.x < 0.0 {
                         x = -x;
