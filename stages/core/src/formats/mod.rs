@@ -1,5 +1,6 @@
 //! Readers of the raw recordings a lab brings: Vicon Nexus CSV exports (`nexus_csv`), C3D files
-//! (`c3d`) and ROS 2 MCAP bags (`ros2`). The marker readers share one shape: a header
+//! (`c3d`), ROS 2 MCAP bags (`ros2`) and tables of measured static poses (`poses`: CSV pose
+//! tables, industrial_calibration YAML). The marker readers share one shape: a header
 //! ([`MarkerHeader`]) parsed when the file is opened, then a streaming iterator of
 //! [`MarkerFrame`]s whose memory does not grow with the length of the recording. Positions are
 //! always in metres, and a missing sample is `None` under one rule for every format
@@ -13,6 +14,7 @@
 
 pub mod c3d;
 pub mod nexus_csv;
+pub mod poses;
 pub mod ros2;
 
 use std::path::Path;
