@@ -101,7 +101,7 @@ fn number(cell: &str) -> std::result::Result<f64, String> {
     }
 }
 
-/// `q` normalised, or the message refusing it: a quaternion whose norm is off 1 by more than
+/// `q` normalised (as read when its norm is 1 within rounding), or the message refusing it: a quaternion whose norm is off 1 by more than
 /// [`QUATERNION_TOLERANCE`] is not a rotation read with rounding, but some other quantity.
 pub fn unit_quaternion(q: [f64; 4]) -> std::result::Result<[f64; 4], String> {
     let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
@@ -111,6 +111,10 @@ pub fn unit_quaternion(q: [f64; 4]) -> std::result::Result<[f64; 4], String> {
              (norm within {QUATERNION_TOLERANCE} of 1)",
             q[0], q[1], q[2], q[3]
         ));
+    }
+    // (A quaternion unit to the last bits is kept as read, so that its values are the file's.)
+    if (norm - 1.0).abs() <= 4.0 * f64::EPSILON {
+        return Ok(q);
     }
     Ok(q.map(|v| v / norm))
 }
@@ -575,6 +579,13 @@ mod tests {
     fn quaternions_are_normalised_or_refused() {
         let q = unit_quaternion([1.0005, 0.0, 0.0, 0.0]).unwrap();
         assert_eq!(q, [1.0, 0.0, 0.0, 0.0]);
+        let r = [
+            0.31366235539812415,
+            -0.18054033537540953,
+            -0.6483467308194604,
+            -0.6698265676608786,
+        ];
+        assert_eq!(unit_quaternion(r).unwrap(), r);
         assert!(unit_quaternion([1.01, 0.0, 0.0, 0.0]).is_err());
         assert!(unit_quaternion([f64::NAN, 0.0, 0.0, 0.0]).is_err());
     }
