@@ -105,7 +105,7 @@ fn number(cell: &str) -> std::result::Result<f64, String> {
 /// [`QUATERNION_TOLERANCE`] is not a rotation read with rounding, but some other quantity.
 pub fn unit_quaternion(q: [f64; 4]) -> std::result::Result<[f64; 4], String> {
     let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-    if !((norm - 1.0).abs() <= QUATERNION_TOLERANCE) {
+    if norm.is_nan() || (norm - 1.0).abs() > QUATERNION_TOLERANCE {
         return Err(format!(
             "quaternion [{}, {}, {}, {}] has norm {norm}: expected a unit quaternion [w, x, y, z] \
              (norm within {QUATERNION_TOLERANCE} of 1)",
