@@ -71,6 +71,29 @@ fn fails(dir: &Path, args: &[&str], needles: &[&str], keep: &[&str]) -> String {
     err
 }
 
+/// The `dhcal.observations/1` schema of `schemas/` (with the provenance schema it references).
+fn validator() -> jsonschema::Validator {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../schemas");
+    let load = |f: &str| -> Value { serde_json::from_slice(&std::fs::read(dir.join(f)).unwrap()).unwrap() };
+    jsonschema::options()
+        .with_resource(
+            "https://dhcal.invalid/schemas/provenance.v1.schema.json",
+            jsonschema::Resource::from_contents(load("provenance.v1.schema.json")),
+        )
+        .build(&load("observations.v1.schema.json"))
+        .unwrap()
+}
+
+/// `doc` is valid against the observations schema.
+fn valid(doc: &Value) {
+    let v = validator();
+    let errors: Vec<String> = v
+        .iter_errors(doc)
+        .map(|e| format!("{e} at {}", e.instance_path()))
+        .collect();
+    assert!(errors.is_empty(), "{errors:?}");
+}
+
 fn points(doc: &Value) -> &Vec<Value> {
     doc["points"].as_array().unwrap()
 }
@@ -137,6 +160,10 @@ fn talos_table_gives_61_points_of_9_joints_with_the_files_values_and_the_same_by
     let doc = ok(&args);
     assert_eq!(doc["schema"], "dhcal.observations/1");
     assert_eq!(doc["frame"], "measurement");
+    valid(&doc);
+    let mut other = doc.clone();
+    other["frame"] = "tracker".into();
+    assert!(!validator().is_valid(&other), "the schema knows its frames");
     let keys: Vec<&String> = doc.as_object().unwrap().keys().collect();
     assert_eq!(keys, ["frame", "points", "provenance", "schema"]); // (serde_json sorts keys)
     let text = std::fs::read_to_string(&out).unwrap();
@@ -201,6 +228,7 @@ fn tiago_table_takes_its_columns_from_the_robot_prismatic_first() {
         out.to_str().unwrap(),
     ]);
     assert_eq!(doc["frame"], "base");
+    valid(&doc);
     let pts = points(&doc);
     assert_eq!(pts.len(), 35);
     assert!(pts.iter().all(|p| p["joints_rad"].as_array().unwrap().len() == 8));
@@ -243,6 +271,7 @@ fn positioner_yaml_gives_205_points_of_2_joints_with_unit_orientations_in_file_o
         out.to_str().unwrap(),
     ]);
     assert_eq!(doc["frame"], "measurement");
+    valid(&doc);
     let pts = points(&doc);
     assert_eq!(pts.len(), 205);
     for p in pts {
