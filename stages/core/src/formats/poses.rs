@@ -627,4 +627,75 @@ mod tests {
             assert!(read_ical_yaml("m.yaml", bad).is_err());
         }
     }
+
+    /// Every truncation and many one-byte changes of a good CSV table and a good YAML file give
+    /// a table or an error, never a panic (the deterministic part of the `poses` fuzz target).
+    #[test]
+    fn mutated_tables_never_panic() {
+        let csv_text = b"id,x,y,z,qw,qx,qy,qz,q1,q2\nr1,0.1,-0.2,0.3,1,0,0,0,0.5,-0.5\n\"r2\", 0.2 ,0.3,0.4,0.5,0.5,0.5,0.5,0.25,1e-3\n";
+        let yaml = b"'1593701755':\n  camera_joints: []\n  pose:\n    qw: 0.31366235539812415\n    qx: -0.18054033537540953\n    qy: -0.6483467308194604\n    qz: -0.6698265676608786\n    x: -0.5325496958762886\n    y: -0.7712137113402057\n    z: 0.935626211340206\n  target_joints:\n  - -0.5229825973510742\n  - 0.0002200359886046499\n'b': {camera_joints: [], pose: {x: 1, y: 2, z: 3, qw: 0, qx: 1, qy: 0, qz: 0}, target_joints: [1, 2]}\n";
+        let (j, p) = cols();
+        let o = ["qw", "qx", "qy", "qz"].map(String::from);
+        let read = |bytes: &[u8]| {
+            for (ori, id) in [(None, None), (Some(&o), Some("id"))] {
+                let c = CsvColumns {
+                    joints: &j,
+                    joints_from: "--joints",
+                    position: &p,
+                    orientation: ori,
+                    id,
+                };
+                if let Ok(t) = read_csv("m.csv", bytes, &c) {
+                    assert!(t.rows.iter().all(|r| r.joints.len() == 2));
+                }
+            }
+            if let Ok(t) = read_ical_yaml("m.yaml", bytes) {
+                assert!(!t.rows.is_empty());
+            }
+        };
+        for seed in [&csv_text[..], &yaml[..]] {
+            for n in 0..=seed.len() {
+                read(&seed[..n]);
+            }
+            for i in 0..seed.len() {
+                for b in [b'\n', b',', b':', b'-', b'[', b'"', b'\'', 0xff, b'&', b'*'] {
+                    let mut m = seed.to_vec();
+                    m[i] = b;
+                    read(&m);
+                }
+            }
+        }
+        assert!(read_csv(
+            "m.csv",
+            csv_text,
+            &CsvColumns {
+                joints: &j,
+                joints_from: "--joints",
+                position: &p,
+                orientation: Some(&o),
+                id: Some("id")
+            }
+        )
+        .is_ok());
+        assert!(read_ical_yaml("m.yaml", yaml).is_ok());
+    }
+
+    /// Deep nesting and alias bombs end in an error, not a stack overflow or a hang.
+    #[test]
+    fn deep_and_self_multiplying_yaml_is_refused() {
+        let deep = "[".repeat(100_000);
+        assert!(read_ical_yaml("m.yaml", deep.as_bytes()).is_err());
+        let deep = "a:\n".to_string() + &"- ".repeat(50_000) + "1\n";
+        assert!(read_ical_yaml("m.yaml", deep.as_bytes()).is_err());
+        let mut bomb = String::from("a: &a [x, x, x, x, x, x, x, x, x, x]\n");
+        for k in 0..9 {
+            let prev = if k == 0 {
+                "a".to_string()
+            } else {
+                format!("b{}", k - 1)
+            };
+            bomb.push_str(&format!("b{k}: &b{k} [*{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}, *{prev}]\n"));
+        }
+        assert!(read_ical_yaml("m.yaml", bomb.as_bytes()).is_err());
+    }
 }
