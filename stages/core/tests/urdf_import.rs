@@ -563,6 +563,12 @@ fn bad_inputs_are_refused_with_the_element_named() {
         &["<model>", "<robot>"],
     );
     refused(
+        "<robot xmlns:xacro=\"http://www.ros.org/wiki/xacro\" name=\"r\">\n  <xacro:include filename=\"arm.xacro\"/>\n</robot>",
+        "a",
+        "c",
+        &["line 2:3 <xacro:include>", "xacro FILE"],
+    );
+    refused(
         &two_joint("revolute", ""),
         "nowhere",
         "c",

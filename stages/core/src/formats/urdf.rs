@@ -203,6 +203,16 @@ impl Urdf {
                 "expected a URDF whose root element is <robot>",
             ));
         }
+        if let Some(x) = root
+            .descendants()
+            .find(|n| n.is_element() && n.tag_name().namespace() == Some("http://www.ros.org/wiki/xacro"))
+        {
+            return Err(Error::input(
+                file,
+                format!("{} <xacro:{}>", pos_of(&doc, x), x.tag_name().name()),
+                "a xacro macro file: expected a URDF (expand it first: `xacro FILE > robot.urdf`)",
+            ));
+        }
         let name = root.attribute("name").unwrap_or("").to_string();
         let mut links = Vec::new();
         let mut link_names = HashSet::new();
