@@ -49,6 +49,10 @@ pub struct PoseTable {
     /// A column of point ids (CSV); default: the row number.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub id: Option<String>,
+    /// Ids of rows left out of everything (a known bad row); named in the observations'
+    /// provenance.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub exclude: Vec<String>,
     /// Unit of the positions: `m` (default) or `mm`.
     #[serde(default = "metres")]
     pub units: String,

@@ -248,9 +248,11 @@ const CHI3_MEDIAN: f64 = 1.538_172;
 const OUTLIER_SIGMAS: f64 = 5.0;
 
 /// The points whose residual distance (m) after the fit is beyond [`OUTLIER_SIGMAS`] times the
-/// robust scale of all residuals (the median distance over the chi-3 median, which a few gross
-/// errors do not move), with the rule. Indices ascending.
-pub fn outliers(after_m: &[f64]) -> (Vec<usize>, OutlierRule) {
+/// robust scale of all residuals, with the rule. Indices ascending. The scale is the median
+/// distance over the chi-3 median (which a few gross errors do not move), corrected for the
+/// `rank` parameters the fit spent: residuals of a fit are smaller than the noise by
+/// `sqrt((3N - rank) / 3N)` on average, much so on small sets (TIAGo's 35 poses, 33 parameters).
+pub fn outliers(after_m: &[f64], rank: usize) -> (Vec<usize>, OutlierRule) {
     let mut sorted: Vec<f64> = after_m.to_vec();
     sorted.sort_by(f64::total_cmp);
     let median = if sorted.is_empty() {
@@ -260,7 +262,9 @@ pub fn outliers(after_m: &[f64]) -> (Vec<usize>, OutlierRule) {
     } else {
         0.5 * (sorted[sorted.len() / 2 - 1] + sorted[sorted.len() / 2])
     };
-    let sigma = median / CHI3_MEDIAN;
+    let m = 3 * after_m.len();
+    let dof = if m > rank { (m as f64 / (m - rank) as f64).sqrt() } else { 1.0 };
+    let sigma = median / CHI3_MEDIAN * dof;
     let threshold = OUTLIER_SIGMAS * sigma;
     let idx = if sorted.len() >= 8 && sigma > 0.0 {
         (0..after_m.len()).filter(|&i| after_m[i] > threshold).collect()
@@ -271,7 +275,8 @@ pub fn outliers(after_m: &[f64]) -> (Vec<usize>, OutlierRule) {
         idx,
         OutlierRule {
             rule: "residual distance > 5 x robust sigma, robust sigma = median distance / 1.5382 \
-                   (the median of a 3-D Gaussian residual of unit sigma); not judged below 8 points",
+                   (the median of a 3-D Gaussian residual of unit sigma) x sqrt(3N / (3N - rank)) \
+                   (the parameters the fit spent); not judged below 8 points",
             robust_sigma_mm: sigma * 1e3,
             threshold_mm: threshold * 1e3,
         },
@@ -288,11 +293,15 @@ mod tests {
         let mut d: Vec<f64> = (0..200)
             .map(|i| 0.4 + 2.4 * ((i as f64 * 0.618_034) % 1.0))
             .collect();
-        let (none, rule) = outliers(&d);
+        let (none, rule) = outliers(&d, 0);
         assert!(none.is_empty(), "{none:?}");
         assert!((rule.robust_sigma_mm / 1e3 - 1.6 / CHI3_MEDIAN).abs() < 0.05);
         d[17] = 40.0;
-        let (one, _) = outliers(&d);
+        let (one, _) = outliers(&d, 0);
+        assert_eq!(one, [17]);
+        // Spent parameters widen the scale: 3N = 600 equations, 450 parameters -> x2.
+        let (_, wide) = outliers(&d, 450);
+        assert!((wide.robust_sigma_mm / rule.robust_sigma_mm - 2.0).abs() < 1e-9);
         assert_eq!(one, [17]);
     }
 }

@@ -478,7 +478,7 @@ pub fn fit<'a>(nominal: &Robot, points: &'a PointTable, opts: &FitOptions) -> Re
         });
     }
     report.identifiability.pinned_at_bound = decision.pinned.iter().map(|&i| free[i].name(nominal)).collect();
-    let (outliers, rule) = frame::outliers(&report.residuals.after_m);
+    let (outliers, rule) = frame::outliers(&report.residuals.after_m, report.identifiability.rank);
     if !outliers.is_empty() {
         let worst: Vec<String> = outliers
             .iter()

@@ -466,7 +466,7 @@ pub fn build<'a>(
         error_after: stats(&after),
         registration: None,
         outliers: vec![],
-        outlier_rule: crate::frame::outliers(&[]).1,
+        outlier_rule: crate::frame::outliers(&[], 0).1,
         rejected: None,
         warnings: vec![],
         target_mean_error_m: opts.target_mean_error_m,

@@ -89,6 +89,9 @@ pub fn plan_poses(session_path: &Path) -> Result<String> {
     if let Some(id) = &s.poses.id {
         flags.push(format!("--id {id}"));
     }
+    if !s.poses.exclude.is_empty() {
+        flags.push(format!("--exclude {}", s.poses.exclude.join(",")));
+    }
     if let Some(sigma) = s.poses.sigma_m {
         flags.push(format!("--sigma-m {sigma}"));
     }

@@ -1,0 +1,1 @@
+../tiago/tiago_48_schunk.urdf
