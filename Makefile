@@ -6,8 +6,8 @@
 .DELETE_ON_ERROR:
 .SUFFIXES:
 .SECONDEXPANSION:
-# Every artefact is kept: intermediate ones are results too (and make would rebuild them).
-.SECONDARY:
+# No bare .SECONDARY: (it made every file intermediate, so a deleted artefact was never remade):
+# pipelines/artefacts.mk names every file of the graph instead, so make keeps and remakes each.
 MAKEFLAGS += --no-builtin-rules
 
 ## SESSION: `demo` (the embedded demo, simulated from pipelines/demo/) or a session folder
@@ -20,6 +20,11 @@ BIN ?= target/release
 ## FIT_FLAGS: extra flags for every dhcal-fit run (objective, --free, --fix, bounds).
 FIT_FLAGS ?=
 
+# make names files by words: a space in SESSION or OUT would split every path that holds it.
+ifneq ($(words $(SESSION)) $(words $(OUT)),1 1)
+$(error SESSION='$(SESSION)' OUT='$(OUT)': make cannot name files in a path with a space (or an empty one); move or link the session to a path without spaces)
+endif
+
 .DEFAULT_GOAL := help
 
 include pipelines/build.mk
@@ -31,8 +36,9 @@ include $(O)/plan.mk
 endif
 include pipelines/calibrate.mk
 include pipelines/render.mk
+include pipelines/artefacts.mk
 
-.PHONY: help build test bench calibrate setpoints render clean
+.PHONY: help build test bench plan calibrate setpoints render clean
 
 help: ## This list.
 	@echo "dhcal make verbs:"
@@ -49,6 +55,8 @@ test: build ## Unit tests and the end-to-end tests (which run make on small simu
 bench: build ## Benchmarks: 1 GB Nexus CSV ingest (MB/s, peak RSS), then the fit against the scipy peer.
 	bash pipelines/bench/ingest.sh
 	bash pipelines/bench/run.sh
+
+plan: $(O)/plan.mk ## Simulate the demo (SESSION=demo) and write the session's plan.mk: what `make -n` needs first.
 
 calibrate: $(O)/report.md ## Run the whole pipeline on SESSION; writes $(OUT)/<session>/report.md and report.html.
 

@@ -8,5 +8,5 @@ CHROMIUM ?= /usr/bin/chromium
 ## RENDER_WIDTH: the browser window width of `make render`, CSS px (the height follows the page).
 RENDER_WIDTH ?= 1280
 
-$(O)/report.png: $(O)/report.html pipelines/render.sh
+$(O)/report.png: $(O)/report.html pipelines/render.sh $(O)/report.png.flags
 	CHROMIUM=$(CHROMIUM) RENDER_WIDTH=$(RENDER_WIDTH) bash pipelines/render.sh $< $@

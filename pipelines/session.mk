@@ -8,7 +8,8 @@ RAW := $(OUT)/demo/raw
 DEMO := pipelines/demo
 TRUTH := $(RAW)/truth.robot.json
 
-$(RAW)/session.json: $(DEMO)/scenario.json $(DEMO)/truth.robot.json $(DEMO)/nominal.robot.json $(BIN)/dhcal-simulate
+$(RAW)/session.json: $(DEMO)/scenario.json $(DEMO)/truth.robot.json $(DEMO)/nominal.robot.json $(BIN)/dhcal-simulate \
+    $$(call unless_all,$$(DEMO_RAW))
 	$(BIN)/dhcal-simulate --truth $(DEMO)/truth.robot.json --scenario $(DEMO)/scenario.json --output-dir $(RAW)
 
 # The same run writes every other raw file, after session.json.
@@ -29,7 +30,8 @@ O := $(OUT)/$(NAME)
 # (calibration recordings -> fit -> setpoints -> run recordings -> run.json -> verification).
 ifneq ($(if $(DEMO),1,$(wildcard $(RAW)/scenario.json)),)
 $(RAW)/closed-loop/%/vicon.csv $(RAW)/closed-loop/%/encoders.csv: $(O)/%/setpoints.json $(RAW)/scenario.json \
-    $(RAW)/truth.robot.json $(RAW)/session.json $(BIN)/dhcal-simulate
+    $(RAW)/truth.robot.json $(RAW)/session.json $(BIN)/dhcal-simulate \
+    $$(call unless_all,$(RAW)/closed-loop/$$*/vicon.csv $(RAW)/closed-loop/$$*/encoders.csv)
 	$(BIN)/dhcal-simulate --execute $< --run $* --session $(RAW)/session.json --truth $(RAW)/truth.robot.json \
 	  --scenario $(RAW)/scenario.json --output-dir $(@D)
 endif

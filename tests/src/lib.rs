@@ -120,11 +120,16 @@ pub fn closed_figures(run: &Value) -> (f64, f64, f64) {
 
 /// `make <goal> SESSION=... OUT=...` at the repository root with the built binaries.
 pub fn make(goal: &str, session: &str, out: &Path) -> Output {
+    make_with(&[goal], session, out)
+}
+
+/// `make <args...> SESSION=... OUT=...`: [`make`] with further flags, goals or variables.
+pub fn make_with(args: &[&str], session: &str, out: &Path) -> Output {
     let mut c = Command::new("make");
     c.arg("-C")
         .arg(repo_root())
         .arg("--no-print-directory")
-        .arg(goal)
+        .args(args)
         .arg(format!("SESSION={session}"))
         .arg(format!("OUT={}", out.display()))
         .arg(format!("BIN={}", bin_dir().display()))
