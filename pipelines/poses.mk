@@ -29,12 +29,14 @@ $(O)/robot.json: $(URDF) $(SESSION_JSON) $(BIN)/dhcal-model
 $(O)/observations.json: $(POSES) $(O)/robot.json $(SESSION_JSON) $(BIN)/dhcal-ingest-poses
 	$(BIN)/dhcal-ingest-poses --input $(POSES) --robot $(O)/robot.json $(POSES_FLAGS) --output $@
 
-$(O)/fit-%/calibrated.robot.json $(O)/fit-%/fit.json: $(O)/observations.json $(O)/robot.json $(SESSION_JSON) $(BIN)/dhcal-fit
+$(O)/fit-%/calibrated.robot.json $(O)/fit-%/fit.json: $(O)/observations.json $(O)/robot.json $(SESSION_JSON) $(BIN)/dhcal-fit \
+    $(O)/fit-%/fit.flags $$(call unless_all,$(O)/fit-$$*/calibrated.robot.json $(O)/fit-$$*/fit.json)
 	@mkdir -p $(@D)
 	$(BIN)/dhcal-fit --robot $(O)/robot.json --observations $< --output $(O)/fit-$*/calibrated.robot.json \
 	  --report $(O)/fit-$*/fit.json --quiet $(FITFLAGS_$*) $(FIT_FLAGS)
 
-$(O)/folds/folds.json: $(O)/observations.json $(SESSION_JSON) $(BIN)/dhcal-crossval
+$(O)/folds/folds.json: $(O)/observations.json $(SESSION_JSON) $(BIN)/dhcal-crossval \
+    $$(call unless_all,$(foreach k,$(CV_FOLD_IDS),$(O)/folds/fold-$(k).train.observations.json $(O)/folds/fold-$(k).test.observations.json))
 	@mkdir -p $(@D)
 	$(BIN)/dhcal-crossval split --observations $< --folds $(CV_FOLDS) --seed $(CV_SEED) --output-dir $(@D)
 
@@ -45,7 +47,8 @@ $(O)/folds/%.observations.json: $(O)/folds/folds.json ;
 fold_of = $(firstword $(subst /, ,$(1)))
 fit_of = $(lastword $(subst /, ,$(1)))
 $(O)/folds/fold-%/calibrated.robot.json $(O)/folds/fold-%/fit.json: \
-    $(O)/folds/fold-$$(call fold_of,$$*).train.observations.json $(O)/robot.json $(BIN)/dhcal-fit
+    $(O)/folds/fold-$$(call fold_of,$$*).train.observations.json $(O)/robot.json $(SESSION_JSON) $(BIN)/dhcal-fit \
+    $(O)/folds/fold-%/fit.flags $$(call unless_all,$(O)/folds/fold-$$*/calibrated.robot.json $(O)/folds/fold-$$*/fit.json)
 	@mkdir -p $(@D)
 	$(BIN)/dhcal-fit --robot $(O)/robot.json --observations $< --output $(@D)/calibrated.robot.json \
 	  --report $(@D)/fit.json --quiet $(FITFLAGS_$(call fit_of,$*)) $(FIT_FLAGS)
