@@ -150,8 +150,20 @@ pub fn read_csv(file: &str, bytes: &[u8], cols: &CsvColumns) -> Result<PoseTable
         .flexible(true)
         .trim(csv::Trim::All)
         .from_reader(text.as_bytes());
+    // The line of a record, from its byte offset: (the csv crate's own line count goes astray
+    // after a skipped blank line and with CRLF line ends). A record's offset may point at the
+    // blank lines skipped before it.
+    let bytes = text.as_bytes();
+    let line_at = |pos: Option<&csv::Position>| -> usize {
+        let Some(p) = pos else { return 1 };
+        let mut b = (p.byte() as usize).min(bytes.len());
+        while b < bytes.len() && (bytes[b] == b'\n' || bytes[b] == b'\r') {
+            b += 1;
+        }
+        1 + bytes[..b].iter().filter(|&&c| c == b'\n').count()
+    };
     let csv_err = |e: csv::Error| {
-        let line = e.position().map(|p| p.line()).unwrap_or(1);
+        let line = line_at(e.position());
         Error::input(file, format!("line {line}"), format!("not a CSV table: {e}"))
     };
     let mut records = rd.records();
@@ -227,8 +239,12 @@ pub fn read_csv(file: &str, bytes: &[u8], cols: &CsvColumns) -> Result<PoseTable
     let mut rows = Vec::new();
     for rec in records {
         let rec = rec.map_err(csv_err)?;
-        let line = rec.position().map(|p| p.line()).unwrap_or(0);
+        let line = line_at(rec.position());
         let location = format!("line {line}");
+        // A line of white space only is no pose (as a blank line, which the csv crate skips).
+        if rec.len() == 1 && rec[0].is_empty() && width > 1 {
+            continue;
+        }
         if rec.len() != width {
             return Err(Error::input(
                 file,
@@ -573,6 +589,21 @@ mod tests {
         assert!(e.contains("line 2") && e.contains("UTF-8"), "{e}");
         let e = csv(b"").unwrap_err().to_string();
         assert!(e.contains("header"), "{e}");
+    }
+
+    #[test]
+    fn csv_line_numbers_count_blank_lines_and_crlf() {
+        for text in [
+            &b"x,y,z,q1,q2\n1,2,3,4,5\n\n  \n1,2,3,4,x\n"[..],
+            b"x,y,z,q1,q2\r\n1,2,3,4,5\r\n\r\n  \r\n1,2,3,4,x\r\n",
+            b"n,x,y,z,q1,q2\n0,1,2,3,4,5\n\"a\nb\",1,2,3,4,5\n0,1,2,3,4,x\n",
+        ] {
+            let e = csv(text).unwrap_err().to_string();
+            assert!(e.contains("line 5, column q2"), "{e}");
+        }
+        let t = csv(b"x,y,z,q1,q2\r\n\r\n1,2,3,4,5\r\n  \r\n1,2,3,4,6").unwrap();
+        assert_eq!(t.rows.len(), 2);
+        assert_eq!(t.rows[1].location, "line 5");
     }
 
     #[test]
