@@ -34,8 +34,9 @@ enum FrameArg {
 /// Convert a table of measured static poses — joint readings and the measured position (and
 /// orientation, when the table has one) of a marker or target — into dhcal.observations/1 (joints
 /// in rad, m for a prismatic joint, as read; positions in m). Positions that read as metres look
-/// like millimetres (median magnitude or spread over 20 m) and revolute joint values beyond 1.5
-/// turns (likely degrees, checked with --robot) are refused.
+/// like millimetres (median magnitude or spread over 20 m), positions read as millimetres that
+/// all lie within 2 cm (metres), and revolute joint values beyond 1.5 turns (likely degrees,
+/// checked with --robot) are refused.
 #[derive(Parser)]
 #[command(name = "dhcal-ingest-poses", version)]
 struct Args {
