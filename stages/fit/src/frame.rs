@@ -263,7 +263,11 @@ pub fn outliers(after_m: &[f64], rank: usize) -> (Vec<usize>, OutlierRule) {
         0.5 * (sorted[sorted.len() / 2 - 1] + sorted[sorted.len() / 2])
     };
     let m = 3 * after_m.len();
-    let dof = if m > rank { (m as f64 / (m - rank) as f64).sqrt() } else { 1.0 };
+    let dof = if m > rank {
+        (m as f64 / (m - rank) as f64).sqrt()
+    } else {
+        1.0
+    };
     let sigma = median / CHI3_MEDIAN * dof;
     let threshold = OUTLIER_SIGMAS * sigma;
     let idx = if sorted.len() >= 8 && sigma > 0.0 {

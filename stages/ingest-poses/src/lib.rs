@@ -107,6 +107,8 @@ pub struct Settings {
     pub sigma_m: Option<f64>,
     pub marker: Option<String>,
     pub frame: Frame,
+    /// Ids of rows to leave out (a known bad row); each must be in the table.
+    pub exclude: Vec<String>,
     pub output: PathBuf,
 }
 
@@ -394,9 +396,15 @@ pub fn run(s: &Settings) -> Result<usize> {
     }
     check_position_units(&file, &table, s.units)?;
 
+    if let Some(x) = s.exclude.iter().find(|x| !table.rows.iter().any(|r| &r.id == *x)) {
+        return Err(Error::usage(format!(
+            "--exclude {x}: no row of {file} has that id (ids are the --id column, else row<N>)"
+        )));
+    }
     let points: Vec<Point> = table
         .rows
         .iter()
+        .filter(|r| !s.exclude.contains(&r.id))
         .map(|r| Point {
             id: r.id.clone(),
             joints_rad: r.joints.clone(),
@@ -421,6 +429,7 @@ pub fn run(s: &Settings) -> Result<usize> {
         "frame": s.frame.name(),
         "id": s.id.as_deref().map(str::trim),
         "joints": table.joint_fields,
+        "exclude": s.exclude,
         "marker": s.marker,
         "orientation": table.orientation_fields,
         "position": table.position_fields,

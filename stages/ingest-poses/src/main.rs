@@ -79,6 +79,9 @@ struct Args {
     /// The frame the positions are in.
     #[arg(long, value_enum, default_value = "measurement")]
     frame: FrameArg,
+    /// Leave out the rows of these ids (a known bad row), recorded in the provenance.
+    #[arg(long, value_name = "ID,...", value_delimiter = ',')]
+    exclude: Vec<String>,
     /// Output observations (`dhcal.observations/1`; `-` writes standard output).
     #[arg(long, value_name = "FILE")]
     output: PathBuf,
@@ -108,6 +111,7 @@ fn main() -> ExitCode {
                 FrameArg::Measurement => Frame::Measurement,
                 FrameArg::Base => Frame::Base,
             },
+            exclude: a.exclude,
             output: a.output,
         };
         dhcal_ingest_poses::run(&settings).map(|_| ())
