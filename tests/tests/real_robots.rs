@@ -410,3 +410,22 @@ fn a_turned_and_moved_data_set_gives_the_same_chain() {
         }
     }
 }
+
+#[test]
+fn the_positioner_from_its_yaml_beats_registration() {
+    let art = calibrate("positioner");
+    let obs = observations(&art.join("observations.json"));
+    assert_eq!(obs.points.len(), 205);
+    assert_eq!(obs.frame, "measurement");
+    let cv = json(&art.join("crossval.json"));
+    let (reg, fit) = (pooled_rms(&cv, "registration"), pooled_rms(&cv, "default"));
+    eprintln!("positioner held-out RMS: registration {reg:.3} mm, dhcal {fit:.3} mm");
+    assert!(
+        fit < 0.95 * reg,
+        "the fit ({fit:.3} mm) is not better than registration ({reg:.3} mm)"
+    );
+    // A real sensor at a few tenths of a millimetre: the held-out error is at that floor.
+    assert!(fit < 1.0, "held-out RMS {fit:.3} mm");
+    assert_eq!(json(&art.join("fit-default/fit.json"))["status"], "converged");
+    calibrated_urdf_has_the_fitted_kinematics(&art, "positioner_mount", "link_2");
+}
