@@ -659,7 +659,8 @@ fn an_output_in_a_missing_folder_is_named_as_an_output() {
             "-q".into(),
         ],
     );
-    assert_eq!(code, Some(2), "{err}");
+    // An output that cannot be written is a failure of the work (exit 1), not bad input.
+    assert_eq!(code, Some(1), "{err}");
     assert!(
         err.contains(&format!("{}: cannot create this output here: ", out.display())),
         "{err}"

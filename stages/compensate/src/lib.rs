@@ -513,7 +513,7 @@ pub fn stage_mcap(path: &Path, doc: &SetpointsDoc) -> Result<AtomicFile> {
     }
     let mut file = w.finish()?;
     // Out of the buffer now, so that a full disk shows here and not after the JSON is written.
-    file.flush().map_err(|e| Error::io(path, e))?;
+    file.flush().map_err(|e| file.error(e))?;
     Ok(file)
 }
 

@@ -561,7 +561,8 @@ fn a_failure_on_either_output_leaves_neither() {
         "--output-mcap",
         s(&mcap),
     ]);
-    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    // (An output that cannot be written is a failure of the work: exit 1.)
+    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(!mcap.exists(), "the MCAP must not be left without its JSON");
     let leftovers: Vec<_> = std::fs::read_dir(mcap.parent().unwrap())
         .unwrap()
@@ -582,6 +583,6 @@ fn a_failure_on_either_output_leaves_neither() {
         "--output-mcap",
         s(&missing.join("sp.mcap")),
     ]);
-    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(!json.exists(), "the JSON must not be left without its MCAP");
 }

@@ -6,7 +6,7 @@
 
 use std::collections::BTreeMap;
 use std::io::{Read, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -422,16 +422,21 @@ pub fn check_output_not_input(output: &Path, inputs: &[&Path]) -> Result<()> {
 
 /// Write `bytes` to `path` atomically (`-` = stdout): a temporary file next to it, flushed and
 /// synced, then renamed over the target, so a reader never sees a half-written artefact and a
-/// failure leaves nothing behind.
+/// failure leaves nothing behind. An existing device or FIFO is written in place, never
+/// replaced (see [`crate::output`]).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     if path.as_os_str() == "-" {
-        let mut out = std::io::stdout().lock();
-        out.write_all(bytes).map_err(|e| Error::io("<stdout>", e))?;
-        return out.flush().map_err(|e| Error::io("<stdout>", e));
+        return write_stdout(bytes);
     }
     let mut w = AtomicFile::create(path)?;
-    w.write_all(bytes).map_err(|e| Error::io(path, e))?;
+    w.write_all(bytes).map_err(|e| w.error(e))?;
     w.commit()
+}
+
+fn write_stdout(bytes: &[u8]) -> Result<()> {
+    let mut out = std::io::stdout().lock();
+    out.write_all(bytes).map_err(|e| Error::output("<stdout>", e))?;
+    out.flush().map_err(|e| Error::output("<stdout>", e))
 }
 
 /// Write `value` as JSON in the artefact layout (the bytes of [`to_json_bytes`]) to `path`
@@ -441,18 +446,51 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 /// whole file, and no document-sized buffer is ever allocated. Same guarantees as
 /// [`write_atomic`]: a reader sees the old file or the whole new one, a failure leaves nothing.
 pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+    stage_json(path, value)?.commit()
+}
+
+/// [`write_json_atomic`] up to the rename: the document written whole and synced to its
+/// temporary file (`-`: held in memory), renamed into place by [`Staged::commit`], removed if
+/// the [`Staged`] is dropped. A stage with several outputs stages them all, then commits them
+/// all, so that an output that cannot be written stops the run before any other is replaced.
+pub fn stage_json<T: Serialize>(path: &Path, value: &T) -> Result<Staged> {
     if path.as_os_str() == "-" {
-        return write_atomic(path, &to_json_bytes(value)?);
+        return Ok(Staged(StagedKind::Stdout(to_json_bytes(value)?)));
     }
     let mut w = SyncedFile::create(path)?;
     // An I/O failure of the worker shows as a write error here; it is named as such.
     if let Err(e) = encode(&mut w, value) {
         return Err(match w.failure() {
-            Some(io) => Error::io(path, io),
+            Some(io) => w.target().error(io),
             None => Error::Failed(format!("cannot encode JSON: {e}")),
         });
     }
-    w.commit()
+    w.finish()
+}
+
+/// An output written whole, not yet in place: [`Staged::commit`] renames it (or, for `-`,
+/// prints it); dropped, its temporary file is removed.
+pub struct Staged(StagedKind);
+
+enum StagedKind {
+    File(crate::output::Target, std::fs::File),
+    Stdout(Vec<u8>),
+}
+
+impl Staged {
+    /// Rename the output into place (or print it).
+    pub fn commit(self) -> Result<()> {
+        match self.0 {
+            StagedKind::File(t, f) => t.commit(f),
+            StagedKind::Stdout(bytes) => write_stdout(&bytes),
+        }
+    }
+
+    /// Commit every staged output in order (each one is complete already, so only a rename can
+    /// still fail); the ones not yet committed when one fails are removed.
+    pub fn commit_all(staged: impl IntoIterator<Item = Staged>) -> Result<()> {
+        staged.into_iter().try_for_each(Staged::commit)
+    }
 }
 
 /// Bytes per buffer of a [`SyncedFile`], and how many the encoder and the writer share.
@@ -473,10 +511,10 @@ struct Worker {
 /// An atomic file whose content is handed over in [`PIECE`]-sized buffers to a thread that
 /// writes them and syncs every [`SYNC_EVERY`] bytes. The thread starts with the first full
 /// buffer, so a small document is written on the calling thread at commit, like
-/// [`write_atomic`]. Dropped without [`SyncedFile::commit`], the temporary file is removed.
+/// [`write_atomic`]. Dropped without [`SyncedFile::finish`], the temporary file is removed.
 struct SyncedFile {
-    target: PathBuf,
-    tmp: PathBuf,
+    /// `None` once finished (handed over to the [`Staged`]).
+    target: Option<crate::output::Target>,
     /// `None` once the worker has started (it owns the file) or the file is committed.
     file: Option<std::fs::File>,
     buf: Vec<u8>,
@@ -487,10 +525,9 @@ struct SyncedFile {
 
 impl SyncedFile {
     fn create(target: &Path) -> Result<Self> {
-        let (tmp, file) = open_beside(target)?;
+        let (target, file) = crate::output::Target::open(target)?;
         Ok(SyncedFile {
-            target: target.to_path_buf(),
-            tmp,
+            target: Some(target),
             file: Some(file),
             buf: Vec::with_capacity(PIECE),
             worker: None,
@@ -505,6 +542,8 @@ impl SyncedFile {
                 .file
                 .take()
                 .expect("the file is open until the worker starts");
+            // (A device or FIFO written in place is not synced.)
+            let sync = self.target().is_atomic();
             let (full, full_rx) = std::sync::mpsc::sync_channel::<Vec<u8>>(PIECES - 1);
             let (empty_tx, empty) = std::sync::mpsc::sync_channel::<Vec<u8>>(PIECES);
             let done = std::thread::spawn(move || -> std::io::Result<std::fs::File> {
@@ -516,7 +555,7 @@ impl SyncedFile {
                     piece.clear();
                     // The encoder may have finished and stopped taking buffers back.
                     let _ = empty_tx.try_send(piece);
-                    if unsynced >= SYNC_EVERY {
+                    if sync && unsynced >= SYNC_EVERY {
                         file.sync_data()?;
                         unsynced = 0;
                     }
@@ -550,13 +589,17 @@ impl SyncedFile {
         self.error.take()
     }
 
-    /// Write the rest, sync, rename into place.
-    fn commit(mut self) -> Result<()> {
+    fn target(&self) -> &crate::output::Target {
+        self.target.as_ref().expect("not finished")
+    }
+
+    /// Write the rest and hand over the complete file, to be synced and renamed into place.
+    fn finish(mut self) -> Result<Staged> {
         let buf = std::mem::take(&mut self.buf);
         let file = match self.worker.take() {
             None => {
                 let mut f = self.file.take().expect("open");
-                f.write_all(&buf).map_err(|e| Error::io(&self.target, e))?;
+                f.write_all(&buf).map_err(|e| self.target().error(e))?;
                 f
             }
             Some(Worker { full, empty, done }) => {
@@ -566,15 +609,12 @@ impl SyncedFile {
                 drop(empty);
                 done.join()
                     .unwrap_or_else(|_| Err(std::io::Error::other("the writer thread panicked")))
-                    .map_err(|e| Error::io(&self.target, e))?
+                    .map_err(|e| self.target().error(e))?
             }
         };
-        file.sync_all().map_err(|e| Error::io(&self.target, e))?;
-        drop(file);
-        std::fs::rename(&self.tmp, &self.target).map_err(|e| Error::io(&self.target, e))?;
-        // Committed: nothing for Drop to remove.
-        self.tmp = PathBuf::new();
-        Ok(())
+        self.target().sync(&file)?;
+        let target = self.target.take().expect("not finished");
+        Ok(Staged(StagedKind::File(target, file)))
     }
 }
 
@@ -600,64 +640,56 @@ impl Write for SyncedFile {
 
 impl Drop for SyncedFile {
     fn drop(&mut self) {
+        // The worker is stopped before the target's Drop removes the temporary file.
         if let Some(Worker { full, empty, done }) = self.worker.take() {
             drop(full);
             drop(empty);
             let _ = done.join();
         }
         self.file = None;
-        if !self.tmp.as_os_str().is_empty() {
-            let _ = std::fs::remove_file(&self.tmp);
-        }
     }
 }
 
-/// A new temporary file beside `target` (same directory, so the rename is atomic).
-fn open_beside(target: &Path) -> Result<(PathBuf, std::fs::File)> {
-    let dir = match target.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let name = target
-        .file_name()
-        .ok_or_else(|| Error::usage(format!("output {} is not a file name", target.display())))?;
-    let tmp = dir.join(format!(".{}.{}.tmp", name.to_string_lossy(), std::process::id()));
-    // (The error names the file the user asked for, not the temporary one, and says it is an
-    // output: "No such file or directory" alone reads as if an input were missing.)
-    let file = std::fs::File::create(&tmp).map_err(|e| {
-        let why = format!("cannot create this output here: {e}");
-        Error::io(target, std::io::Error::new(e.kind(), why))
-    })?;
-    Ok((tmp, file))
-}
-
-/// A file being written atomically; dropped without [`AtomicFile::commit`] it is removed.
+/// A file being written atomically (an existing device or FIFO: in place); dropped without
+/// [`AtomicFile::commit`], or when the commit fails, its temporary file is removed.
 pub struct AtomicFile {
-    target: PathBuf,
-    tmp: PathBuf,
+    /// `None` once committed.
+    target: Option<crate::output::Target>,
     file: Option<std::io::BufWriter<std::fs::File>>,
 }
 
 impl AtomicFile {
     /// Open a temporary file beside `target`.
     pub fn create(target: &Path) -> Result<Self> {
-        let (tmp, file) = open_beside(target)?;
+        let (target, file) = crate::output::Target::open(target)?;
         Ok(AtomicFile {
-            target: target.to_path_buf(),
-            tmp,
+            target: Some(target),
             file: Some(std::io::BufWriter::with_capacity(1 << 20, file)),
         })
+    }
+
+    /// An I/O failure writing this output, as an error naming it (exit 1).
+    pub fn error(&self, e: std::io::Error) -> Error {
+        self.target.as_ref().expect("open").error(e)
     }
 
     /// Flush, sync and rename into place.
     pub fn commit(mut self) -> Result<()> {
         let w = self.file.take().expect("commit once");
-        let f = w
-            .into_inner()
-            .map_err(|e| Error::io(&self.target, e.into_error()))?;
-        f.sync_all().map_err(|e| Error::io(&self.target, e))?;
-        drop(f);
-        std::fs::rename(&self.tmp, &self.target).map_err(|e| Error::io(&self.target, e))
+        let f = w.into_inner().map_err(|e| self.error(e.into_error()))?;
+        let target = self.target.take().expect("commit once");
+        target.sync(&f)?;
+        target.commit(f)
+    }
+}
+
+impl Drop for AtomicFile {
+    fn drop(&mut self) {
+        // What is still buffered is dropped, not written (into a device or FIFO it would be
+        // half an artefact); the target's Drop removes the temporary file.
+        if let Some(w) = self.file.take() {
+            drop(w.into_parts());
+        }
     }
 }
 
@@ -673,14 +705,6 @@ impl Write for AtomicFile {
 impl std::io::Seek for AtomicFile {
     fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
         self.file.as_mut().expect("open").seek(pos)
-    }
-}
-
-impl Drop for AtomicFile {
-    fn drop(&mut self) {
-        if self.file.take().is_some() {
-            let _ = std::fs::remove_file(&self.tmp);
-        }
     }
 }
 

@@ -1,5 +1,6 @@
 //! The one error type of dhcal. Every variant knows its process exit code (2 for bad usage or
-//! bad input, 1 when the work itself fails), and input errors always carry the file, the
+//! bad input, 1 when the work itself fails, which includes an output that cannot be written:
+//! a missing folder, a directory, no space left), and input errors always carry the file, the
 //! location inside it (line, record, field or byte offset) and what was expected there.
 
 use std::path::Path;
@@ -23,10 +24,19 @@ pub enum Error {
         /// What was wrong and what was expected.
         message: String,
     },
-    /// An input or output file could not be opened, read or written (exit 2 for inputs).
+    /// An input file could not be opened or read (exit 2).
     #[error("{file}: {source}")]
     Io {
         /// The file concerned.
+        file: String,
+        /// The operating system's error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// An output could not be created or written (exit 1: the work could not be delivered).
+    #[error("{file}: {source}")]
+    Output {
+        /// The output, as the user named it.
         file: String,
         /// The operating system's error.
         #[source]
@@ -41,7 +51,7 @@ impl Error {
     /// Exit code for this error, as DESIGN.md fixes it.
     pub fn exit_code(&self) -> i32 {
         match self {
-            Error::Failed(_) => 1,
+            Error::Failed(_) | Error::Output { .. } => 1,
             _ => 2,
         }
     }
@@ -58,6 +68,14 @@ impl Error {
     /// An I/O error on `file`.
     pub fn io(file: impl AsRef<Path>, source: std::io::Error) -> Self {
         Error::Io {
+            file: file.as_ref().display().to_string(),
+            source,
+        }
+    }
+
+    /// An I/O failure creating or writing the output `file`.
+    pub fn output(file: impl AsRef<Path>, source: std::io::Error) -> Self {
+        Error::Output {
             file: file.as_ref().display().to_string(),
             source,
         }

@@ -15,7 +15,7 @@
 //! line (`progress`).
 //!
 //! The maths modules (`kinematics`, `params`, `ik`, `trajectory`, `iso9283`, `urdf`) do no I/O;
-//! `artefact`, `mcap_io`, `formats`, `session` and `cli` are the only places that touch files,
+//! `artefact`, `output`, `mcap_io`, `formats`, `session` and `cli` are the only places that touch files,
 //! and `cli` alone process exit codes.
 
 pub mod artefact;
@@ -33,6 +33,7 @@ pub mod layout;
 pub mod mcap_io;
 pub mod names;
 pub mod observations;
+pub mod output;
 pub mod par;
 pub mod params;
 pub mod point_table;

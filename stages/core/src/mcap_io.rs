@@ -363,7 +363,10 @@ pub fn read_dhcal_metadata(path: &Path) -> Result<BTreeMap<String, String>> {
 /// stream", losing e.g. "No space left on device").
 fn mcap_failure(target: &str, what: &str, e: mcap::McapError) -> Error {
     match e {
-        mcap::McapError::Io(io) => Error::Failed(format!("{target}: cannot {what} MCAP: {io}")),
+        mcap::McapError::Io(io) => {
+            let why = format!("cannot {what} MCAP: {io}");
+            Error::output(target, std::io::Error::new(io.kind(), why))
+        }
         other => Error::Failed(format!("{target}: cannot {what} MCAP: {other}")),
     }
 }

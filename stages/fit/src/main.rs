@@ -246,6 +246,9 @@ fn run(args: Args) -> Result<()> {
             );
         }
     }
+    // Both outputs staged (written whole and synced) before either is renamed into place, so an
+    // output that cannot be written leaves the other one's old file as it was.
+    let mut staged = Vec::with_capacity(2);
     if let Some(path) = &args.report {
         #[derive(serde::Serialize)]
         #[serde(bound = "")]
@@ -258,14 +261,15 @@ fn run(args: Args) -> Result<()> {
             report: &report,
             provenance: &provenance,
         };
-        artefact::write_json_atomic(path, &out)?;
+        staged.push(artefact::stage_json(path, &out)?);
     }
     let mut doc = fit.calibrated.to_doc();
     doc.extra.insert(
         "provenance".into(),
         serde_json::to_value(provenance.get()).expect("provenance is JSON"),
     );
-    artefact::write_json_atomic(&args.output, &doc)?;
+    staged.push(artefact::stage_json(&args.output, &doc)?);
+    artefact::Staged::commit_all(staged)?;
     let outcome = match fit.status {
         Status::Converged | Status::Settled | Status::TrustRegionCollapsed => Ok(()),
         s => Err(Error::Failed(format!(

@@ -515,7 +515,7 @@ pub fn run(inp: &Inputs, output: &Path, html: Option<&Path>) -> Result<()> {
         let mut f = AtomicFile::create(path)?;
         f.write_all(text.as_bytes())
             .and_then(|()| f.flush())
-            .map_err(|e| Error::io(path, e))?;
+            .map_err(|e| f.error(e))?;
         staged.push(f);
     }
     if let Some(text) = stdout {

@@ -359,26 +359,26 @@ fn a_failure_on_either_page_writes_neither() {
     let (dir, fits) = inputs("both-or-neither");
     let (md, html) = (dir.join("r.md"), dir.join("r.html"));
     let nowhere = dir.join("nodir");
-    // The audit's case: --html into a missing folder. Exit 2 naming it, and no r.md.
+    // The audit's case: --html into a missing folder. Exit 1 (an output that cannot be written) naming it, and no r.md.
     let o = report_bin(&dir, &fits, &md, &nowhere.join("r.html"));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("nodir/r.html"), "{err}");
     assert!(!md.exists(), "r.md must not be written when r.html fails");
     assert!(temporaries(&dir).is_empty(), "{:?}", temporaries(&dir));
     // An r.md from before is left as it was.
     std::fs::write(&md, "an older report\n").unwrap();
     let o = report_bin(&dir, &fits, &md, &nowhere.join("r.html"));
-    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(o.status.code(), Some(1));
     assert_eq!(std::fs::read_to_string(&md).unwrap(), "an older report\n");
     // The other way round: --output into a missing folder leaves no r.html (nor an old one
     // changed).
     let o = report_bin(&dir, &fits, &nowhere.join("r.md"), &html);
-    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(o.status.code(), Some(1));
     assert!(!html.exists(), "r.html must not be written when r.md fails");
     std::fs::write(&html, "<p>older</p>\n").unwrap();
     let o = report_bin(&dir, &fits, &nowhere.join("r.md"), &html);
-    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(o.status.code(), Some(1));
     assert_eq!(std::fs::read_to_string(&html).unwrap(), "<p>older</p>\n");
     assert!(temporaries(&dir).is_empty(), "{:?}", temporaries(&dir));
     // Both folders there: both pages replace the old ones, the same bytes as the library's.

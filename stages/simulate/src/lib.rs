@@ -488,7 +488,7 @@ pub fn run(truth_path: &Path, scenario_path: &Path, out_dir: &Path) -> Result<Su
     if let Some(cl) = &sc.closed_loop {
         closed_loop::check(cl, &sc, &sc_file, truth.dof())?;
     }
-    std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
+    std::fs::create_dir_all(out_dir).map_err(|e| Error::output(out_dir, e))?;
 
     // The tool's placement scatter in a cavity is the cavity's uncertainty as the board states it.
     let board = Board {
@@ -651,7 +651,7 @@ pub(crate) fn write_raw(
     names.push(sc.end_effector_marker.clone());
     fixed.push(None);
     let step = (MASTER_RATE_HZ / sc.vicon.rate_hz) as usize;
-    std::fs::create_dir_all(rec_dir).map_err(|e| Error::io(rec_dir, e))?;
+    std::fs::create_dir_all(rec_dir).map_err(|e| Error::output(rec_dir, e))?;
     let vicon_path = rec_dir.join("vicon.csv");
     let mut gaps = vec![false; names.len()];
     let p_end = 1.0 / sc.vicon.dropout_mean_frames.max(1.0);

@@ -38,7 +38,8 @@ impl NexusWriter {
             head.push_str(",mm,mm,mm");
         }
         head.push_str("\r\n");
-        out.write_all(head.as_bytes()).map_err(|e| Error::io(path, e))?;
+        out.write_all(head.as_bytes())
+            .map_err(|e| Error::output(path, e))?;
         Ok(NexusWriter {
             out,
             path: path.display().to_string(),
@@ -68,7 +69,7 @@ impl NexusWriter {
         self.line.push_str("\r\n");
         self.out
             .write_all(self.line.as_bytes())
-            .map_err(|e| Error::io(&self.path, e))
+            .map_err(|e| Error::output(&self.path, e))
     }
 
     /// Rename into place.
@@ -87,7 +88,7 @@ impl EncoderWriter {
     /// Header `time_column,<columns...>`.
     pub fn create(path: &Path, time_column: &str, columns: &[String]) -> Result<Self> {
         let mut out = AtomicFile::create(path)?;
-        writeln!(out, "{time_column},{}", columns.join(",")).map_err(|e| Error::io(path, e))?;
+        writeln!(out, "{time_column},{}", columns.join(",")).map_err(|e| Error::output(path, e))?;
         Ok(EncoderWriter {
             out,
             path: path.display().to_string(),
@@ -97,7 +98,7 @@ impl EncoderWriter {
     /// One sample: time on the encoder clock (s) and counts.
     pub fn sample(&mut self, time_s: f64, counts: &[i64]) -> Result<()> {
         let c: Vec<String> = counts.iter().map(|c| c.to_string()).collect();
-        writeln!(self.out, "{time_s:.6},{}", c.join(",")).map_err(|e| Error::io(&self.path, e))
+        writeln!(self.out, "{time_s:.6},{}", c.join(",")).map_err(|e| Error::output(&self.path, e))
     }
 
     /// Rename into place.
