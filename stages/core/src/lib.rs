@@ -15,8 +15,8 @@
 //! line (`progress`).
 //!
 //! The maths modules (`kinematics`, `params`, `ik`, `trajectory`, `iso9283`, `registration`,
-//! `urdf`) do no I/O;
-//! `artefact`, `mcap_io`, `formats`, `session` and `cli` are the only places that touch files,
+//! `stats`, `urdf`) do no I/O; `artefact`, `output`, `mcap_io`, `formats`, `session` and `cli`
+//! are the only places that touch files,
 //! and `cli` alone process exit codes.
 
 pub mod artefact;
@@ -34,6 +34,7 @@ pub mod layout;
 pub mod mcap_io;
 pub mod names;
 pub mod observations;
+pub mod output;
 pub mod par;
 pub mod params;
 pub mod point_table;

@@ -147,10 +147,13 @@ pub fn split(observations: &Path, k: usize, seed: u64, dir: &Path) -> Result<()>
             .collect(),
         provenance: Some(prov),
     };
+    // Every file staged first, then all renamed: the set is written whole or not at all.
+    let mut staged = Vec::with_capacity(docs.len() + 1);
     for (name, d) in &docs {
-        artefact::write_json_atomic(&dir.join(name), d)?;
+        staged.push(artefact::stage_json(&dir.join(name), d)?);
     }
-    artefact::write_json_atomic(&dir.join("folds.json"), &manifest)
+    staged.push(artefact::stage_json(&dir.join("folds.json"), &manifest)?);
+    artefact::Staged::commit_all(staged)
 }
 
 /// A model to judge: a name and a path template in which `{k}` stands for the fold number.

@@ -522,7 +522,7 @@ fn write_pages(output: &Path, md: &str, page: Option<(&Path, &str)>) -> Result<(
         let mut f = AtomicFile::create(path)?;
         f.write_all(text.as_bytes())
             .and_then(|()| f.flush())
-            .map_err(|e| Error::io(path, e))?;
+            .map_err(|e| f.error(e))?;
         staged.push(f);
     }
     if let Some(text) = stdout {
