@@ -516,7 +516,7 @@ fn bound_failure(report: &FitReport, frame: dhcal_core::observations::Frame) -> 
     let on: Vec<&str> = report
         .parameters
         .iter()
-        .filter(|p| p.at_bound && p.status == "fitted" && p.name.starts_with("base."))
+        .filter(|p| p.at_bound && p.status != "held" && p.name.starts_with("base."))
         .map(|p| p.name.as_str())
         .collect();
     if on.is_empty() || frame == dhcal_core::observations::Frame::Measurement {
