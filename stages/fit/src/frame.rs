@@ -106,7 +106,8 @@ pub fn plausibility(
         }
     }
     let (sm, sx) = (spread(model), spread(measured));
-    if measured.len() >= 3 && sm > 0.0 && sx > 0.0 {
+    // (A spread that overflows is a point beyond floating point, which the fit names by itself.)
+    if measured.len() >= 3 && sm > 0.0 && sx > 0.0 && sx.is_finite() {
         let ratio = sx / sm;
         if !(1.0 / 30.0..=30.0).contains(&ratio) {
             let hint = if (300.0..3000.0).contains(&ratio) {
@@ -159,6 +160,17 @@ pub fn register(nominal: &Robot, points: &PointTable) -> Result<Registered> {
         })
         .collect();
     let measured: &[Vector3<f64>] = points.positions();
+    if let Some(i) = measured.iter().position(|x| !x.norm_squared().is_finite()) {
+        return Err(Error::input(
+            "",
+            format!("field points[{i}].position_m (id {:?})", points.id(i)),
+            format!(
+                "its distance from the instrument's origin is not a finite number (position {:?} m): \
+                 expected a position in metres",
+                measured[i].as_slice()
+            ),
+        ));
+    }
     let model: Vec<Vector3<f64>> = frames.iter().map(|(r, o)| o + r * nominal.tool).collect();
     plausibility(nominal, points, &model, measured)?;
     let reg = register_chain(&frames, measured, nominal.tool).ok_or_else(|| {
