@@ -265,14 +265,19 @@ const OUTLIER_SIGMAS: f64 = 5.0;
 /// `rank` parameters the fit spent: residuals of a fit are smaller than the noise by
 /// `sqrt((3N - rank) / 3N)` on average, much so on small sets (TIAGo's 35 poses, 33 parameters).
 pub fn outliers(after_m: &[f64], rank: usize) -> (Vec<usize>, OutlierRule) {
-    let mut sorted: Vec<f64> = after_m.to_vec();
-    sorted.sort_by(f64::total_cmp);
-    let median = if sorted.is_empty() {
+    // The median by selection, O(N): a million residuals are not sorted for one number.
+    let mut v: Vec<f64> = after_m.to_vec();
+    let n = v.len();
+    let median = if n == 0 {
         0.0
-    } else if sorted.len() % 2 == 1 {
-        sorted[sorted.len() / 2]
     } else {
-        0.5 * (sorted[sorted.len() / 2 - 1] + sorted[sorted.len() / 2])
+        let (_, &mut hi, _) = v.select_nth_unstable_by(n / 2, f64::total_cmp);
+        if n % 2 == 1 {
+            hi
+        } else {
+            let lo = v[..n / 2].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            0.5 * (lo + hi)
+        }
     };
     let m = 3 * after_m.len();
     let dof = if m > rank {
@@ -282,7 +287,7 @@ pub fn outliers(after_m: &[f64], rank: usize) -> (Vec<usize>, OutlierRule) {
     };
     let sigma = median / CHI3_MEDIAN * dof;
     let threshold = OUTLIER_SIGMAS * sigma;
-    let idx = if sorted.len() >= 8 && sigma > 0.0 {
+    let idx = if n >= 8 && sigma > 0.0 {
         (0..after_m.len()).filter(|&i| after_m[i] > threshold).collect()
     } else {
         vec![]

@@ -419,6 +419,13 @@ fn fit_words(out: &mut String, name: &str, f: &FitFacts) {
             names.join(", ")
         );
     }
+    if !f.outliers.is_empty() {
+        let _ = writeln!(
+            out,
+            "<p>Outliers (residual after the fit above 5 robust sigmas): {}.</p>",
+            esc(&f.outliers.join(", "))
+        );
+    }
     if f.residuals_after_mm.is_empty() {
         let _ = writeln!(
             out,

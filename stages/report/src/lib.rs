@@ -155,6 +155,8 @@ pub struct FitFacts {
     pub at_bound: Vec<String>,
     /// Per calibration point residual after the fit, mm.
     pub residuals_after_mm: Vec<f64>,
+    /// The points fit.json names as outliers, each with its residual after the fit.
+    pub outliers: Vec<String>,
 }
 
 fn num(v: &Value, path: &[&str]) -> Option<f64> {
@@ -223,7 +225,24 @@ impl FitFacts {
             .filter_map(|r| num(r, &["residual_after_mm"]))
             .filter(|x| x.is_finite())
             .collect();
+        let residual_of = |id: &str| {
+            arr(fit, "residuals")
+                .unwrap_or_default()
+                .iter()
+                .find(|r| text(r, &["id"]) == Some(id))
+                .and_then(|r| num(r, &["residual_after_mm"]))
+        };
+        let outliers = arr(fit, "outliers")
+            .unwrap_or_default()
+            .iter()
+            .filter_map(Value::as_str)
+            .map(|id| match residual_of(id) {
+                Some(r) => format!("{id} ({r:.3} mm)"),
+                None => id.to_string(),
+            })
+            .collect();
         FitFacts {
+            outliers,
             status: text(fit, &["status"]).map(str::to_string),
             iterations: fit
                 .get("iterations")
@@ -370,6 +389,9 @@ fn fit_summary(out: &mut String, name: &str, f: &FitFacts) {
     }
     if !f.at_bound.is_empty() {
         let _ = writeln!(out, "  - at their bound: {}", f.at_bound.join(", "));
+    }
+    if !f.outliers.is_empty() {
+        let _ = writeln!(out, "  - outliers (above 5 robust sigmas): {}", f.outliers.join(", "));
     }
     let _ = writeln!(out);
 }
