@@ -294,20 +294,19 @@ fn spd_inverse(m: &DMatrix<f64>) -> Option<DMatrix<f64>> {
     m.clone().cholesky().map(|c| c.inverse())
 }
 
-/// `A_j W` (3 x r, row-major) for every `j` in `which`, into `out` at `j`'s place.
-fn times_w(model: &Model, w: &DMatrix<f64>, j: usize, out: &mut [f64]) {
+/// `A_j W` (3 x r, row-major) into `out`, with `w` the symmetric r x r W as a flat array (row
+/// or column major alike): each row of the result is a sum of W's rows.
+fn times_w(model: &Model, w: &[f64], j: usize, out: &mut [f64]) {
     let r = model.r;
     let b = model.block(j);
     for row in 0..3 {
         let v = &b[row * r..(row + 1) * r];
         let o = &mut out[row * r..(row + 1) * r];
-        for (c, oc) in o.iter_mut().enumerate() {
-            let col = w.column(c);
-            let mut s = 0.0;
-            for (x, y) in v.iter().zip(col.iter()) {
-                s += x * y;
+        o.fill(0.0);
+        for (c, &x) in v.iter().enumerate() {
+            for (oc, wc) in o.iter_mut().zip(&w[c * r..(c + 1) * r]) {
+                *oc += x * wc;
             }
-            *oc = s;
         }
     }
 }
@@ -347,28 +346,62 @@ fn add_gain(objective: Objective, aw: &[f64], a: &[f64], r: usize) -> f64 {
     }
 }
 
+/// What a swap's gain needs of the chosen block `i` at the current W: `G_ii = A_i W A_i^T`,
+/// `Q_ii = (A_i W)(A_i W)^T` and, when it is invertible, `(I - G_ii)^-1` with its determinant.
+struct Outgoing {
+    gii: M3,
+    qii: M3,
+    schur: Option<(M3, f64)>,
+}
+
+impl Outgoing {
+    fn new(aw_i: &[f64], a_i: &[f64], r: usize) -> Self {
+        let gii = xyt(aw_i, a_i, r);
+        let s = M3::identity() - gii;
+        let det = s.determinant();
+        Outgoing {
+            gii,
+            qii: xyt(aw_i, aw_i, r),
+            schur: if det > 1e-12 {
+                s.try_inverse().map(|inv| (inv, det))
+            } else {
+                None
+            },
+        }
+    }
+}
+
 /// The criterion's gain from swapping chosen block `i` out for block `j` in: with
 /// `U = [A_j^T, A_i^T]`, `D = diag(I, -I)`, `G = U^T W U`, the new matrix is `M + U D U^T`, so
-/// `det` changes by `det(I + D G)` and `trace M^-1` falls by `trace((D + G)^-1 U^T W^2 U)`.
+/// `det` changes by `det(I + D G)` (for D-optimality through the Schur complement of
+/// `I - G_ii` when it is invertible: `det(I - G_ii) det(I + G_jj + G_ji (I - G_ii)^-1 G_ij)`)
+/// and `trace M^-1` falls by `trace((D + G)^-1 U^T W^2 U)`. `gjj`, `qjj` are `G_jj`, `Q_jj`.
 /// `-inf` when the swap leaves M singular.
 #[allow(clippy::too_many_arguments)]
 fn swap_gain(
     objective: Objective,
     aw_j: &[f64],
-    a_j: &[f64],
+    gjj: &M3,
+    qjj: &M3,
     aw_i: &[f64],
     a_i: &[f64],
-    gii: &M3,
-    qii: &M3,
+    out: &Outgoing,
     r: usize,
 ) -> f64 {
-    let gjj = xyt(aw_j, a_j, r);
     let gji = xyt(aw_j, a_i, r);
+    if let (Objective::DOptimal, Some((sinv, det_s))) = (objective, &out.schur) {
+        let ratio = det_s * (M3::identity() + gjj + gji * sinv * gji.transpose()).determinant();
+        return if ratio > 0.0 {
+            ratio.ln()
+        } else {
+            f64::NEG_INFINITY
+        };
+    }
     let mut g = M6::zeros();
-    g.fixed_view_mut::<3, 3>(0, 0).copy_from(&gjj);
+    g.fixed_view_mut::<3, 3>(0, 0).copy_from(gjj);
     g.fixed_view_mut::<3, 3>(0, 3).copy_from(&gji);
     g.fixed_view_mut::<3, 3>(3, 0).copy_from(&gji.transpose());
-    g.fixed_view_mut::<3, 3>(3, 3).copy_from(gii);
+    g.fixed_view_mut::<3, 3>(3, 3).copy_from(&out.gii);
     let mut dg = g;
     for row in 3..6 {
         for c in 0..6 {
@@ -390,13 +423,12 @@ fn swap_gain(
             let Some(inv) = dpg.try_inverse() else {
                 return f64::NEG_INFINITY;
             };
-            let qjj = xyt(aw_j, aw_j, r);
             let qji = xyt(aw_j, aw_i, r);
             let mut q = M6::zeros();
-            q.fixed_view_mut::<3, 3>(0, 0).copy_from(&qjj);
+            q.fixed_view_mut::<3, 3>(0, 0).copy_from(qjj);
             q.fixed_view_mut::<3, 3>(0, 3).copy_from(&qji);
             q.fixed_view_mut::<3, 3>(3, 0).copy_from(&qji.transpose());
-            q.fixed_view_mut::<3, 3>(3, 3).copy_from(qii);
+            q.fixed_view_mut::<3, 3>(3, 3).copy_from(&out.qii);
             (inv * q).trace()
         }
     }
@@ -437,7 +469,7 @@ pub fn select(model: &Model, k: usize, objective: Objective) -> Selection {
                 continue;
             }
             let out = &mut aw[j * 3 * r..(j + 1) * 3 * r];
-            times_w(model, &w, j, out);
+            times_w(model, w.as_slice(), j, out);
             let g = add_gain(objective, out, model.block(j), r);
             if g > best.1 {
                 best = (j, g);
@@ -453,29 +485,42 @@ pub fn select(model: &Model, k: usize, objective: Objective) -> Selection {
     // while that improves the criterion by more than a relative 1e-10.
     let mut exchanges = 0;
     let mut sweeps = 0;
-    let mut current = vec![0.0; 3 * r];
+    // `aw` holds A_j W for every candidate at the current W, recomputed only after a swap.
+    let mut stale = true;
+    let mut w = DMatrix::zeros(r, r);
+    let mut gjj = vec![M3::zeros(); n];
+    let mut qjj = vec![M3::zeros(); n];
     loop {
         sweeps += 1;
         let mut swapped = false;
         for pos in 0..chosen.len() {
-            let w = spd_inverse(&ridged(&chosen)).expect("a ridged information matrix is positive definite");
+            if stale {
+                w = spd_inverse(&ridged(&chosen)).expect("a ridged information matrix is positive definite");
+                for j in 0..n {
+                    let out = &mut aw[j * 3 * r..(j + 1) * 3 * r];
+                    times_w(model, w.as_slice(), j, out);
+                    gjj[j] = xyt(out, model.block(j), r);
+                    if objective == Objective::AOptimal {
+                        qjj[j] = xyt(out, out, r);
+                    }
+                }
+                stale = false;
+            }
             let scale = match objective {
                 Objective::DOptimal => 1.0,
                 Objective::AOptimal => w.trace(),
             };
             let i = chosen[pos];
-            times_w(model, &w, i, &mut current);
+            let aw_i = &aw[i * 3 * r..(i + 1) * 3 * r];
             let a_i = model.block(i);
-            let gii = xyt(&current, a_i, r);
-            let qii = xyt(&current, &current, r);
+            let outgoing = Outgoing::new(aw_i, a_i, r);
             let mut best = (usize::MAX, 1e-10 * scale);
             for j in 0..n {
                 if in_set[j] {
                     continue;
                 }
-                let out = &mut aw[j * 3 * r..(j + 1) * 3 * r];
-                times_w(model, &w, j, out);
-                let g = swap_gain(objective, out, model.block(j), &current, a_i, &gii, &qii, r);
+                let aw_j = &aw[j * 3 * r..(j + 1) * 3 * r];
+                let g = swap_gain(objective, aw_j, &gjj[j], &qjj[j], aw_i, a_i, &outgoing, r);
                 if g > best.1 {
                     best = (j, g);
                 }
@@ -486,6 +531,7 @@ pub fn select(model: &Model, k: usize, objective: Objective) -> Selection {
                 chosen[pos] = best.0;
                 exchanges += 1;
                 swapped = true;
+                stale = true;
             }
         }
         if !swapped || sweeps >= 1000 {
@@ -609,7 +655,7 @@ pub fn figures(robot: &Robot, model: &Model, set: &[usize], sigma: f64) -> Figur
     let mut aw = vec![0.0; 3 * r];
     let mut e: Vec<f64> = (0..model.n)
         .map(|j| {
-            times_w(model, &w, j, &mut aw);
+            times_w(model, w.as_slice(), j, &mut aw);
             sigma * xyt(&aw, model.block(j), r).trace().max(0.0).sqrt()
         })
         .collect();
@@ -694,7 +740,12 @@ pub fn design(
             format!("all {n} candidates are the same pose: a design needs poses that differ"),
         ));
     }
+    let debug = std::env::var_os("DHCAL_DEBUG").is_some();
+    let t0 = std::time::Instant::now();
     let model = build_model(robot, &joints, opts)?;
+    if debug {
+        eprintln!("model: {:.1} ms", t0.elapsed().as_secs_f64() * 1e3);
+    }
     if model.r == 0 {
         return Err(Error::input(
             candidates_file,
@@ -714,6 +765,14 @@ pub fn design(
         ));
     }
     let sel = select(&model, opts.count, opts.objective);
+    if debug {
+        eprintln!(
+            "selection ({} exchanges, {} sweeps): {:.1} ms",
+            sel.exchanges,
+            sel.sweeps,
+            t0.elapsed().as_secs_f64() * 1e3
+        );
+    }
     let fig = figures(robot, &model, &sel.chosen, opts.sigma_m);
     if fig.rank < model.r {
         return Err(Error::Failed(format!(
@@ -813,8 +872,8 @@ mod tests {
         let (i, j) = (5usize, 30usize);
         let mut aw_j = vec![0.0; 3 * r];
         let mut aw_i = vec![0.0; 3 * r];
-        times_w(&m, &w, j, &mut aw_j);
-        times_w(&m, &w, i, &mut aw_i);
+        times_w(&m, w.as_slice(), j, &mut aw_j);
+        times_w(&m, w.as_slice(), i, &mut aw_i);
         let with_j: Vec<usize> = set.iter().copied().chain([j]).collect();
         let g = add_gain(Objective::DOptimal, &aw_j, m.block(j), r);
         assert!((g - (ld(&with_j) - ld(&set))).abs() < 1e-8, "{g}");
