@@ -880,29 +880,19 @@ mod tests {
         let g = add_gain(Objective::AOptimal, &aw_j, m.block(j), r);
         assert!((g - (tr(&set) - tr(&with_j))).abs() < 1e-6 * tr(&set), "{g}");
         let swapped: Vec<usize> = set.iter().map(|&x| if x == i { j } else { x }).collect();
-        let gii = xyt(&aw_i, m.block(i), r);
-        let qii = xyt(&aw_i, &aw_i, r);
-        let g = swap_gain(
-            Objective::DOptimal,
-            &aw_j,
-            m.block(j),
-            &aw_i,
-            m.block(i),
-            &gii,
-            &qii,
-            r,
-        );
+        let out = Outgoing::new(&aw_i, m.block(i), r);
+        let (gjj, qjj) = (xyt(&aw_j, m.block(j), r), xyt(&aw_j, &aw_j, r));
+        let gain = |obj, out: &Outgoing| swap_gain(obj, &aw_j, &gjj, &qjj, &aw_i, m.block(i), out, r);
+        let g = gain(Objective::DOptimal, &out);
         assert!((g - (ld(&swapped) - ld(&set))).abs() < 1e-8, "{g}");
-        let g = swap_gain(
-            Objective::AOptimal,
-            &aw_j,
-            m.block(j),
-            &aw_i,
-            m.block(i),
-            &gii,
-            &qii,
-            r,
-        );
+        // The 6 x 6 path (no Schur complement) agrees too.
+        let plain = Outgoing {
+            schur: None,
+            ..Outgoing::new(&aw_i, m.block(i), r)
+        };
+        let g6 = gain(Objective::DOptimal, &plain);
+        assert!((g6 - g).abs() < 1e-10, "{g6} {g}");
+        let g = gain(Objective::AOptimal, &out);
         assert!((g - (tr(&set) - tr(&swapped))).abs() < 1e-6 * tr(&set), "{g}");
     }
 
