@@ -1,6 +1,7 @@
 //! Known-truth tests of dhcal-design on the paper's arm (`pipelines/demo/nominal.robot.json` as
 //! nominal, `pipelines/demo/truth.robot.json` as truth): 1000 candidates from the stage's own
-//! generator within a working range of the joints, K = 20. Observations are simulated from the
+//! generator within a working range of the joints, K = 20; and on a PUMA 560 (the fixtures' DH
+//! table and a perturbed truth), K = 30 of 2000 within its joint limits. Observations are simulated from the
 //! truth with Gaussian noise of 0.28 mm per coordinate (seeded) and fitted with the real
 //! `dhcal-fit` binary (least squares: the objective whose covariance the design predicts); the
 //! models are judged on 200 other poses against the truth. The numbers are printed (run with
@@ -66,13 +67,57 @@ impl Rng {
     }
 }
 
-/// The working range of the paper's arm (deg) the candidates and the held-out poses come from.
-const RANGE_DEG: [[f64; 2]; 3] = [[-70.0, 10.0], [-80.0, -10.0], [15.0, 90.0]];
+/// An arm of a known-truth test: nominal and truth models, the working range (deg) the
+/// candidates and the held-out poses come from, and the sizes.
+struct Arm {
+    nominal: PathBuf,
+    truth: PathBuf,
+    range_deg: Vec<[f64; 2]>,
+    candidates: usize,
+    count: usize,
+}
 
-/// The nominal model with that range as joint limits, for the candidate generator.
-fn limited_nominal(dir: &Path) -> PathBuf {
-    let mut doc = read(&root().join("pipelines/demo/nominal.robot.json"));
-    for (l, r) in doc["links"].as_array_mut().unwrap().iter_mut().zip(RANGE_DEG) {
+/// The paper's arm in a working range of its joints: 20 of 1000.
+fn paper() -> Arm {
+    Arm {
+        nominal: root().join("pipelines/demo/nominal.robot.json"),
+        truth: root().join("pipelines/demo/truth.robot.json"),
+        range_deg: vec![[-70.0, 10.0], [-80.0, -10.0], [15.0, 90.0]],
+        candidates: 1000,
+        count: 20,
+    }
+}
+
+/// A PUMA 560 (DH table of the fixtures, its joint limits) and a truth a millimetre and a few
+/// tenths of a degree off in every parameter: 30 of 2000.
+fn puma() -> Arm {
+    let f = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let nominal = f.join("puma560.robot.json");
+    let range_deg = read(&nominal)["links"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|l| l.get("limits_deg"))
+        .map(|r| [r[0].as_f64().unwrap(), r[1].as_f64().unwrap()])
+        .collect();
+    Arm {
+        nominal,
+        truth: f.join("puma560.truth.robot.json"),
+        range_deg,
+        candidates: 2000,
+        count: 30,
+    }
+}
+
+/// The nominal model with the working range as joint limits, for the candidate generator.
+fn limited_nominal(arm: &Arm, dir: &Path) -> PathBuf {
+    let mut doc = read(&arm.nominal);
+    for (l, r) in doc["links"]
+        .as_array_mut()
+        .unwrap()
+        .iter_mut()
+        .zip(&arm.range_deg)
+    {
         l["limits_deg"] = json!(r);
     }
     let p = dir.join("limited.robot.json");
@@ -98,15 +143,16 @@ fn ok(o: std::process::Output, what: &str) {
 
 /// The set up: candidates, design, and the candidates' joints by id.
 struct Setup {
+    arm: Arm,
     dir: PathBuf,
-    nominal: PathBuf,
     candidates: Vec<(String, Vec<f64>)>,
     design: Value,
 }
 
-fn setup(name: &str) -> Setup {
+fn setup(name: &str, arm: Arm) -> Setup {
     let dir = tmp(name);
-    let limited = limited_nominal(&dir);
+    let limited = limited_nominal(&arm, &dir);
+    let (n, k) = (arm.candidates.to_string(), arm.count.to_string());
     let cands = dir.join("candidates.json");
     ok(
         run(
@@ -116,7 +162,7 @@ fn setup(name: &str) -> Setup {
                 &"--robot",
                 &limited,
                 &"--count",
-                &"1000",
+                &n,
                 &"--seed",
                 &"7",
                 &"--output",
@@ -125,7 +171,7 @@ fn setup(name: &str) -> Setup {
         ),
         "dhcal-design candidates",
     );
-    let nominal = root().join("pipelines/demo/nominal.robot.json");
+    let nominal = arm.nominal.clone();
     let out = dir.join("design.json");
     ok(
         run(
@@ -136,7 +182,7 @@ fn setup(name: &str) -> Setup {
                 &"--candidates",
                 &cands,
                 &"--count",
-                &"20",
+                &k,
                 &"--output",
                 &out,
             ],
@@ -158,8 +204,8 @@ fn setup(name: &str) -> Setup {
         })
         .collect();
     Setup {
+        arm,
         dir,
-        nominal,
         candidates,
         design: read(&out),
     }
@@ -168,7 +214,7 @@ fn setup(name: &str) -> Setup {
 /// Fit `ids` observed on the truth with noise stream `seed` (each candidate its own draw, so
 /// sets sharing a candidate share its noise); the calibrated model and the fit report.
 fn fit(s: &Setup, ids: &[String], seed: u64, tag: &str, fix: &[String]) -> (Robot, Value) {
-    let truth = Kinematics::new(&robot(&root().join("pipelines/demo/truth.robot.json")));
+    let truth = Kinematics::new(&robot(&s.arm.truth));
     let points: Vec<Value> = ids
         .iter()
         .map(|id| {
@@ -198,7 +244,7 @@ fn fit(s: &Setup, ids: &[String], seed: u64, tag: &str, fix: &[String]) -> (Robo
                 &fix_args[..],
                 &[
                     &"--robot",
-                    &s.nominal,
+                    &s.arm.nominal,
                     &"--observations",
                     &obs,
                     &"--output",
@@ -219,14 +265,15 @@ fn fit(s: &Setup, ids: &[String], seed: u64, tag: &str, fix: &[String]) -> (Robo
 
 /// Mean position error (m) of `model` against the truth on 200 poses of the working range
 /// drawn apart from the candidates (their own seed).
-fn held_out_mean(model: &Robot) -> f64 {
-    let truth = Kinematics::new(&robot(&root().join("pipelines/demo/truth.robot.json")));
+fn held_out_mean(arm: &Arm, model: &Robot) -> f64 {
+    let truth = Kinematics::new(&robot(&arm.truth));
     let k = Kinematics::new(model);
     let mut rng = Rng(0xdead_beef);
     let n = 200;
     (0..n)
         .map(|_| {
-            let q: Vec<f64> = RANGE_DEG
+            let q: Vec<f64> = arm
+                .range_deg
                 .iter()
                 .map(|r| (r[0] + (r[1] - r[0]) * rng.next()).to_radians())
                 .collect();
@@ -244,28 +291,31 @@ fn ids(v: &Value) -> Vec<String> {
         .collect()
 }
 
-#[test]
-fn designed_poses_beat_random_ones_on_held_out_error() {
-    let s = setup("heldout");
+/// Fit the design and 9 random K-subsets (same noise per candidate) and judge them on held-out
+/// poses: the design's mean error must be below the random subsets' median.
+fn designed_against_random(name: &str, arm: Arm) {
+    let s = setup(name, arm);
+    let k = s.arm.count;
     let chosen = ids(&s.design["chosen"]);
-    assert_eq!(chosen.len(), 20);
-    let designed = held_out_mean(&fit(&s, &chosen, 1, "designed", &[]).0);
+    assert_eq!(chosen.len(), k);
+    let designed = held_out_mean(&s.arm, &fit(&s, &chosen, 1, "designed", &[]).0);
     let all: Vec<String> = s.candidates.iter().map(|(i, _)| i.clone()).collect();
     let mut random: Vec<f64> = (1..=9u64)
         .map(|seed| {
-            let sub: Vec<String> = dhcal_design::random_subset(all.len(), 20, seed)
+            let sub: Vec<String> = dhcal_design::random_subset(all.len(), k, seed)
                 .into_iter()
                 .map(|j| all[j].clone())
                 .collect();
-            held_out_mean(&fit(&s, &sub, 1, &format!("random{seed}"), &[]).0)
+            held_out_mean(&s.arm, &fit(&s, &sub, 1, &format!("random{seed}"), &[]).0)
         })
         .collect();
     random.sort_by(f64::total_cmp);
     let median = random[4];
     let fig = |f: &Value| f["predicted_position_error_m"]["mean"].as_f64().unwrap() * 1e3;
     eprintln!(
-        "held-out mean error vs truth (200 poses): designed {:.4} mm; random 20-subsets {} mm (median {:.4}); \
-         predicted mean error: designed {:.4} mm, random {:.4} mm, all 1000 {:.4} mm",
+        "{name}, {k} of {}: held-out mean error vs truth (200 poses): designed {:.4} mm; random {k}-subsets {} mm (median {:.4}); \
+         predicted mean error: designed {:.4} mm, random {:.4} mm, all candidates {:.4} mm",
+        s.arm.candidates,
         designed * 1e3,
         random.iter().map(|v| format!("{:.4}", v * 1e3)).collect::<Vec<_>>().join(" "),
         median * 1e3,
@@ -281,8 +331,18 @@ fn designed_poses_beat_random_ones_on_held_out_error() {
 }
 
 #[test]
+fn designed_poses_beat_random_ones_on_held_out_error() {
+    designed_against_random("paper", paper());
+}
+
+#[test]
+fn designed_poses_beat_random_ones_on_a_puma_560() {
+    designed_against_random("puma", puma());
+}
+
+#[test]
 fn predicted_standard_errors_match_the_spread_over_noise_seeds() {
-    let s = setup("se");
+    let s = setup("se", paper());
     let chosen = ids(&s.design["chosen"]);
     let predicted: Vec<(String, f64)> = s.design["design"]["standard_errors"]
         .as_object()
