@@ -313,17 +313,24 @@ fn times_w(model: &Model, w: &[f64], j: usize, out: &mut [f64]) {
 
 /// 3 x 3 product `X Y^T` of two 3 x r row-major blocks.
 fn xyt(x: &[f64], y: &[f64], r: usize) -> M3 {
-    let mut m = M3::zeros();
-    for a in 0..3 {
-        for b in 0..3 {
-            let mut s = 0.0;
-            for (u, v) in x[a * r..(a + 1) * r].iter().zip(&y[b * r..(b + 1) * r]) {
-                s += u * v;
-            }
-            m[(a, b)] = s;
-        }
+    // Nine independent sums advanced together (not nine dependent chains one after another).
+    let (x0, x1, x2) = (&x[..r], &x[r..2 * r], &x[2 * r..3 * r]);
+    let (y0, y1, y2) = (&y[..r], &y[r..2 * r], &y[2 * r..3 * r]);
+    let mut acc = [0.0f64; 9];
+    for k in 0..r {
+        let (a0, a1, a2) = (x0[k], x1[k], x2[k]);
+        let (b0, b1, b2) = (y0[k], y1[k], y2[k]);
+        acc[0] += a0 * b0;
+        acc[1] += a0 * b1;
+        acc[2] += a0 * b2;
+        acc[3] += a1 * b0;
+        acc[4] += a1 * b1;
+        acc[5] += a1 * b2;
+        acc[6] += a2 * b0;
+        acc[7] += a2 * b1;
+        acc[8] += a2 * b2;
     }
-    m
+    M3::from_row_slice(&acc)
 }
 
 /// The criterion's gain from adding block `j`: `ln det(I + H)` (D) or the decrease of
@@ -373,9 +380,9 @@ impl Outgoing {
 
 /// The criterion's gain from swapping chosen block `i` out for block `j` in: with
 /// `U = [A_j^T, A_i^T]`, `D = diag(I, -I)`, `G = U^T W U`, the new matrix is `M + U D U^T`, so
-/// `det` changes by `det(I + D G)` (for D-optimality through the Schur complement of
-/// `I - G_ii` when it is invertible: `det(I - G_ii) det(I + G_jj + G_ji (I - G_ii)^-1 G_ij)`)
-/// and `trace M^-1` falls by `trace((D + G)^-1 U^T W^2 U)`. `gjj`, `qjj` are `G_jj`, `Q_jj`.
+/// `det` changes by `det(I + D G)` and `trace M^-1` falls by `trace((D + G)^-1 U^T W^2 U)`;
+/// when `I - G_ii` is invertible both go through its Schur complement, in 3 x 3 blocks
+/// (`det(I - G_ii) det(I + G_jj + G_ji (I - G_ii)^-1 G_ij)`, and `(D + G)^-1` by blocks). `gjj`, `qjj` are `G_jj`, `Q_jj`.
 /// `-inf` when the swap leaves M singular.
 #[allow(clippy::too_many_arguments)]
 fn swap_gain(
@@ -389,12 +396,30 @@ fn swap_gain(
     r: usize,
 ) -> f64 {
     let gji = xyt(aw_j, a_i, r);
-    if let (Objective::DOptimal, Some((sinv, det_s))) = (objective, &out.schur) {
-        let ratio = det_s * (M3::identity() + gjj + gji * sinv * gji.transpose()).determinant();
-        return if ratio > 0.0 {
-            ratio.ln()
-        } else {
-            f64::NEG_INFINITY
+    if let Some((sinv, det_s)) = &out.schur {
+        // Schur complement of the outgoing block: S = I + G_jj + G_ji (I - G_ii)^-1 G_ij.
+        let gij = gji.transpose();
+        let s = M3::identity() + gjj + gji * sinv * gij;
+        let ratio = det_s * s.determinant();
+        if ratio.is_nan() || ratio <= 0.0 {
+            return f64::NEG_INFINITY;
+        }
+        return match objective {
+            Objective::DOptimal => ratio.ln(),
+            Objective::AOptimal => {
+                // (D + G)^-1 by blocks, with P = G_ii - I = -(I - G_ii).
+                let Some(si) = s.try_inverse() else {
+                    return f64::NEG_INFINITY;
+                };
+                let qji = xyt(aw_j, aw_i, r);
+                let tr = si * gji * sinv;
+                let bl = sinv * gij * si;
+                let br = sinv * gij * si * gji * sinv - sinv;
+                (si * qjj).trace()
+                    + (tr * qji.transpose()).trace()
+                    + (bl * qji).trace()
+                    + (br * out.qii).trace()
+            }
         };
     }
     let mut g = M6::zeros();
@@ -893,6 +918,8 @@ mod tests {
         let g6 = gain(Objective::DOptimal, &plain);
         assert!((g6 - g).abs() < 1e-10, "{g6} {g}");
         let g = gain(Objective::AOptimal, &out);
+        let g6 = gain(Objective::AOptimal, &plain);
+        assert!((g6 - g).abs() < 1e-9 * tr(&set), "{g6} {g}");
         assert!((g - (tr(&set) - tr(&swapped))).abs() < 1e-6 * tr(&set), "{g}");
     }
 
