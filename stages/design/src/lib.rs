@@ -714,6 +714,8 @@ pub struct Design {
     pub count: usize,
     /// The chosen candidates' ids, in candidate-file order.
     pub chosen: Vec<String>,
+    /// The chosen candidates in full (joints and any further fields, e.g. `group`), same order.
+    pub points: Vec<Candidate>,
     /// Noise the predictions assume, m (1-sigma, isotropic, per point).
     pub sigma_m: f64,
     /// Free parameters (dhcal-fit's set for these flags).
@@ -817,6 +819,7 @@ pub fn design(
             .iter()
             .map(|&j| candidates.points[j].id.clone())
             .collect(),
+        points: sel.chosen.iter().map(|&j| candidates.points[j].clone()).collect(),
         sigma_m: opts.sigma_m,
         free: (0..model.free.len()).map(|i| name(&i)).collect(),
         held: model.held.iter().map(name).collect(),

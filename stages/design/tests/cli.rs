@@ -190,6 +190,44 @@ fn free_fix_and_bound_flags_are_dhcal_fits() {
 }
 
 #[test]
+fn further_point_fields_are_carried_into_the_design() {
+    let dir = tmp("group");
+    let points: Vec<Value> = (0..40)
+        .map(|i| {
+            let t = i as f64 * 0.37;
+            json!({"id": format!("p{i}"), "joints_rad": [t.sin(), -0.5 + 0.3 * t.cos(), 0.8 + 0.4 * (2.0 * t).sin()],
+                   "group": if i % 2 == 0 { "even" } else { "odd" }})
+        })
+        .collect();
+    let c = write(
+        &dir,
+        "grouped.json",
+        &json!({"schema": "dhcal.candidates/1", "points": points}),
+    );
+    let out = dir.join("d.json");
+    let o = run(&[
+        "--robot",
+        p(&nominal()),
+        "--candidates",
+        p(&c),
+        "--count",
+        "8",
+        "--output",
+        p(&out),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let d: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    assert!(validator("design").is_valid(&d));
+    let pts = d["points"].as_array().unwrap();
+    assert_eq!(pts.len(), 8);
+    for (pt, id) in pts.iter().zip(d["chosen"].as_array().unwrap()) {
+        assert_eq!(&pt["id"], id);
+        let i: usize = id.as_str().unwrap()[1..].parse().unwrap();
+        assert_eq!(pt["group"], if i % 2 == 0 { "even" } else { "odd" });
+    }
+}
+
+#[test]
 fn bad_inputs_are_refused_naming_file_and_field() {
     let dir = tmp("bad");
     let c = candidates(&dir, 50, 5);
