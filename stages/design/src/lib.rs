@@ -14,8 +14,9 @@
 //! start (each step the candidate with the largest gain, by the matrix determinant lemma or
 //! Sherman–Morrison–Woodbury on a 3 x 3 block), then a modified Fedorov exchange (each chosen
 //! point in turn swapped for the unchosen one that improves the criterion most, while any
-//! does). A ridge of [`RIDGE`] times the mean per-point information keeps M invertible before
-//! it has full rank; it is the same in both phases. Ties go to the lower candidate index, so
+//! does). A ridge of [`RIDGE`] times the mean per-point information keeps M invertible until
+//! the chosen points' M has full rank, and is dropped from then on (a swap that would make M
+//! singular again is never taken). Ties go to the lower candidate index, so
 //! the same inputs give the same design, byte for byte.
 
 use std::collections::BTreeMap;
@@ -475,19 +476,35 @@ pub fn select(model: &Model, k: usize, objective: Objective) -> Selection {
     let (n, r) = (model.n, model.r);
     let total: f64 = model.a.iter().map(|v| v * v).sum();
     let ridge = RIDGE * total / (n.max(1) * r.max(1)) as f64;
-    let ridged = |set: &[usize]| {
+    // The ridge is on until the chosen points' own M has full rank (its Cholesky pivots all
+    // above EXACT_TOL^2 of the largest diagonal entry, as the rank of J is counted); from then on,
+    // in the greedy and the exchange alike, the criterion is M's own.
+    let mut ridge_on = true;
+    let info = |set: &[usize], ridge_on: bool| {
         let mut m = model.information(set);
-        for c in 0..r {
-            m[(c, c)] += ridge;
+        if ridge_on {
+            for c in 0..r {
+                m[(c, c)] += ridge;
+            }
         }
         m
+    };
+    let full_rank = |m: &DMatrix<f64>| {
+        let top = m.diagonal().max();
+        m.clone().cholesky().is_some_and(|c| {
+            c.l()
+                .diagonal()
+                .iter()
+                .all(|v| v * v > EXACT_TOL * EXACT_TOL * top)
+        })
     };
     let mut in_set = vec![false; n];
     let mut chosen: Vec<usize> = Vec::with_capacity(k);
     let mut aw = vec![0.0; n * 3 * r];
     // Greedy.
     for _ in 0..k {
-        let w = spd_inverse(&ridged(&chosen)).expect("a ridged information matrix is positive definite");
+        let w =
+            spd_inverse(&info(&chosen, ridge_on)).expect("M is positive definite (ridged, or of full rank)");
         let mut best = (usize::MAX, f64::NEG_INFINITY);
         for j in 0..n {
             if in_set[j] {
@@ -505,6 +522,9 @@ pub fn select(model: &Model, k: usize, objective: Objective) -> Selection {
         }
         in_set[best.0] = true;
         chosen.push(best.0);
+        if ridge_on && full_rank(&model.information(&chosen)) {
+            ridge_on = false;
+        }
     }
     // Modified Fedorov exchange: each chosen point in turn, swapped for the best unchosen one
     // while that improves the criterion by more than a relative 1e-10.
@@ -520,7 +540,8 @@ pub fn select(model: &Model, k: usize, objective: Objective) -> Selection {
         let mut swapped = false;
         for pos in 0..chosen.len() {
             if stale {
-                w = spd_inverse(&ridged(&chosen)).expect("a ridged information matrix is positive definite");
+                w = spd_inverse(&info(&chosen, ridge_on))
+                    .expect("M is positive definite (ridged, or of full rank)");
                 for j in 0..n {
                     let out = &mut aw[j * 3 * r..(j + 1) * 3 * r];
                     times_w(model, w.as_slice(), j, out);
