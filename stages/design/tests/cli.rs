@@ -255,6 +255,18 @@ fn bad_inputs_are_refused_naming_file_and_field() {
         e.contains("short.json") && e.contains("points[1].joints_rad") && e.contains("\"b7\""),
         "{e}"
     );
+    // A repeated id.
+    let bad = write(
+        &dir,
+        "dup.json",
+        &json!({"schema": "dhcal.candidates/1", "points": [
+            {"id": "a", "joints_rad": [0.1, 0.2, 0.3]}, {"id": "a", "joints_rad": [0.2, 0.2, 0.3]}]}),
+    );
+    let e = refused(&bad, "1", &[]);
+    assert!(
+        e.contains("dup.json") && e.contains("points[1].id") && e.contains("duplicate"),
+        "{e}"
+    );
     // All candidates the same pose.
     let same: Vec<Value> = (0..10)
         .map(|i| json!({"id": format!("p{i}"), "joints_rad": [0.1, 0.2, 0.3]}))
