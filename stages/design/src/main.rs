@@ -70,7 +70,7 @@ struct Args {
 #[derive(Subcommand)]
 enum Command {
     /// Write candidate poses uniform in joint space within the model's joint limits (links'
-    /// `limits`; a revolute joint without limits in [-pi, pi] rad; a prismatic joint without
+    /// `limits_deg`, `limits_m`; a revolute joint without limits in [-pi, pi] rad; a prismatic joint without
     /// limits is refused), deterministic from the seed.
     Candidates {
         /// Model whose joint limits bound the poses, dhcal.robot/1 JSON.
