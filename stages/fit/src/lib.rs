@@ -478,7 +478,23 @@ pub fn fit<'a>(nominal: &Robot, points: &'a PointTable, opts: &FitOptions) -> Re
         });
     }
     report.identifiability.pinned_at_bound = decision.pinned.iter().map(|&i| free[i].name(nominal)).collect();
-    let (outliers, rule) = frame::outliers(&report.residuals.after_m, report.identifiability.rank);
+    let (mut outliers, rule) = frame::outliers(&report.residuals.after_m, report.identifiability.rank);
+    // Gross errors are a few points; when more than a tenth are beyond the scale, the residuals
+    // have two levels, which is a systematic error the model does not describe (gear play, a
+    // recording of another kind), not outliers to drop.
+    let mut systematic = None;
+    if outliers.len() > 1 && outliers.len() * 10 > points.len() {
+        systematic = Some(format!(
+            "{} of {} points have a residual above {:.3} mm (5 robust sigmas of {:.3} mm): too many \
+             to be outliers; the residuals are not of one noise level, a systematic error the model \
+             does not describe (joint backlash, compliance, a wrong pairing?)",
+            outliers.len(),
+            points.len(),
+            rule.threshold_mm,
+            rule.robust_sigma_mm
+        ));
+        outliers.clear();
+    }
     if !outliers.is_empty() {
         let worst: Vec<String> = outliers
             .iter()
@@ -498,6 +514,7 @@ pub fn fit<'a>(nominal: &Robot, points: &'a PointTable, opts: &FitOptions) -> Re
     report.outlier_rule = rule;
     let failure = bound_failure(&report, points.frame());
     report.warnings = warnings(nominal, &report);
+    report.warnings.extend(systematic);
     for w in &report.warnings {
         notes.push(format!("warning: {w}"));
     }
