@@ -4,6 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
+use dhcal_core::cli;
 use dhcal_core::ik::IkSettings;
 
 /// Joint setpoints that put the calibrated model's tool point on given targets: inverse
@@ -40,17 +41,17 @@ struct Args {
     output_mcap: Option<PathBuf>,
     /// Trajectory sampling rate, in Hz. All trajectories together may take at most 1000000
     /// samples (duration x rate, plus the end), else the run is refused (exit 2).
-    #[arg(long, value_name = "HZ", default_value_t = 100.0)]
+    #[arg(long, value_name = "HZ", default_value_t = 100.0, value_parser = cli::finite_positive)]
     rate_hz: f64,
     /// A target counts as reached when the calibrated model's tool point is within this
     /// distance of it, in m.
-    #[arg(long, value_name = "M", default_value_t = IkSettings::default().tolerance_m)]
+    #[arg(long, value_name = "M", default_value_t = IkSettings::default().tolerance_m, value_parser = cli::finite_positive)]
     tolerance_m: f64,
     /// Damped least-squares iterations per start, at most (a count).
-    #[arg(long, value_name = "N", default_value_t = IkSettings::default().max_iterations)]
+    #[arg(long, value_name = "N", default_value_t = IkSettings::default().max_iterations, value_parser = cli::at_least(1))]
     max_iterations: usize,
     /// Quasi-random IK starts tried besides the reference configuration (a count).
-    #[arg(long, value_name = "N", default_value_t = IkSettings::default().seeds)]
+    #[arg(long, value_name = "N", default_value_t = IkSettings::default().seeds, value_parser = cli::at_least(0))]
     seeds: usize,
 }
 

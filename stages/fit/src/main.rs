@@ -5,6 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, ValueEnum};
 use dhcal_core::artefact::{self, Provenance};
+use dhcal_core::cli;
 use dhcal_core::{Error, Result};
 use dhcal_fit::{FitOptions, Objective, Settings, Status, Subproblem};
 
@@ -51,7 +52,7 @@ struct Args {
     #[arg(long, value_enum, default_value = "sum-norm")]
     objective: ObjectiveArg,
     /// Huber threshold in metres (with --objective huber).
-    #[arg(long, value_name = "M", default_value_t = 0.001)]
+    #[arg(long, value_name = "M", default_value_t = 0.001, value_parser = cli::finite_positive)]
     huber_delta_m: f64,
     /// Also fit these parameters (names or globs: j2.d_m, j1.*, base.*, tool.*). Default free
     /// set: d, a, alpha of every link and theta of every moving link.
@@ -66,7 +67,7 @@ struct Args {
     #[arg(long, value_name = "KEY=VALUE")]
     bound: Vec<String>,
     /// Report whether the mean error after the fit is at most this (m): the paper's E <= k a.
-    #[arg(long, value_name = "M")]
+    #[arg(long, value_name = "M", value_parser = cli::finite_positive)]
     target_mean_error_m: Option<f64>,
     /// Let unidentifiable parameters move instead of holding them at nominal (not advised).
     #[arg(long)]
@@ -76,10 +77,10 @@ struct Args {
     #[arg(long, value_enum, default_value = "auto")]
     subproblem: SubproblemArg,
     /// Maximum SCP iterations (per identifiability round).
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_parser = cli::at_least(0))]
     max_iterations: usize,
     /// Stop when the predicted decrease is below this fraction of the objective.
-    #[arg(long, default_value_t = 1e-13)]
+    #[arg(long, default_value_t = 1e-13, value_parser = cli::finite_nonneg)]
     ftol: f64,
     /// No notes on stderr.
     #[arg(long, short)]

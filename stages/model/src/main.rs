@@ -4,6 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use dhcal_core::cli;
 use dhcal_core::{artefact, Error, Result};
 
 /// Inspect a dhcal.robot/1 model: forward kinematics, structural checks, URDF export.
@@ -45,7 +46,7 @@ enum Command {
         #[arg(long, value_name = "PATTERN", value_delimiter = ',')]
         fix: Vec<String>,
         /// Random configurations to analyse.
-        #[arg(long, default_value_t = 200)]
+        #[arg(long, default_value_t = 200, value_parser = cli::at_least(1))]
         configurations: usize,
     },
     /// Write a URDF whose joint origins reproduce the DH model (stdout unless --output).

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
+use dhcal_core::cli;
 
 /// Judge models on held-out verification observations: per point the error of each model in
 /// mm (mean and 95% confidence half-width over the frames of the dwell), the average error in mm
@@ -30,7 +31,7 @@ struct Args {
     runs: Vec<PathBuf>,
     /// Commanded points per trajectory at which ISO 9283 path accuracy and repeatability are
     /// taken (normal planes spread evenly along the path; a count).
-    #[arg(long, value_name = "N", default_value_t = 50)]
+    #[arg(long, value_name = "N", default_value_t = 50, value_parser = cli::at_least(2))]
     path_points: usize,
     /// Output verification.json (`dhcal.verification/1`, errors in mm).
     #[arg(long, value_name = "FILE")]
