@@ -365,6 +365,7 @@ impl Session {
         if let Some(cl) = &self.closed_loop {
             self.check_closed_loop(cl, file, &names)?;
         }
+        self.check_thresholds(file)?;
         if self.markers.base.len() < 3 {
             return Err(Error::input(
                 file,
@@ -400,6 +401,41 @@ impl Session {
                     file,
                     format!("field encoders.joints[{i}].{k}"),
                     "unknown field; expected joint, column, counts_per_rev, gear_ratio, zero_counts, sign",
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The numeric settings of `extract` and `table`, refused here where session.json is first
+    /// read (a negative tolerance would otherwise surface later as a fault of the recordings).
+    fn check_thresholds(&self, file: &str) -> Result<()> {
+        let e = &self.extract;
+        let t = &self.table;
+        for (field, v, zero_ok, unit) in [
+            (
+                "extract.max_joint_speed_rad_s",
+                e.max_joint_speed_rad_s,
+                false,
+                "rad/s",
+            ),
+            (
+                "extract.max_marker_speed_m_s",
+                e.max_marker_speed_m_s,
+                false,
+                "m/s",
+            ),
+            ("extract.min_dwell_s", e.min_dwell_s, false, "s"),
+            ("extract.trim_s", e.trim_s, true, "s"),
+            ("extract.pair_tolerance_m", e.pair_tolerance_m, false, "m"),
+            ("table.max_residual_m", t.max_residual_m, false, "m"),
+        ] {
+            if !(v.is_finite() && (v > 0.0 || (zero_ok && v == 0.0))) {
+                let range = if zero_ok { ">= 0" } else { "> 0" };
+                return Err(Error::input(
+                    file,
+                    format!("field {field}"),
+                    format!("expected a finite number of {unit} {range}, got {v}"),
                 ));
             }
         }
