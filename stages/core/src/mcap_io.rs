@@ -211,14 +211,32 @@ pub fn create_file(
     StreamWriter::new(f, &path.display().to_string(), stream, metadata, provenance)
 }
 
-/// Reads one stream out of an MCAP file, message by message.
+/// A byte source that counts what the MCAP reader has taken from it, so that an error can say
+/// where in the file it was found.
+pub struct Counting<R> {
+    inner: R,
+    taken: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl<R: Read> Read for Counting<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.taken
+            .fetch_add(n as u64, std::sync::atomic::Ordering::Relaxed);
+        Ok(n)
+    }
+}
+
+/// Reads one stream out of an MCAP file, message by message. Every chunk's CRC is checked
+/// before any of its messages is given out (and the data and summary sections' CRCs), so a
+/// damaged artefact is refused naming the chunk's place in the file instead of read as data.
 pub struct StreamReader<R: Read, T> {
-    inner: mcap::io::MessageReader<R>,
+    inner: mcap::io::MessageReader<Counting<R>>,
+    taken: std::sync::Arc<std::sync::atomic::AtomicU64>,
     file: String,
     stream: Stream,
     metadata: BTreeMap<String, String>,
     pending: Option<(u64, T)>,
-    record: usize,
 }
 
 impl<T: DeserializeOwned> StreamReader<BufReader<File>, T> {
@@ -237,13 +255,22 @@ impl<T: DeserializeOwned> StreamReader<BufReader<File>, T> {
 impl<R: Read, T: DeserializeOwned> StreamReader<R, T> {
     /// Read from any byte source; `file` names it in errors.
     pub fn new(source: R, file: &str, stream: Stream) -> Result<Self> {
+        let taken = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let options = mcap::sans_io::LinearReaderOptions::default()
+            .with_prevalidate_chunk_crcs(true)
+            .with_validate_data_section_crc(true)
+            .with_validate_summary_section_crc(true);
+        let source = Counting {
+            inner: source,
+            taken: taken.clone(),
+        };
         let mut r = StreamReader {
-            inner: mcap::io::MessageReader::new(source),
+            inner: mcap::io::MessageReader::new_with_options(source, options),
+            taken,
             file: file.to_string(),
             stream,
             metadata: BTreeMap::new(),
             pending: None,
-            record: 0,
         };
         r.pending = r.next_message()?;
         if r.pending.is_none() {
@@ -281,13 +308,27 @@ impl<R: Read, T: DeserializeOwned> StreamReader<R, T> {
 
     fn next_message(&mut self) -> Result<Option<(u64, T)>> {
         for m in self.inner.by_ref() {
-            self.record += 1;
             let m = m.map_err(|e| {
-                Error::input(
-                    &self.file,
-                    format!("record {}", self.record),
-                    format!("not a readable MCAP file: {e}"),
-                )
+                let at = self.taken.load(std::sync::atomic::Ordering::Relaxed);
+                match e {
+                    mcap::McapError::BadChunkCrc { saved, calculated } => Error::input(
+                        &self.file,
+                        format!("the chunk ending at byte {at}"),
+                        format!(
+                            "chunk CRC 0x{calculated:08x}, its header says 0x{saved:08x}: the chunk is corrupt"
+                        ),
+                    ),
+                    mcap::McapError::DecompressionError(why) => Error::input(
+                        &self.file,
+                        format!("the chunk ending at byte {at}"),
+                        format!("the chunk does not decompress ({why}): the chunk is corrupt"),
+                    ),
+                    e => Error::input(
+                        &self.file,
+                        format!("the record ending at byte {at}"),
+                        format!("not a readable MCAP file: {e}"),
+                    ),
+                }
             })?;
             if m.channel.topic != self.stream.topic() {
                 continue;
