@@ -254,6 +254,44 @@ impl Problem {
         (r, jm)
     }
 
+    /// The residuals' own curvature term of the objective's Hessian at `x`,
+    /// `S = sum_j sum_a (dphi/dr_ja) d^2 r_ja / dx^2` (`phi` the loss of point j, in bound
+    /// units), which the quadratic models leave out: negligible where residuals are small
+    /// against the Jacobian's curvature, but it is what bends a weak valley, and where the model
+    /// sees almost no curvature (wide bounds, a near-null direction) it decides the step. Central
+    /// differences of `J^T w` with the loss gradients `w` held at `x` (2P Jacobian passes;
+    /// one-sided on a bound), symmetrised. At a sum-norm kink (`r = 0`) the point contributes nothing.
+    pub fn residual_curvature(&self, x: &[f64]) -> DMatrix<f64> {
+        let p = self.params.len();
+        let (r, _) = self.jacobian(x);
+        let mut w = DVector::zeros(r.len());
+        for j in 0..r.len() / 3 {
+            let rj = r.fixed_rows::<3>(3 * j).into_owned();
+            let n = rj.norm();
+            let g = match self.objective {
+                Objective::LeastSquares => rj * 2.0,
+                Objective::SumNorm if n > 0.0 => rj / n,
+                Objective::SumNorm => Vector3::zeros(),
+                Objective::Huber if n <= self.delta => rj,
+                Objective::Huber => rj * (self.delta / n),
+            };
+            w.fixed_rows_mut::<3>(3 * j).copy_from(&g);
+        }
+        const H: f64 = 1e-5;
+        let mut s = DMatrix::zeros(p, p);
+        let mut xi = x.to_vec();
+        for i in 0..p {
+            let (lo, hi) = ((x[i] - H).max(-1.0), (x[i] + H).min(1.0));
+            xi[i] = hi;
+            let gp = self.jacobian(&xi).1.tr_mul(&w);
+            xi[i] = lo;
+            let gm = self.jacobian(&xi).1.tr_mul(&w);
+            xi[i] = x[i];
+            s.set_column(i, &((gp - gm) / (hi - lo)));
+        }
+        (&s + s.transpose()) * 0.5
+    }
+
     /// Quadratic model of the objective at `x`: exact Gauss–Newton for least squares; for
     /// sum-norm and Huber the exact Hessian of the loss in `r` pushed through the linearised
     /// residual (`J^T (I - u u^T) J / |r|` on the linear part), which is positive semidefinite.

@@ -1135,6 +1135,51 @@ fn add_secant_curvature(cache: &mut ModelCache, s: &[f64], f: f64, f_trial: f64)
     true
 }
 
+/// Iterations of one solve after which its models carry the residuals' own curvature
+/// ([`Problem::residual_curvature`]): Newton's model rather than Gauss–Newton's. A solve that
+/// has not converged by then is crawling along a curved weak valley — wide bounds make the
+/// model's curvature along a near-null direction tiny, its steps there long, and the valley's
+/// bend, which only that term sees, rejects them one after the other. Healthy solves end well
+/// before (the demo's within 30), so they never pay its 2P Jacobian passes per model.
+const CURVED_AFTER: usize = 100;
+
+/// Why a solve that ran out of iterations is not at a KKT point, from its last 100 iterations:
+/// how much the objective still fell over them and how many of their steps the objective
+/// refused, which is what a crawl along a curved weak valley looks like.
+fn max_iterations_message(max: usize, iterations: &[Iteration], f: f64) -> String {
+    let window = iterations.len().min(100);
+    let recent = &iterations[iterations.len() - window..];
+    let Some(first) = recent.first() else {
+        return format!("stopped after {max} iterations");
+    };
+    let before = first.objective
+        + if first.accepted {
+            first.actual_decrease
+        } else {
+            0.0
+        };
+    let fell = (before - f) / f.abs().max(f64::MIN_POSITIVE);
+    let rejected = recent.iter().filter(|i| !i.accepted).count();
+    format!(
+        "stopped after {max} iterations, not at a KKT point: the objective still fell by {fell:.1e} \
+         (relative) over the last {window} iterations, {rejected} of whose steps it refused — a \
+         crawl along a curved weak direction (see the weak directions); more iterations \
+         (--max-iterations) or tighter bounds on the parameters along it would finish"
+    )
+}
+
+/// `h += S` made positive semidefinite: the sum's eigenvalues replaced by their magnitudes
+/// (a direction of negative curvature is as long a step as one of positive curvature, never an
+/// unbounded one), so that the box QP stays convex.
+fn add_residual_curvature(h: &mut DMatrix<f64>, s: &DMatrix<f64>) {
+    let sum = &*h + s;
+    let eig = nalgebra::SymmetricEigen::new((&sum + sum.transpose()) * 0.5);
+    let lam = eig.eigenvalues.map(f64::abs);
+    let v = &eig.eigenvectors;
+    *h = v * DMatrix::from_diagonal(&lam) * v.transpose();
+    *h = (&*h + h.transpose()) * 0.5;
+}
+
 /// A quadratic model cached at an iterate: value, gradient, Hessian (with the whisper of
 /// damping), kink points, and whether a point sits at its kink there.
 type ModelCache = (f64, DVector<f64>, DMatrix<f64>, Vec<Kink>, bool);
@@ -1241,7 +1286,16 @@ fn solve_pinned(
     // nothing, about what the pass it spares costs.)
     let mut qr_tries = 1;
     let mut last_predicted = f64::INFINITY;
+    // Whether the models carry the residuals' own curvature (see `CURVED_AFTER`).
+    let mut curved = false;
     for it in 1..=settings.max_iterations {
+        if jumps && !curved && !majorize && it > CURVED_AFTER && mode != Subproblem::Cone {
+            curved = true;
+            model_cache = None;
+            if std::env::var_os("DHCAL_DEBUG").is_some() {
+                eprintln!("it {it}: the models take the residuals' own curvature from now on");
+            }
+        }
         if f <= 1e-13 * f0 {
             status = Status::Converged;
             message = format!(
@@ -1281,7 +1335,11 @@ fn solve_pinned(
                         }
                         end_at_x = r;
                     }
-                    model_cache = Some(model_cache_of(problem, settings, m, kinks));
+                    let mut cache = model_cache_of(problem, settings, m, kinks);
+                    if curved {
+                        add_residual_curvature(&mut cache.2, &problem.residual_curvature(&x));
+                    }
+                    model_cache = Some(cache);
                 }
                 let (_, g, h, kinks, _) = model_cache.as_ref().expect("model");
                 let mut hd = h.clone();
@@ -1429,8 +1487,10 @@ fn solve_pinned(
         if mode != Subproblem::Cone {
             if accepted {
                 // A model that predicts well is trusted fast (Nielsen's rule would take a
-                // factor 3 per step, a crawl along weak directions).
-                mu *= if rho > 0.9 {
+                // factor 3 per step, a crawl along weak directions); once the models are
+                // Newton's (`curved`: a crawl already), a factor 10, so that one good step in
+                // a bent valley does not undo the damping its rejected long steps built up.
+                mu *= if rho > 0.9 && !curved {
                     MU_FAST
                 } else if rho > 0.75 {
                     0.1
@@ -1585,7 +1645,7 @@ fn solve_pinned(
                 expect_last = false;
                 // The sub-solve's last model is at its answer and covers every variable
                 // (pinning only closes the box): no need to build it again.
-                model_cache = if sub_kinks == use_kinks && !majorize {
+                model_cache = if sub_kinks == use_kinks && !majorize && !curved {
                     sub_model
                 } else {
                     None
@@ -1617,6 +1677,9 @@ fn solve_pinned(
             );
             break;
         }
+    }
+    if status == Status::MaxIterations {
+        message = max_iterations_message(settings.max_iterations, &iterations, f);
     }
     let (r_factor, distances) = end_at_x.map(|e| (e.r_factor, e.distances)).unzip();
     let outcome = Outcome {
