@@ -1499,7 +1499,14 @@ fn solve_pinned(
                 };
                 mu = mu.max(1e-16);
                 nu = 2.0;
-            } else if let Some(cache) = model_cache.as_mut().filter(|_| secants_left > 0) {
+            } else if let Some(cache) = model_cache
+                .as_mut()
+                // (Newton's model has the curvature already: what rejects its steps is the
+                // valley's higher orders, damping's business; a secant there only shortens the
+                // next step of this model and leaves the damping low for the next, the same long
+                // step rejected again.)
+                .filter(|_| secants_left > 0 && !curved)
+            {
                 // A rejected step along which the objective is more curved than the model says
                 // (Gauss-Newton's model misses the residuals' second-order term, which dominates
                 // the tiny curvature of a weak valley): the measured curvature along the step goes
