@@ -1160,10 +1160,15 @@ fn max_iterations_message(max: usize, iterations: &[Iteration], f: f64) -> Strin
         };
     let fell = (before - f) / f.abs().max(f64::MIN_POSITIVE);
     let rejected = recent.iter().filter(|i| !i.accepted).count();
+    let why = if 4 * rejected > window {
+        "long steps refused by the bend of a curved weak valley"
+    } else {
+        "short accepted steps, the model curving more than the objective along its descent"
+    };
     format!(
         "stopped after {max} iterations, not at a KKT point: the objective still fell by {fell:.1e} \
          (relative) over the last {window} iterations, {rejected} of whose steps it refused — a \
-         crawl along a curved weak direction (see the weak directions); more iterations \
+         crawl along a weak direction ({why}; see the weak directions); more iterations \
          (--max-iterations) or tighter bounds on the parameters along it would finish"
     )
 }
