@@ -391,7 +391,11 @@ fn fit_summary(out: &mut String, name: &str, f: &FitFacts) {
         let _ = writeln!(out, "  - at their bound: {}", f.at_bound.join(", "));
     }
     if !f.outliers.is_empty() {
-        let _ = writeln!(out, "  - outliers (above 5 robust sigmas): {}", f.outliers.join(", "));
+        let _ = writeln!(
+            out,
+            "  - outliers (above 5 robust sigmas): {}",
+            f.outliers.join(", ")
+        );
     }
     let _ = writeln!(out);
 }
