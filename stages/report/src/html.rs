@@ -116,7 +116,7 @@ fn table4(out: &mut String, r: &Report) {
 }
 
 /// A table: header cells, then rows of cells; the first column is text, the others numbers.
-fn table(out: &mut String, class: &str, head: &[&str], rows: &[Vec<String>]) {
+pub(crate) fn table(out: &mut String, class: &str, head: &[&str], rows: &[Vec<String>]) {
     let _ = write!(out, "<table class=\"{class}\">\n<thead><tr>");
     for h in head {
         let _ = write!(out, "<th>{}</th>", esc(h));

@@ -287,23 +287,6 @@ pub fn markdown(r: &PoseReport) -> String {
     out
 }
 
-fn html_table(out: &mut String, head: &[&str], rows: &[Vec<String>]) {
-    let _ = write!(out, "<table>\n<thead><tr>");
-    for h in head {
-        let _ = write!(out, "<th>{}</th>", esc(h));
-    }
-    let _ = writeln!(out, "</tr></thead>\n<tbody>");
-    for row in rows {
-        out.push_str("<tr>");
-        for (k, c) in row.iter().enumerate() {
-            let class = if k == 0 { "" } else { " class=\"num\"" };
-            let _ = write!(out, "<td{class}>{}</td>", esc(c));
-        }
-        let _ = writeln!(out, "</tr>");
-    }
-    let _ = writeln!(out, "</tbody>\n</table>");
-}
-
 /// report.html: the same facts, one self-contained page (inline CSS, no script).
 pub fn page(r: &PoseReport) -> String {
     let mut out = String::new();
@@ -323,7 +306,7 @@ pub fn page(r: &PoseReport) -> String {
     );
     let _ = writeln!(out, "<p>{}</p>", esc(&intro(r)));
     let _ = writeln!(out, "<h2>Held-out error (cross-validation)</h2>");
-    html_table(&mut out, &CV_HEAD, &crossval_rows(r));
+    crate::html::table(&mut out, "crossval", &CV_HEAD, &crossval_rows(r));
     for (name, fit) in &r.fits {
         let _ = writeln!(
             out,
@@ -334,7 +317,7 @@ pub fn page(r: &PoseReport) -> String {
             let _ = writeln!(out, "<li>{}</li>", esc(&l));
         }
         let _ = writeln!(out, "</ul>");
-        html_table(&mut out, &PARAM_HEAD, &parameter_rows(fit));
+        crate::html::table(&mut out, "params", &PARAM_HEAD, &parameter_rows(fit));
     }
     let _ = writeln!(
         out,
