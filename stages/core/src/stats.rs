@@ -1,6 +1,7 @@
 //! Small statistics shared by the stages that judge models on held-out points (dhcal-verify's
 //! Table 4, dhcal-crossval's pooled folds): Student's t quantile for confidence intervals, and
-//! the summary of a set of distances. Pure maths.
+//! the summary of a set of distances, and the spread check that tells a unit mistake from a
+//! calibration error. Pure maths.
 
 use serde::Serialize;
 
@@ -75,6 +76,44 @@ pub fn summarize_m(d: &[f64]) -> DistanceSummary {
     }
 }
 
+/// Root mean square distance of points from their centroid.
+pub fn spread(p: &[nalgebra::Vector3<f64>]) -> f64 {
+    let n = p.len().max(1) as f64;
+    let c = p.iter().sum::<nalgebra::Vector3<f64>>() / n;
+    (p.iter().map(|x| (x - c).norm_squared()).sum::<f64>() / n).sqrt()
+}
+
+/// Why measured positions cannot be of the robot a model describes, judged by their spread
+/// against the model's over the same poses: 30 times more or less is no calibration error, and
+/// a factor near 1000 is a unit (millimetres read as metres, or a model's lengths in mm). `None`
+/// when the spreads agree, or cannot be judged (fewer than three points, a zero or overflowing
+/// spread, which a per-point check names better).
+pub fn scale_mismatch(
+    model: &[nalgebra::Vector3<f64>],
+    measured: &[nalgebra::Vector3<f64>],
+) -> Option<String> {
+    let (sm, sx) = (spread(model), spread(measured));
+    if measured.len() < 3 || sm <= 0.0 || sx <= 0.0 || !sx.is_finite() || !sm.is_finite() {
+        return None;
+    }
+    let ratio = sx / sm;
+    if (1.0 / 30.0..=30.0).contains(&ratio) {
+        return None;
+    }
+    let hint = if (300.0..3000.0).contains(&ratio) {
+        "the positions look like millimetres: expected metres (position_m)"
+    } else if (1.0 / 3000.0..1.0 / 300.0).contains(&ratio) {
+        "the positions are a thousand times too small for the model: are the model's lengths \
+         (d_m, a_m) in millimetres? expected metres"
+    } else {
+        "expected positions in metres of the robot the model describes"
+    };
+    Some(format!(
+        "the measured positions spread over {sx:.4} m (RMS about their centroid), the nominal \
+         model's over the same poses {sm:.4} m, {ratio:.3e} times as much: {hint}"
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -92,5 +131,18 @@ mod tests {
         assert_eq!(s.max_mm, 4.0);
         let ci = s.ci95_mm.expect("n > 1");
         assert!((ci - 3.1824 * (5.0f64 / 3.0).sqrt() / 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_thousandfold_spread_is_a_unit() {
+        use nalgebra::Vector3;
+        let m: Vec<Vector3<f64>> = (0..5)
+            .map(|i| Vector3::new(0.1 * i as f64, 0.05, (i % 2) as f64 * 0.1))
+            .collect();
+        let mm: Vec<Vector3<f64>> = m.iter().map(|x| x * 1000.0).collect();
+        assert!(scale_mismatch(&m, &m).is_none());
+        assert!(scale_mismatch(&m, &mm).expect("refused").contains("millimetres"));
+        let small: Vec<Vector3<f64>> = m.iter().map(|x| x / 1000.0).collect();
+        assert!(scale_mismatch(&m, &small).expect("refused").contains("lengths"));
     }
 }

@@ -55,13 +55,6 @@ pub struct Registered {
 /// Points at most this many are used to judge plausibility (evenly spread).
 const PLAUSIBILITY_POINTS: usize = 4096;
 
-/// Root mean square distance of points from their centroid.
-fn spread(p: &[Vector3<f64>]) -> f64 {
-    let n = p.len().max(1) as f64;
-    let c = p.iter().sum::<Vector3<f64>>() / n;
-    (p.iter().map(|x| (x - c).norm_squared()).sum::<f64>() / n).sqrt()
-}
-
 /// Refuse data the model cannot describe: revolute joint values that look like degrees, and
 /// measured positions whose spread is orders of magnitude from the model's over the same poses
 /// (millimetres read as metres, or the other way). `model` are the nominal model's points for
@@ -105,30 +98,8 @@ pub fn plausibility(
             ));
         }
     }
-    let (sm, sx) = (spread(model), spread(measured));
-    // (A spread that overflows is a point beyond floating point, which the fit names by itself.)
-    if measured.len() >= 3 && sm > 0.0 && sx > 0.0 && sx.is_finite() {
-        let ratio = sx / sm;
-        if !(1.0 / 30.0..=30.0).contains(&ratio) {
-            let hint = if (300.0..3000.0).contains(&ratio) {
-                "the positions look like millimetres: expected metres (position_m)".to_string()
-            } else if (1.0 / 3000.0..1.0 / 300.0).contains(&ratio) {
-                "the positions are a thousand times too small for the model: are the model's lengths \
-                 (d_m, a_m) in millimetres? expected metres"
-                    .to_string()
-            } else {
-                "expected positions in metres of the robot the model describes".to_string()
-            };
-            return Err(Error::input(
-                "",
-                "field points[*].position_m",
-                format!(
-                    "the measured positions spread over {:.4} m (RMS about their centroid), the \
-                     nominal model's over the same poses {:.4} m, {ratio:.3e} times as much: {hint}",
-                    sx, sm
-                ),
-            ));
-        }
+    if let Some(why) = dhcal_core::stats::scale_mismatch(model, measured) {
+        return Err(Error::input("", "field points[*].position_m", why));
     }
     Ok(())
 }

@@ -104,6 +104,16 @@ pub fn run(
         ));
     }
     let kins: Vec<Kinematics> = robots.iter().map(Kinematics::new).collect();
+    // Positions in mm (or a model in mm) judged by the nominal model's spread over the same poses.
+    let model: Vec<Vector3<f64>> = obs
+        .points
+        .iter()
+        .map(|p| kins[0].position(&p.joints_rad))
+        .collect();
+    let measured: Vec<Vector3<f64>> = obs.points.iter().map(|p| Vector3::from(p.position_m)).collect();
+    if let Some(why) = dhcal_core::stats::scale_mismatch(&model, &measured) {
+        return Err(Error::input(&ofile, "field points[*].position_m", why));
+    }
     let mut points = Vec::new();
     for (i, p) in obs.points.iter().enumerate() {
         let frames: Vec<Vector3<f64>> = match p.extra.get("frames_m") {
