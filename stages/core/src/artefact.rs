@@ -230,8 +230,11 @@ fn line_col(line: usize, column: usize) -> String {
 
 /// Decode a JSON artefact of kind `expected` (e.g. `dhcal.robot/1`). The `schema` field is
 /// checked first, so a file of another kind or major version gets that message rather than a
-/// confusing field error; field errors name the field path and line.
+/// confusing field error; field errors name the field path and line. A leading UTF-8 byte order
+/// mark is skipped.
 pub fn decode_json<T: DeserializeOwned>(file: &str, bytes: &[u8], expected: &str) -> Result<T> {
+    // A UTF-8 byte order mark (editors on Windows write one) is no part of the JSON.
+    let bytes = crate::error::strip_bom(bytes);
     let not_json = |e: serde_json::Error| {
         Error::input(
             file,

@@ -99,3 +99,65 @@ impl Error {
         }
     }
 }
+
+/// Input text quoted for a message: in double quotes, at most `max` characters (then `...`),
+/// control characters, quotes and backslashes escaped as Rust writes them, and bytes that are
+/// not UTF-8 as `\xNN`, so that a binary or damaged file never writes raw bytes to the terminal.
+pub fn quote(text: &[u8], max: usize) -> String {
+    format!("\"{}\"", escape(text, max))
+}
+
+/// [`quote`] without the quotes: input text (a name) placed in a message as it reads.
+pub fn escape(text: &[u8], max: usize) -> String {
+    let mut out = String::new();
+    let mut n = 0;
+    for chunk in text.utf8_chunks() {
+        for c in chunk.valid().chars() {
+            if n == max {
+                out.push_str("...");
+                return out;
+            }
+            if c.is_control() || c == '"' || c == '\\' {
+                out.extend(c.escape_debug());
+            } else {
+                out.push(c);
+            }
+            n += 1;
+        }
+        for b in chunk.invalid() {
+            if n == max {
+                out.push_str("...");
+                return out;
+            }
+            out.push_str(&format!("\\x{b:02x}"));
+            n += 1;
+        }
+    }
+    out
+}
+
+/// A UTF-8 byte order mark at the start of `bytes` taken off (an editor's or Excel's export
+/// writes one; it says nothing about the content).
+pub fn strip_bom(bytes: &[u8]) -> &[u8] {
+    bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quoted_input_escapes_control_characters_and_bytes_that_are_not_utf8() {
+        assert_eq!(quote(b"Robot:TCP", 60), "\"Robot:TCP\"");
+        assert_eq!(
+            quote(b"a\x1b[2Jb\r\x00\"\\", 60),
+            "\"a\\u{1b}[2Jb\\r\\0\\\"\\\\\""
+        );
+        assert_eq!(quote(b"M\xe4rker", 60), "\"M\\xe4rker\"");
+        assert_eq!(quote("Märker".as_bytes(), 60), "\"Märker\"");
+        assert_eq!(quote(b"abcdef", 3), "\"abc...\"");
+        assert_eq!(escape(b"S:B\x07", 60), "S:B\\u{7}");
+        assert_eq!(strip_bom(b"\xEF\xBB\xBF{}"), b"{}");
+        assert_eq!(strip_bom(b"{}"), b"{}");
+    }
+}

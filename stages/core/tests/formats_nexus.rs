@@ -211,11 +211,45 @@ fn other_units() {
 }
 
 #[test]
-fn no_data_rows() {
+fn no_data_rows_is_refused() {
+    // A header and no frames is no recording: refused, not ingested as an empty one.
     let text: String = SMALL.lines().take(5).map(|l| format!("{l}\n")).collect();
-    let (h, f) = read_str(&text).unwrap();
-    assert_eq!(h.markers.len(), 2);
-    assert!(f.is_empty());
+    let (loc, msg) = input_err(&text);
+    assert_eq!(loc, "line 5");
+    assert!(msg.contains("no frames"), "{msg}");
+    let (loc, _) = input_err(&format!("{text},,,,\n"));
+    assert_eq!(loc, "line 6");
+}
+
+#[test]
+fn a_bom_is_accepted_latin1_is_refused_and_binary_is_not_echoed() {
+    let (h, f) = read_str(&format!("\u{feff}{SMALL}")).unwrap();
+    assert_eq!((h.markers.len(), f.len()), (2, 3));
+    // Latin-1 "ä" (0xe4) in a marker name: refused naming the line, not turned into U+FFFD.
+    let bytes = SMALL.replacen("S:A", "S:M\u{e4}rker", 1);
+    let latin1: Vec<u8> = bytes.chars().map(|c| c as u32 as u8).collect();
+    let r = NexusReader::from_reader("test.csv", Cursor::new(latin1));
+    let Err(Error::Input {
+        location, message, ..
+    }) = r
+    else {
+        panic!("a Latin-1 file was read");
+    };
+    assert_eq!(location, "line 3");
+    assert!(message.contains("not UTF-8"), "{message}");
+    assert!(message.contains("\\xe4"), "{message}");
+    // Control characters of a binary file are escaped in the message.
+    let mut junk = b"Tra\x1b[2J\x07jectories\x00".to_vec();
+    junk.extend_from_slice(b"\n1,2\n");
+    let Err(e) = NexusReader::from_reader("test.csv", Cursor::new(junk)) else {
+        panic!("junk was read");
+    };
+    let msg = e.to_string();
+    assert!(
+        !msg.chars().any(|c| c.is_control()),
+        "raw control characters in {msg:?}"
+    );
+    assert!(msg.contains("\\u{1b}[2J\\u{7}"), "{msg}");
 }
 
 #[test]

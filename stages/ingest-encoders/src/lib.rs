@@ -236,7 +236,11 @@ pub fn run(input: &Path, session_path: &Path, output: &Path, quiet: bool) -> Res
     if n == 0 {
         return Err(Error::input(&file, "line 1", "empty file; expected a header row"));
     }
+    // (A UTF-8 byte order mark, as a spreadsheet's CSV export writes, is not part of the first
+    // column's name.)
     let header: Vec<&str> = line
+        .strip_prefix('\u{feff}')
+        .unwrap_or(&line)
         .trim_end_matches(['\r', '\n'])
         .split(',')
         .map(str::trim)

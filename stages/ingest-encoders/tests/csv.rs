@@ -74,6 +74,34 @@ fn a_good_log_ingests() {
 }
 
 #[test]
+fn a_byte_order_mark_is_accepted_in_the_csv_and_in_the_json_inputs() {
+    let d = tmp("bom");
+    let s = session(&d, COLUMNS);
+    // Windows editors and spreadsheet exports start the text with U+FEFF.
+    for p in [s.clone(), d.join("robot.json")] {
+        let mut b = b"\xEF\xBB\xBF".to_vec();
+        b.extend(std::fs::read(&p).unwrap());
+        std::fs::write(&p, b).unwrap();
+    }
+    std::fs::write(d.join("enc.csv"), format!("\u{feff}{GOOD}")).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_dhcal-ingest-encoders"))
+        .arg("--input")
+        .arg(d.join("enc.csv"))
+        .arg("--session")
+        .arg(&s)
+        .arg("--output")
+        .arg(d.join("joints.mcap"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: StreamReader<_, JointMsg> = StreamReader::open(&d.join("joints.mcap"), Stream::Joints).unwrap();
+    let got: Vec<(u64, JointMsg)> = r.map(|m| m.unwrap()).collect();
+    assert_eq!(got.len(), 2);
+    assert_eq!(got[1].1.counts, Some(vec![1, 1025, 2049]));
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
 fn a_header_column_twice_is_refused() {
     let d = tmp("dupcol");
     let csv = "time_s,j1_counts,j2_counts,j3_counts,j2_counts\n0.0,0,1024,2048,0\n";

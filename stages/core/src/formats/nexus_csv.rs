@@ -40,7 +40,7 @@ use std::io::{BufRead, BufReader, Read};
 use std::path::Path;
 
 use super::{is_missing, MarkerFrame, MarkerHeader};
-use crate::error::{Error, Result};
+use crate::error::{escape, quote, Error, Result};
 
 /// Longest line accepted (a guard against a file that is not text: memory stays bounded).
 const MAX_LINE_BYTES: usize = 64 << 20;
@@ -119,7 +119,9 @@ impl<R: BufRead> NexusReader<R> {
             me.header.first_frame = frame.frame;
             me.pending = Some(frame);
         } else {
-            me.done = true;
+            return Err(me.err(
+                "the Trajectories section has no frames: expected at least one data row after the units row",
+            ));
         }
         Ok(me)
     }
@@ -179,16 +181,27 @@ impl<R: BufRead> NexusReader<R> {
         Ok(true)
     }
 
-    /// The cells of the current line (header use: lossy text, trimmed).
-    fn header_cells(&self) -> Vec<String> {
-        let text = String::from_utf8_lossy(&self.buf);
-        match self.delim {
+    /// The cells of the current line (header use: trimmed). A line that is not UTF-8 is refused
+    /// (a Latin-1 export would otherwise turn marker names into U+FFFD silently).
+    fn header_cells(&self) -> Result<Vec<String>> {
+        let text = std::str::from_utf8(&self.buf).map_err(|e| self.not_utf8(e))?;
+        Ok(match self.delim {
             Some(d) => text
                 .split(d as char)
                 .map(|c| c.trim().trim_matches('"').trim().to_string())
                 .collect(),
             None => vec![text.trim().trim_matches('"').trim().to_string()],
-        }
+        })
+    }
+
+    fn not_utf8(&self, e: std::str::Utf8Error) -> Error {
+        let at = e.valid_up_to();
+        self.err(format!(
+            "byte {} of the line ({}) is not UTF-8: the file is not UTF-8 text; expected a \
+             UTF-8 export (re-save a Latin-1 or Windows-1252 file as UTF-8)",
+            at + 1,
+            quote(&self.buf[at..(at + 4).min(self.buf.len())], 4)
+        ))
     }
 
     /// A line with no content but delimiters and white space: the end of a section, or one of
@@ -207,6 +220,7 @@ impl<R: BufRead> NexusReader<R> {
                 let found = if seen.is_empty() {
                     "no section at all".to_string()
                 } else {
+                    let seen: Vec<String> = seen.iter().map(|n| quote(n.as_bytes(), 40)).collect();
                     format!("only {}", seen.join(", "))
                 };
                 return Err(self.err(format!(
@@ -217,7 +231,7 @@ impl<R: BufRead> NexusReader<R> {
             if self.is_blank() {
                 continue;
             }
-            let cells = self.header_cells();
+            let cells = self.header_cells()?;
             let name = cells[0].as_str();
             if name.eq_ignore_ascii_case("Trajectories") {
                 return Ok(());
@@ -226,8 +240,8 @@ impl<R: BufRead> NexusReader<R> {
                 !name.is_empty() && name.parse::<f64>().is_err() && cells[1..].iter().all(|c| c.is_empty());
             if !looks_like_section {
                 return Err(self.err(format!(
-                    "expected a section name (Trajectories, Devices, Model Outputs, ...), found {:?}",
-                    truncate(&String::from_utf8_lossy(&self.buf), 60)
+                    "expected a section name (Trajectories, Devices, Model Outputs, ...), found {}",
+                    quote(&self.buf, 60)
                 )));
             }
             seen.push(name.to_string());
@@ -246,12 +260,12 @@ impl<R: BufRead> NexusReader<R> {
         if !self.next_line()? {
             return Err(self.err("the file ends after 'Trajectories': expected the frame rate in Hz"));
         }
-        let cells = self.header_cells();
+        let cells = self.header_cells()?;
         let rate = cells[0].parse::<f64>().ok().filter(|r| r.is_finite() && *r > 0.0);
         let Some(rate) = rate else {
             return Err(self.err(format!(
-                "expected the frame rate in Hz (e.g. 100) on the line after 'Trajectories', found {:?}",
-                truncate(&cells[0], 40)
+                "expected the frame rate in Hz (e.g. 100) on the line after 'Trajectories', found {}",
+                quote(cells[0].as_bytes(), 40)
             )));
         };
         self.header.rate_hz = rate;
@@ -261,20 +275,20 @@ impl<R: BufRead> NexusReader<R> {
             return Err(self.err("expected the row of marker names (,,Subject:Marker,,,...)"));
         }
         let names_line = self.line_no;
-        let names = self.header_cells();
+        let names = self.header_cells()?;
 
         // Axis row.
         if !self.next_line()? || self.is_blank() {
             return Err(self.err("expected the row Frame,Sub Frame,X,Y,Z,..."));
         }
-        let axes = self.header_cells();
+        let axes = self.header_cells()?;
         if axes.len() < 2
             || !axes[0].eq_ignore_ascii_case("Frame")
             || !axes[1].eq_ignore_ascii_case("Sub Frame")
         {
             return Err(self.err(format!(
-                "expected the row Frame,Sub Frame,X,Y,Z,..., found {:?}",
-                truncate(&String::from_utf8_lossy(&self.buf), 60)
+                "expected the row Frame,Sub Frame,X,Y,Z,..., found {}",
+                quote(&self.buf, 60)
             )));
         }
         let used = axes.iter().rposition(|c| !c.is_empty()).map_or(0, |i| i + 1);
@@ -326,9 +340,9 @@ impl<R: BufRead> NexusReader<R> {
                         &self.file,
                         format!("line {at_line}"),
                         format!(
-                            "column {}: expected {want} under marker {name:?}, found {:?}",
+                            "column {}: expected {want} under marker {name:?}, found {}",
                             c + 1,
-                            truncate(axis(c), 20)
+                            quote(axis(c).as_bytes(), 20)
                         ),
                     ));
                 }
@@ -348,9 +362,9 @@ impl<R: BufRead> NexusReader<R> {
                         )
                     } else {
                         format!(
-                            "column {}: expected a derivative column (X', Y'', ...) of marker {name:?} or another marker's name, found {:?}",
+                            "column {}: expected a derivative column (X', Y'', ...) of marker {name:?} or another marker's name, found {}",
                             c + 1,
-                            truncate(a, 20)
+                            quote(a.as_bytes(), 20)
                         )
                     };
                     return Err(names_err(message));
@@ -366,7 +380,7 @@ impl<R: BufRead> NexusReader<R> {
         if !self.next_line()? || self.is_blank() {
             return Err(self.err("expected the units row (,,mm,mm,mm,...) after Frame,Sub Frame,X,Y,Z"));
         }
-        let units = self.header_cells();
+        let units = self.header_cells()?;
         if units[0].parse::<i64>().is_ok() {
             return Err(self.err(
                 "expected the units row (,,mm,mm,mm,...) after Frame,Sub Frame,X,Y,Z, found a data row",
@@ -393,8 +407,8 @@ impl<R: BufRead> NexusReader<R> {
             "m" => 1.0,
             other => {
                 return Err(self.err(format!(
-                    "column 3: expected the unit mm, cm or m, found {:?}",
-                    truncate(other, 20)
+                    "column 3: expected the unit mm, cm or m, found {}",
+                    quote(other.as_bytes(), 20)
                 )))
             }
         };
@@ -408,12 +422,7 @@ impl<R: BufRead> NexusReader<R> {
         let delim = self.delim.unwrap_or(b',') as char;
         let text = match std::str::from_utf8(&self.buf) {
             Ok(t) => t,
-            Err(e) => {
-                return Err(self.err(format!(
-                    "byte {} of the row is not text: expected numbers",
-                    e.valid_up_to() + 1
-                )))
-            }
+            Err(e) => return Err(self.not_utf8(e)),
         };
         let mut cells = text.split(delim);
         let mut col = 0usize;
@@ -431,8 +440,8 @@ impl<R: BufRead> NexusReader<R> {
         let frame_cell = next_cell(&mut col).unwrap_or("").trim();
         let Ok(frame) = frame_cell.parse::<i64>() else {
             return Err(self.err(format!(
-                "column 1 (Frame): expected an integer frame number, found {:?}",
-                truncate(frame_cell, 30)
+                "column 1 (Frame): expected an integer frame number, found {}",
+                quote(frame_cell.as_bytes(), 30)
             )));
         };
         let Some(sub_cell) = next_cell(&mut col) else {
@@ -441,8 +450,8 @@ impl<R: BufRead> NexusReader<R> {
         let sub_cell = sub_cell.trim();
         let Ok(sub_frame) = sub_cell.parse::<i64>() else {
             return Err(self.err(format!(
-                "column 2 (Sub Frame): expected an integer, found {:?}",
-                truncate(sub_cell, 30)
+                "column 2 (Sub Frame): expected an integer, found {}",
+                quote(sub_cell.as_bytes(), 30)
             )));
         };
         self.vals.clear();
@@ -454,8 +463,8 @@ impl<R: BufRead> NexusReader<R> {
             if col > want_cols {
                 if !cell.is_empty() {
                     return Err(self.err(format!(
-                        "column {col}: unexpected value {:?} after the last column of the header (column {want_cols})",
-                        truncate(cell, 30)
+                        "column {col}: unexpected value {} after the last column of the header (column {want_cols})",
+                        quote(cell.as_bytes(), 30)
                     )));
                 }
                 continue;
@@ -473,10 +482,10 @@ impl<R: BufRead> NexusReader<R> {
                 Ok(x) => self.vals[i] = x,
                 Err(_) => {
                     return Err(self.err(format!(
-                        "column {col} ({} {}): expected a number or an empty cell, found {:?}",
-                        self.header.markers[i / 3],
+                        "column {col} ({} {}): expected a number or an empty cell, found {}",
+                        escape(self.header.markers[i / 3].as_bytes(), 60),
                         ["X", "Y", "Z"][i % 3],
-                        truncate(cell, 30)
+                        quote(cell.as_bytes(), 30)
                     )))
                 }
             }
@@ -538,13 +547,5 @@ impl<R: BufRead> Iterator for NexusReader<R> {
             self.done = true;
         }
         Some(row)
-    }
-}
-
-/// At most `max` characters of `s`, for quoting input in messages.
-fn truncate(s: &str, max: usize) -> String {
-    match s.char_indices().nth(max) {
-        Some((i, _)) => format!("{}...", &s[..i]),
-        None => s.to_string(),
     }
 }
