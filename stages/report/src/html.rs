@@ -13,8 +13,8 @@ use std::fmt::Write as _;
 use dhcal_core::verification::RunResult;
 
 use crate::{
-    closed, combination, dash, extras_cells, has_extras, o1_text, param_cells, plots, point_label, FitFacts,
-    Report, SCHEMA,
+    closed, combination, convention_formula, dash, extras_cells, has_extras, o1_text, param_cells, plots,
+    point_label, FitFacts, Report, SCHEMA,
 };
 
 /// `s` with `&`, `<`, `>`, `"` and `'` replaced by entities: safe as text and in attributes.
@@ -275,9 +275,10 @@ fn closed_loop(out: &mut String, runs: &[RunResult]) {
 fn table5(out: &mut String, r: &Report) {
     let models = &r.models;
     let _ = writeln!(out, "<h2>DH parameters (the paper&#39;s Table 5)</h2>");
+    let (name, formula) = convention_formula(models);
     let _ = writeln!(
         out,
-        "<p>Standard DH <code>Tz(d) Rz(theta) Tx(a) Rx(alpha)</code>; a revolute joint adds its \
+        "<p>{name} <code>{formula}</code>; a revolute joint adds its \
          angle to theta. One fitted model per table orientation and one on all of them.</p>"
     );
     let _ = writeln!(

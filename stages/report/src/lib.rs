@@ -113,6 +113,16 @@ pub fn param_cells(i: usize, l: &dhcal_core::Link) -> [String; 5] {
     ]
 }
 
+/// The name and link transform of the models' DH convention, as Table 5 states it: standard DH
+/// (the paper's) or modified DH (Craig), from the nominal model (every model of a report shares
+/// its convention).
+pub fn convention_formula(models: &[(String, Robot)]) -> (&'static str, &'static str) {
+    match models.first().map(|(_, r)| r.convention) {
+        Some(dhcal_core::Convention::Mdh) => ("Modified DH (Craig)", "Rx(alpha) Tx(a) Rz(theta) Tz(d)"),
+        _ => ("Standard DH", "Tz(d) Rz(theta) Tx(a) Rx(alpha)"),
+    }
+}
+
 /// Whether any model has a base or tool offset worth a table.
 pub fn has_extras(models: &[(String, Robot)]) -> bool {
     models
@@ -298,9 +308,10 @@ fn table4(out: &mut String, v: &Verification) {
 
 fn table5(out: &mut String, models: &[(String, Robot)]) {
     let _ = writeln!(out, "## DH parameters (the paper's Table 5)\n");
+    let (name, formula) = convention_formula(models);
     let _ = writeln!(
         out,
-        "Standard DH `Tz(d) Rz(theta) Tx(a) Rx(alpha)`; a revolute joint adds its angle to theta.\n"
+        "{name} `{formula}`; a revolute joint adds its angle to theta.\n"
     );
     let _ = writeln!(
         out,

@@ -388,3 +388,34 @@ fn a_failure_on_either_page_writes_neither() {
     assert_eq!(std::fs::read_to_string(&md).unwrap(), lib_md);
     assert_eq!(std::fs::read_to_string(&html).unwrap(), lib_html);
 }
+
+#[test]
+fn table5_states_the_models_own_convention() {
+    let (dir, fits) = inputs("convention");
+    let (md, page) = render(&dir, &fits);
+    assert!(
+        md.contains("Standard DH `Tz(d) Rz(theta) Tx(a) Rx(alpha)`"),
+        "{md}"
+    );
+    assert!(page.contains("Standard DH <code>Tz(d) Rz(theta) Tx(a) Rx(alpha)</code>"));
+    // The same models in modified DH (Craig): Table 5 gives Craig's transform, not the
+    // standard one it used to print for every model.
+    let mdh = |p: &Path| {
+        let mut v: Value = serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap();
+        v["convention"] = "mdh".into();
+        write(p, &v);
+    };
+    for p in [dir.join("robot.json"), dir.join("truth.json")]
+        .into_iter()
+        .chain(fits.iter().map(|f| f.join("calibrated.robot.json")))
+    {
+        mdh(&p);
+    }
+    let (md, page) = render(&dir, &fits);
+    assert!(
+        md.contains("Modified DH (Craig) `Rx(alpha) Tx(a) Rz(theta) Tz(d)`"),
+        "{md}"
+    );
+    assert!(page.contains("Modified DH (Craig) <code>Rx(alpha) Tx(a) Rz(theta) Tz(d)</code>"));
+    assert!(!md.contains("Standard DH") && !page.contains("Standard DH"));
+}
