@@ -432,7 +432,8 @@ fn fit_refuses_a_target_or_threshold_that_is_not_a_positive_number() {
         );
         assert_eq!(code, Some(2), "{flag}={value}: {err}");
         assert!(
-            err.contains(flag) && err.contains("expected a positive finite number of metres"),
+            // (The shared value parser of every numeric flag, core::cli::finite_positive.)
+            err.contains(flag) && err.contains("expected a finite number > 0"),
             "{flag}={value}: {err}"
         );
         assert!(

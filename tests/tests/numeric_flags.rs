@@ -97,7 +97,7 @@ fn every_numeric_flag_refuses_nan_infinities_and_out_of_range_values() {
         assert!(err.contains("positive"), "{err}");
         for flag in ["--joints-deg", "--joints-rad"] {
             let err = refused("dhcal-model", &["fk", &r], flag, &format!("10,{v},45"));
-            assert!(err.contains("finite numbers"), "{err}");
+            assert!(err.contains("expected finite joint values"), "{err}");
         }
     }
     assert!(!dir.join("cal.json").exists());

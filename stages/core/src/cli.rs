@@ -3,9 +3,9 @@
 //! usage or input, 1 when the work failed). Usage errors add a hint to `--help`.
 //!
 //! And the value parsers of every numeric flag of every stage (`value_parser = cli::...` in the
-//! stages' clap `Args`): [`finite_positive`], [`finite_nonneg`], [`at_least`] and, for a list,
-//! [`parse_list`]. Each refuses NaN, the infinities and values out of its range; clap then exits
-//! 2 with a message naming the flag, the value and the expected range.
+//! stages' clap `Args`): [`finite_positive`], [`finite_nonneg`] and [`at_least`]. Each refuses
+//! NaN, the infinities and values out of its range; clap then exits 2 with a message naming the
+//! flag, the value and the expected range.
 
 use std::process::ExitCode;
 
@@ -33,14 +33,14 @@ pub fn free_in_background<T: Send + 'static>(value: T) {
     std::thread::spawn(move || drop(value));
 }
 
-/// Parse a comma-separated list of finite numbers from a flag value.
+/// Parse a comma-separated list of numbers from a flag value (NaN and the infinities parse:
+/// the caller refuses them naming their place in the list, as `dhcal-model fk` does).
 pub fn parse_list(flag: &str, s: &str) -> Result<Vec<f64>, Error> {
     s.split(',')
-        .map(|t| match t.trim().parse::<f64>() {
-            Ok(v) if v.is_finite() => Ok(v),
-            _ => Err(Error::usage(format!(
-                "{flag}: expected comma-separated finite numbers, got {t:?}"
-            ))),
+        .map(|t| {
+            t.trim()
+                .parse::<f64>()
+                .map_err(|_| Error::usage(format!("{flag}: expected comma-separated numbers, got {t:?}")))
         })
         .collect()
 }
@@ -88,7 +88,6 @@ mod tests {
             assert!(finite_positive(bad).is_err(), "{bad}");
             assert!(finite_nonneg(bad).is_err(), "{bad}");
             assert!(at_least(0)(bad).is_err(), "{bad}");
-            assert!(parse_list("--joints-deg", &format!("1,{bad}")).is_err(), "{bad}");
         }
         assert_eq!(finite_positive("0").unwrap_err(), "expected a finite number > 0");
         assert!(finite_positive("-1e-3").is_err());
