@@ -514,6 +514,7 @@ pub fn fit<'a>(nominal: &Robot, points: &'a PointTable, opts: &FitOptions) -> Re
     report.outlier_rule = rule;
     let failure = bound_failure(&report, points.frame());
     report.warnings = warnings(nominal, &report);
+    report.warnings.extend(beyond_limits(nominal, points));
     report.warnings.extend(systematic);
     for w in &report.warnings {
         notes.push(format!("warning: {w}"));
@@ -593,4 +594,47 @@ fn warnings(nominal: &Robot, report: &FitReport) -> Vec<String> {
         }
     }
     out
+}
+
+/// Points whose joint values lie outside the model's joint limits (a reading of another joint,
+/// a wrong zero, or a unit), named (the first five) in one warning.
+fn beyond_limits(nominal: &Robot, points: &PointTable) -> Option<String> {
+    let limits: Vec<(usize, &str, [f64; 2])> = nominal
+        .links
+        .iter()
+        .filter(|l| l.joint != dhcal_core::JointKind::Fixed)
+        .enumerate()
+        .filter_map(|(k, l)| l.limits.map(|lim| (k, l.name.as_str(), lim)))
+        .collect();
+    if limits.is_empty() {
+        return None;
+    }
+    let dof = points.dof();
+    let mut named = Vec::new();
+    let mut count = 0;
+    for i in 0..points.len() {
+        let q = &points.joints()[i * dof..(i + 1) * dof];
+        // (A reading a hair beyond a limit is the encoder's, not a mistake.)
+        if let Some(&(k, name, [lo, hi])) = limits.iter().find(|(k, _, [lo, hi])| {
+            let slack = 1e-6 * (hi - lo).abs().max(1.0);
+            q[*k] < lo - slack || q[*k] > hi + slack
+        }) {
+            count += 1;
+            if named.len() < 5 {
+                named.push(format!(
+                    "{} ({name} = {} outside [{lo}, {hi}])",
+                    points.id(i),
+                    q[k]
+                ));
+            }
+        }
+    }
+    (count > 0).then(|| {
+        format!(
+            "{count} of {} points have a joint value outside the model's limits (rad, m): {}{}",
+            points.len(),
+            named.join(", "),
+            if count > named.len() { ", ..." } else { "" }
+        )
+    })
 }

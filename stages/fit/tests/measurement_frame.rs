@@ -172,3 +172,34 @@ fn fixing_everything_leaves_nothing_to_fit() {
         .collect();
     assert!(fitted.iter().all(|n| n.starts_with("base.")), "{fitted:?}");
 }
+
+#[test]
+fn joints_beyond_the_limits_are_named_in_a_warning() {
+    let d = scratch("limits");
+    let obs = points(&d, "base", |x| x, None);
+    // The nominal model with a tight limit on j1: the points' j1 swings +-0.9 rad.
+    let mut doc: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(repo("pipelines/demo/nominal.robot.json")).expect("model"))
+            .expect("json");
+    doc["links"][0]["limits_deg"] = serde_json::json!([-30, 30]);
+    let robot = d.join("limited.robot.json");
+    std::fs::write(&robot, serde_json::to_vec(&doc).expect("json")).expect("write");
+    let o = Command::new(env!("CARGO_BIN_EXE_dhcal-fit"))
+        .arg("--robot")
+        .arg(&robot)
+        .arg("--observations")
+        .arg(&obs)
+        .arg("--output")
+        .arg(d.join("cal.json"))
+        .arg("--report")
+        .arg(d.join("fit.json"))
+        .output()
+        .expect("dhcal-fit");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let w = report(&d)["warnings"].to_string();
+    assert!(
+        w.contains("outside the model's limits") && w.contains("j1 = "),
+        "{w}"
+    );
+    assert!(String::from_utf8_lossy(&o.stderr).contains("outside the model's limits"));
+}
