@@ -223,6 +223,24 @@ fn talos_beats_registration_and_matches_a_least_squares_reference() {
         "{report}"
     );
     calibrated_urdf_has_the_fitted_kinematics(&art, "base_link", "gripper_left_base_link");
+    // A second run does nothing; a deleted fold model is remade, and then nothing again.
+    let session = repo_root().join("pipelines/examples/talos").display().to_string();
+    let out = art.parent().expect("out").to_path_buf();
+    let again = make("calibrate", &session, &out);
+    assert!(
+        String::from_utf8_lossy(&again.stdout).contains("Nothing to be done"),
+        "{}",
+        String::from_utf8_lossy(&again.stdout)
+    );
+    std::fs::remove_file(art.join("folds/fold-2/default/calibrated.robot.json")).expect("rm");
+    let remade = make("calibrate", &session, &out);
+    assert!(remade.status.success() && art.join("folds/fold-2/default/calibrated.robot.json").exists());
+    let third = make("calibrate", &session, &out);
+    assert!(
+        String::from_utf8_lossy(&third.stdout).contains("Nothing to be done"),
+        "{}",
+        String::from_utf8_lossy(&third.stdout)
+    );
 }
 
 #[test]

@@ -147,12 +147,14 @@ pub fn split(observations: &Path, k: usize, seed: u64, dir: &Path) -> Result<()>
             .collect(),
         provenance: Some(prov),
     };
-    // Every file staged first, then all renamed: the set is written whole or not at all.
+    // Every file staged first, then all renamed: the set is written whole or not at all. The
+    // manifest first, so that every fold file is newer than it (make's rule for the fold files
+    // names the manifest as their prerequisite).
     let mut staged = Vec::with_capacity(docs.len() + 1);
+    staged.push(artefact::stage_json(&dir.join("folds.json"), &manifest)?);
     for (name, d) in &docs {
         staged.push(artefact::stage_json(&dir.join(name), d)?);
     }
-    staged.push(artefact::stage_json(&dir.join("folds.json"), &manifest)?);
     artefact::Staged::commit_all(staged)
 }
 
