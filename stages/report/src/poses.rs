@@ -287,6 +287,20 @@ pub fn markdown(r: &PoseReport) -> String {
     out
 }
 
+/// Markdown's inline code (`x`) as HTML, the rest escaped.
+fn code_spans(text: &str) -> String {
+    text.split('`')
+        .enumerate()
+        .map(|(i, part)| {
+            if i % 2 == 1 {
+                format!("<code>{}</code>", esc(part))
+            } else {
+                esc(part)
+            }
+        })
+        .collect()
+}
+
 /// report.html: the same facts, one self-contained page (inline CSS, no script).
 pub fn page(r: &PoseReport) -> String {
     let mut out = String::new();
@@ -304,7 +318,7 @@ pub fn page(r: &PoseReport) -> String {
         "<h1>Calibration report: session <code>{}</code></h1>",
         esc(&r.session.name)
     );
-    let _ = writeln!(out, "<p>{}</p>", esc(&intro(r)));
+    let _ = writeln!(out, "<p>{}</p>", code_spans(&intro(r)));
     let _ = writeln!(out, "<h2>Held-out error (cross-validation)</h2>");
     crate::html::table(&mut out, "crossval", &CV_HEAD, &crossval_rows(r));
     for (name, fit) in &r.fits {
