@@ -181,7 +181,12 @@ pub fn bins(values: &[f64]) -> (f64, Vec<usize>) {
 
 /// Histogram of per-point residuals after a fit (mm).
 pub fn histogram(residuals_mm: &[f64]) -> Result<String, PlotError> {
-    let values: Vec<f64> = residuals_mm.iter().copied().filter(|x| x.is_finite()).collect();
+    histogram_of(residuals_mm, "residual after the fit (mm)")
+}
+
+/// Histogram of per-point distances (mm, all >= 0), the x axis described by `x_desc`.
+pub fn histogram_of(distances_mm: &[f64], x_desc: &str) -> Result<String, PlotError> {
+    let values: Vec<f64> = distances_mm.iter().copied().filter(|x| x.is_finite()).collect();
     if values.is_empty() {
         return Err("no residuals".into());
     }
@@ -212,7 +217,7 @@ pub fn histogram(residuals_mm: &[f64]) -> Result<String, PlotError> {
                     String::new()
                 }
             })
-            .x_desc("residual after the fit (mm)")
+            .x_desc(x_desc)
             .y_desc("points")
             .draw()
             .map_err(err)?;

@@ -321,6 +321,31 @@ pub fn page(r: &PoseReport) -> String {
     let _ = writeln!(out, "<p>{}</p>", code_spans(&intro(r)));
     let _ = writeln!(out, "<h2>Held-out error (cross-validation)</h2>");
     crate::html::table(&mut out, "crossval", &CV_HEAD, &crossval_rows(r));
+    for m in arr(&r.crossval, "models") {
+        let name = m.get("name").and_then(Value::as_str).unwrap_or("?");
+        let errors: Vec<f64> = arr(m, "points")
+            .iter()
+            .filter_map(|p| num(p, &["error_mm"]))
+            .collect();
+        match crate::plots::histogram_of(&errors, "held-out error (mm)") {
+            Ok(svg) => {
+                let _ = writeln!(
+                    out,
+                    "<figure>\n{svg}\n<figcaption>Held-out error of every point, <code>{}</code>: each \
+                     predicted by the model fitted on the other folds.</figcaption>\n</figure>",
+                    esc(name)
+                );
+            }
+            Err(e) => {
+                let _ = writeln!(
+                    out,
+                    "<p class=\"note\">No histogram for {}: {}</p>",
+                    esc(name),
+                    esc(&e.to_string())
+                );
+            }
+        }
+    }
     for (name, fit) in &r.fits {
         let _ = writeln!(
             out,
