@@ -38,7 +38,7 @@ $(O)/fit-%/calibration.observations.json: $$(foreach r,$$(FIT_$$*),$(O)/$$(r)/ob
 $(O)/fit-%/calibrated.robot.json $(O)/fit-%/fit.json: $(O)/fit-%/calibration.observations.json $$(ROBOT) $(BIN)/dhcal-fit \
     $(O)/fit-%/fit.flags $$(call unless_all,$(O)/fit-$$*/calibrated.robot.json $(O)/fit-$$*/fit.json)
 	$(BIN)/dhcal-fit --robot $(ROBOT) --observations $< --output $(O)/fit-$*/calibrated.robot.json \
-	  --report $(O)/fit-$*/fit.json --quiet $(FITFLAGS_$*) $(FIT_FLAGS)
+	  --report $(O)/fit-$*/fit.json --quiet $(FIT_FLAGS)
 
 $(O)/verification.observations.json: $$(foreach r,$$(VERIFICATION),$(O)/$$(r)/observations.json) $(BIN)/dhcal-extract
 	$(BIN)/dhcal-extract --merge $(filter %.json,$^) --output $@

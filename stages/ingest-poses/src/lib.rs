@@ -201,14 +201,15 @@ pub fn check_position_units(file: &str, table: &PoseTable, units: Units) -> Resu
             to_m(hi - lo)
         })
         .fold(0.0, f64::max);
+    let columns = format!(
+        "{}s {} (all rows)",
+        table.field_word,
+        table.position_fields.join(",")
+    );
     if units == Units::Mm && med < MIN_PLAUSIBLE_M && spread < MIN_PLAUSIBLE_M {
         return Err(Error::input(
             file,
-            format!(
-                "{}s {} (all rows)",
-                table.field_word,
-                table.position_fields.join(",")
-            ),
+            &columns,
             format!(
                 "read as millimetres (--units mm) the positions have a median magnitude of {med:.6} m \
                  and spread over {spread:.6} m, less than {MIN_PLAUSIBLE_M} m: the unit is likely m, \
@@ -219,11 +220,7 @@ pub fn check_position_units(file: &str, table: &PoseTable, units: Units) -> Resu
     if units == Units::M && (med > MAX_PLAUSIBLE_M || spread > MAX_PLAUSIBLE_M) {
         return Err(Error::input(
             file,
-            format!(
-                "{}s {} (all rows)",
-                table.field_word,
-                table.position_fields.join(",")
-            ),
+            &columns,
             format!(
                 "read as metres (--units m, the default) the positions have a median magnitude of \
                  {med:.3} m and spread over {spread:.3} m, more than a tracking volume's \

@@ -11,7 +11,7 @@ use std::path::Path;
 
 use dhcal_core::artefact;
 use dhcal_core::pose_session::{PoseSession, POSE_SESSION_SCHEMA};
-use dhcal_core::session::{Session, Use};
+use dhcal_core::session::{Session, Use, SESSION_SCHEMA};
 use dhcal_core::{Error, Result};
 
 fn checked<'a>(file: &str, field: String, rel: &'a str) -> Result<&'a str> {
@@ -57,17 +57,23 @@ pub fn plan(session_path: &Path) -> Result<String> {
     let bytes = artefact::read_input(session_path)?;
     let tag = serde_json::from_slice::<Tag>(&bytes).ok().and_then(|t| t.schema);
     if tag.as_deref() == Some(POSE_SESSION_SCHEMA) {
-        return plan_poses(session_path);
+        return plan_poses(session_path, &bytes);
     }
-    plan_recorded(session_path)
+    plan_recorded(session_path, &bytes)
+}
+
+/// Words joined by spaces: a make list.
+fn words<'a>(items: impl IntoIterator<Item = &'a str>) -> String {
+    items.into_iter().collect::<Vec<_>>().join(" ")
 }
 
 /// The plan of a static-pose session: `SESSION_KIND := poses`, the URDF chain, the table and
 /// how to read it, the folds and the fits with their flags (`FITFLAGS_<fit>`), for
 /// `pipelines/poses.mk`.
-pub fn plan_poses(session_path: &Path) -> Result<String> {
-    let s = PoseSession::read(session_path)?;
+pub fn plan_poses(session_path: &Path, bytes: &[u8]) -> Result<String> {
     let file = session_path.display().to_string();
+    let s: PoseSession = artefact::decode_json(&file, bytes, POSE_SESSION_SCHEMA)?;
+    s.check(&file)?;
     let mut out = header(session_path);
     let _ = writeln!(out, "SESSION_KIND := poses");
     let _ = writeln!(out, "SESSION_NAME := {}", make_name(&s.name));
@@ -109,15 +115,7 @@ pub fn plan_poses(session_path: &Path) -> Result<String> {
             .collect::<Vec<_>>()
             .join(" ")
     );
-    let _ = writeln!(
-        out,
-        "FITS := {}",
-        s.fits
-            .iter()
-            .map(|f| f.name.as_str())
-            .collect::<Vec<_>>()
-            .join(" ")
-    );
+    let _ = writeln!(out, "FITS := {}", words(s.fits.iter().map(|f| f.name.as_str())));
     for f in &s.fits {
         let _ = writeln!(out, "FITFLAGS_{} := {}", f.name, f.flags().join(" "));
     }
@@ -125,9 +123,10 @@ pub fn plan_poses(session_path: &Path) -> Result<String> {
 }
 
 /// The plan of a recorded session (Vicon and encoder recordings of a calibration table).
-pub fn plan_recorded(session_path: &Path) -> Result<String> {
-    let s = Session::read(session_path)?;
+pub fn plan_recorded(session_path: &Path, bytes: &[u8]) -> Result<String> {
     let file = session_path.display().to_string();
+    let s: Session = artefact::decode_json(&file, bytes, SESSION_SCHEMA)?;
+    s.check(&file)?;
     let mut out = header(session_path);
     let names = |u: Use| -> Vec<&str> {
         s.recordings
@@ -150,23 +149,11 @@ pub fn plan_recorded(session_path: &Path) -> Result<String> {
     let _ = writeln!(
         out,
         "RECORDINGS := {}",
-        s.recordings
-            .iter()
-            .map(|r| r.name.as_str())
-            .collect::<Vec<_>>()
-            .join(" ")
+        words(s.recordings.iter().map(|r| r.name.as_str()))
     );
     let _ = writeln!(out, "CALIBRATION := {}", names(Use::Calibration).join(" "));
     let _ = writeln!(out, "VERIFICATION := {}", names(Use::Verification).join(" "));
-    let _ = writeln!(
-        out,
-        "FITS := {}",
-        s.fits
-            .iter()
-            .map(|f| f.name.as_str())
-            .collect::<Vec<_>>()
-            .join(" ")
-    );
+    let _ = writeln!(out, "FITS := {}", words(s.fits.iter().map(|f| f.name.as_str())));
     for (i, r) in s.recordings.iter().enumerate() {
         let v = checked(&file, format!("field recordings[{i}].vicon"), &r.vicon)?;
         let e = checked(&file, format!("field recordings[{i}].encoders"), &r.encoders)?;
@@ -183,11 +170,7 @@ pub fn plan_recorded(session_path: &Path) -> Result<String> {
         .as_ref()
         .map(|c| c.runs.as_slice())
         .unwrap_or_default();
-    let _ = writeln!(
-        out,
-        "RUNS := {}",
-        runs.iter().map(|r| r.name.as_str()).collect::<Vec<_>>().join(" ")
-    );
+    let _ = writeln!(out, "RUNS := {}", words(runs.iter().map(|r| r.name.as_str())));
     if let Some(cl) = &s.closed_loop {
         let t = checked(&file, "field closed_loop.targets".into(), &cl.targets)?;
         let _ = writeln!(out, "CL_TARGETS := $(RAW)/{t}");

@@ -169,7 +169,8 @@ pub struct FitFacts {
     pub outliers: Vec<String>,
 }
 
-fn num(v: &Value, path: &[&str]) -> Option<f64> {
+/// The number at `path` in a loosely read document.
+pub(crate) fn num(v: &Value, path: &[&str]) -> Option<f64> {
     let mut x = v;
     for p in path {
         x = x.get(p)?;

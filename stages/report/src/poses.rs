@@ -15,7 +15,7 @@ use dhcal_core::{Error, Result};
 use serde_json::Value;
 
 use crate::html::esc;
-use crate::{dash, FitFacts, FitInput};
+use crate::{dash, num, FitFacts, FitInput};
 
 /// Every input, read.
 pub struct PoseReport {
@@ -63,14 +63,6 @@ pub fn load(inp: &PoseInputs) -> Result<PoseReport> {
         urdf: artefact::portable_name(inp.urdf),
         provenance: serde_json::to_string(&prov).map_err(|e| Error::Failed(e.to_string()))?,
     })
-}
-
-fn num(v: &Value, path: &[&str]) -> Option<f64> {
-    let mut x = v;
-    for p in path {
-        x = x.get(p)?;
-    }
-    x.as_f64()
 }
 
 fn arr<'a>(v: &'a Value, k: &str) -> &'a [Value] {
