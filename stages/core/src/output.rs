@@ -58,10 +58,17 @@ impl Target {
         remove_stale(&dir, &name);
         let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
         watch_signals();
-        pending().push(tmp.clone());
+        // Registered and created under the lock the signal thread holds while it cleans up and
+        // ends the process: a temporary file is either created before the cleanup (and removed
+        // by it) or never created at all.
+        let created = {
+            let mut p = pending();
+            p.push(tmp.clone());
+            File::create(&tmp)
+        };
         // (The error names the file the user asked for, not the temporary one, and says it is an
         // output: "No such file or directory" alone reads as if an input were missing.)
-        let file = match File::create(&tmp) {
+        let file = match created {
             Ok(f) => f,
             Err(e) => {
                 forget(&tmp);
@@ -141,7 +148,10 @@ fn watch_signals() {
         };
         std::thread::spawn(move || {
             if let Some(sig) = signals.forever().next() {
-                for tmp in pending().drain(..) {
+                // The lock is held until the process ends, so that no temporary file is
+                // registered (and created) after this cleanup.
+                let mut p = pending();
+                for tmp in p.drain(..) {
                     let _ = std::fs::remove_file(tmp);
                 }
                 let _ = signal_hook::low_level::emulate_default_handler(sig);
