@@ -24,6 +24,8 @@ fn arm(n: usize) -> Robot {
             limits: None,
             mass: None,
             com: None,
+            backlash: None,
+            compliance: None,
             extra: Default::default(),
         })
         .collect();

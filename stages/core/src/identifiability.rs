@@ -278,7 +278,13 @@ pub fn scaled_jacobian(
     points: &[Observation],
 ) -> DMatrix<f64> {
     let (joints, trig) = crate::observations::joint_tables(points);
-    scaled_jacobian_trig(robot, params, scale, &joints, &trig)
+    let approach: Option<Vec<i8>> = points.iter().any(|p| p.approach().is_some()).then(|| {
+        points
+            .iter()
+            .flat_map(|p| p.approach().unwrap_or_else(|| vec![0; p.joints_rad.len()]))
+            .collect()
+    });
+    scaled_jacobian_trig(robot, params, scale, &joints, &trig, approach.as_deref())
 }
 
 /// Points whose Jacobian rows are absorbed at once (192 rows of up to a few dozen columns:
@@ -293,19 +299,25 @@ pub const QR_CHUNK: usize = 2048;
 /// of [`QR_CHUNK`] points are reduced on their own threads, [`QR_BLOCK`] points at a time, and
 /// their R factors merged in chunk order ([`Triangle::merge`]). A pass that walks the points
 /// anyway (the fit's model build) forms the same factor, bit for bit, from the same pieces.
+/// With play, compliance or joint parameters the points are walked at their link angles, with
+/// `approach` (see [`crate::joint_errors`]).
 pub fn scaled_jacobian_trig(
     robot: &Robot,
     params: &[ParamId],
     scale: &[f64],
     joints: &[f64],
     trig: &[[f64; 2]],
+    approach: Option<&[i8]>,
 ) -> DMatrix<f64> {
     let p = params.len();
     let dof = robot.dof().max(1);
     let n = if robot.dof() == 0 { 0 } else { joints.len() / dof };
     let nl = robot.links.len();
-    let cols: Vec<usize> = params.iter().map(|q| q.index(nl)).collect();
+    let plan = crate::joint_errors::ColumnPlan::new(robot, params);
+    let cols = &plan.cols;
     let k = crate::Kinematics::new(robot);
+    let walked = crate::joint_errors::tables(robot, &k, params, joints, trig, approach);
+    let (joints, trig, tau) = (&walked.joints, &walked.trig, walked.tau());
     let chunks = crate::par::chunk_ranges(n, QR_CHUNK);
     let parts = crate::par::par_map(&chunks, |&(a, b)| {
         let mut tri = Triangle::new(p);
@@ -320,7 +332,10 @@ pub fn scaled_jacobian_trig(
             let mut i = start;
             while i < end {
                 let (q, t, used) = lane_inputs(joints, trig, dof, i, end, &mut pad);
-                k.columns_lanes(q, t, &cols, scale, &mut lanes, &mut lane_out);
+                k.columns_lanes(q, t, cols, scale, &mut lanes, &mut lane_out);
+                if plan.has_factors() {
+                    plan.apply_lanes(&mut lane_out, approach, tau, dof, i, used);
+                }
                 put_lanes(&mut block, m, i - start, &lane_out, used);
                 i += used;
             }

@@ -36,7 +36,25 @@ pub struct Kinematics {
     base_axes: [Vector3<f64>; 3],
     tool: Vector3<f64>,
     dof: usize,
+    /// The non-geometric joint model: play and compliance per movable joint, and the masses
+    /// gravity pulls on (empty when the model has none).
+    joints: JointModel,
 }
+
+/// Backlash, compliance and masses of a model (see [`Kinematics::link_angles`]).
+#[derive(Debug, Clone, Default)]
+struct JointModel {
+    /// Total play per movable joint, rad.
+    backlash: Vec<f64>,
+    /// Compliance per movable joint, rad/(N m).
+    compliance: Vec<f64>,
+    /// `(link, mass kg, centre of mass in the link's frame m)` of every link with a mass.
+    masses: Vec<(usize, f64, Vector3<f64>)>,
+}
+
+/// Standard gravity, m/s^2, along -z of the robot's base frame (link 0's frame before the
+/// base placement).
+pub const GRAVITY: f64 = 9.81;
 
 /// Position of the measured point and its Jacobian, one column per parameter of the full
 /// parameter vector (see [`ParamId::index`]), in m per SI unit (m or rad).
@@ -55,7 +73,7 @@ impl PointJacobian {
     pub fn new(n_links: usize) -> Self {
         PointJacobian {
             position: Vector3::zeros(),
-            columns: vec![Vector3::zeros(); ParamId::count(n_links)],
+            columns: vec![Vector3::zeros(); ParamId::geometric_count(n_links)],
             axes: vec![[Vector3::zeros(); 6]; n_links],
         }
     }
@@ -89,6 +107,26 @@ pub fn joint_trig_into(q: &[f64], out: &mut [[f64; 2]]) {
     for (t, v) in out.iter_mut().zip(q) {
         let (s, c) = v.sin_cos();
         *t = [s, c];
+    }
+}
+
+fn joint_model(robot: &Robot) -> JointModel {
+    let movable = robot.links.iter().filter(|l| l.joint != JointKind::Fixed);
+    let backlash: Vec<f64> = movable.clone().map(|l| l.backlash.unwrap_or(0.0)).collect();
+    let compliance: Vec<f64> = movable.map(|l| l.compliance.unwrap_or(0.0)).collect();
+    let none = |v: &[f64]| v.iter().all(|x| *x == 0.0);
+    JointModel {
+        backlash: if none(&backlash) { Vec::new() } else { backlash },
+        compliance: if none(&compliance) { Vec::new() } else { compliance },
+        masses: robot
+            .links
+            .iter()
+            .enumerate()
+            .filter_map(|(i, l)| match (l.mass, l.com) {
+                (Some(m), Some(c)) if m > 0.0 => Some((i, m, c)),
+                _ => None,
+            })
+            .collect(),
     }
 }
 
@@ -363,6 +401,7 @@ impl Kinematics {
             base_axes: base_axes(&robot.base_rpy),
             tool: robot.tool,
             dof: robot.dof(),
+            joints: joint_model(robot),
         }
     }
 
@@ -593,5 +632,146 @@ impl Kinematics {
             jac.set_column(k, &col);
         }
         (p, jac)
+    }
+}
+
+/// The non-geometric joint model: from the angles the encoders read to the angles the links
+/// take. `q_link = q_b + compliance * tau(q_b)` with `q_b = q_encoder - s * backlash / 2`
+/// (`s` the sign of the joint's last motion into the pose, 0 for none) and `tau` the static
+/// gravity torque about each joint's axis. The torque is evaluated once, at the
+/// backlash-corrected angles `q_b` (one fixed-point step: the torque's own change over a
+/// deflection of a few mrad is second order, microns at the tool for the compliances dhcal
+/// bounds).
+impl Kinematics {
+    /// Whether the model has any play or compliance (else link angles are encoder angles).
+    pub fn has_joint_errors(&self) -> bool {
+        !self.joints.backlash.is_empty() || !self.joints.compliance.is_empty()
+    }
+
+    /// Whether the model has any mass for gravity to act on.
+    pub fn has_masses(&self) -> bool {
+        !self.joints.masses.is_empty()
+    }
+
+    /// Static gravity torque about each movable joint's axis (N m; for a prismatic joint the
+    /// force along it, N) at joint values `q`: every mass outboard of the joint, at its centre,
+    /// pulled along -z of the robot's base frame with [`GRAVITY`].
+    pub fn gravity_torques(&self, q: &[f64]) -> Vec<f64> {
+        let mut out = vec![0.0; self.dof];
+        self.gravity_torques_into(q, &mut out);
+        out
+    }
+
+    /// [`Kinematics::gravity_torques`] into `out` (one value per movable joint).
+    pub fn gravity_torques_into(&self, q: &[f64], out: &mut [f64]) {
+        out.iter_mut().for_each(|t| *t = 0.0);
+        if self.joints.masses.is_empty() {
+            return;
+        }
+        let n = self.links.len();
+        let mut axes = vec![[Vector3::zeros(); 6]; n];
+        let (r_end, _) = self.walk(q, Some(&mut axes));
+        // Gravity in the frame the chain is walked in (the base placement turns it).
+        let g = self.base_r * Vector3::new(0.0, 0.0, -GRAVITY);
+        // Each massive link's centre of mass and the force on it.
+        let loads: Vec<(usize, Vector3<f64>, Vector3<f64>)> = self
+            .joints
+            .masses
+            .iter()
+            .map(|&(i, m, com)| {
+                let (r, o) = self.link_frame(i, &axes, &r_end);
+                (i, o + r * com, g * m)
+            })
+            .collect();
+        let mut k = 0;
+        for (i, l) in self.links.iter().enumerate() {
+            if l.joint == JointKind::Fixed {
+                continue;
+            }
+            let [u_d, u_th, c_th, ..] = axes[i];
+            out[k] = loads
+                .iter()
+                .filter(|(m, ..)| *m >= i)
+                .map(|(_, p, f)| match l.joint {
+                    JointKind::Prismatic => f.dot(&u_d),
+                    _ => (p - c_th).cross(f).dot(&u_th),
+                })
+                .sum();
+            k += 1;
+        }
+    }
+
+    /// Rotation and origin of link `i`'s own frame (after its transform) from the axes of a
+    /// walk (`r_end` the walk's last rotation).
+    fn link_frame(
+        &self,
+        i: usize,
+        axes: &[[Vector3<f64>; 6]],
+        r_end: &Matrix3<f64>,
+    ) -> (Matrix3<f64>, Vector3<f64>) {
+        let last = i + 1 == axes.len();
+        let (x, z, o) = match self.convention {
+            // DH: x_i is link i's a axis, z_i the next link's d axis, o_i where link i ends.
+            Convention::Dh => (
+                axes[i][3],
+                if last {
+                    r_end.column(2).into_owned()
+                } else {
+                    axes[i + 1][0]
+                },
+                axes[i][5],
+            ),
+            // MDH: z_i is link i's d axis through o_i, x_i the next link's a axis.
+            Convention::Mdh => (
+                if last {
+                    r_end.column(0).into_owned()
+                } else {
+                    axes[i + 1][3]
+                },
+                axes[i][0],
+                axes[i][2],
+            ),
+        };
+        (Matrix3::from_columns(&[x, z.cross(&x), z]), o)
+    }
+
+    /// The link angles for encoder angles `q` and approach signs `approach` (one per movable
+    /// joint, -1, 0 or +1; `None` as all 0) into `out`, and the gravity torques at the
+    /// backlash-corrected angles into `tau` (zeros without masses).
+    pub fn link_angles_into(&self, q: &[f64], approach: Option<&[i8]>, out: &mut [f64], tau: &mut [f64]) {
+        out.copy_from_slice(q);
+        if let (Some(s), false) = (approach, self.joints.backlash.is_empty()) {
+            for ((v, b), s) in out.iter_mut().zip(&self.joints.backlash).zip(s) {
+                *v -= f64::from(*s) * b * 0.5;
+            }
+        }
+        if self.joints.compliance.is_empty() && self.joints.masses.is_empty() {
+            tau.iter_mut().for_each(|t| *t = 0.0);
+            return;
+        }
+        self.gravity_torques_into(out, tau);
+        if !self.joints.compliance.is_empty() {
+            for ((v, c), t) in out.iter_mut().zip(&self.joints.compliance).zip(tau.iter()) {
+                *v += c * t;
+            }
+        }
+    }
+
+    /// [`Kinematics::link_angles_into`], allocating.
+    pub fn link_angles(&self, q: &[f64], approach: Option<&[i8]>) -> Vec<f64> {
+        let mut out = vec![0.0; q.len()];
+        let mut tau = vec![0.0; q.len()];
+        self.link_angles_into(q, approach, &mut out, &mut tau);
+        out
+    }
+
+    /// The measured point for encoder angles `q` approached with `approach`: the position at
+    /// the link angles (just [`Kinematics::position`] for a model without play or compliance).
+    pub fn position_measured(&self, q: &[f64], approach: Option<&[i8]>) -> Vector3<f64> {
+        if self.has_joint_errors() {
+            self.position(&self.link_angles(q, approach))
+        } else {
+            self.position(q)
+        }
     }
 }

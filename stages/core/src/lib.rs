@@ -29,6 +29,7 @@ pub mod formats;
 pub mod identifiability;
 pub mod ik;
 pub mod iso9283;
+pub mod joint_errors;
 pub mod kinematics;
 pub mod layout;
 pub mod mcap_io;

@@ -60,6 +60,17 @@ pub struct Observation {
     pub extra: BTreeMap<String, Value>,
 }
 
+impl Observation {
+    /// The point's approach signs (`approach`: per movable joint the sign of its last motion
+    /// into the pose, -1, 0 or +1), if it has them and they are signs.
+    pub fn approach(&self) -> Option<Vec<i8>> {
+        let v = self.extra.get("approach")?.as_array()?;
+        v.iter()
+            .map(|s| s.as_i64().filter(|s| (-1..=1).contains(s)).map(|s| s as i8))
+            .collect()
+    }
+}
+
 /// The document.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Observations {
@@ -81,6 +92,9 @@ pub struct CorePoint {
     pub position_m: [f64; 3],
     #[serde(default)]
     pub sigma_m: Option<f64>,
+    /// The approach signs, which the joint model needs (see [`Observation::approach`]).
+    #[serde(default)]
+    pub approach: Option<Vec<i8>>,
 }
 
 /// [`Observations`] with [`CorePoint`]s.
@@ -93,12 +107,16 @@ pub struct CoreObservations {
 
 impl From<CorePoint> for Observation {
     fn from(p: CorePoint) -> Self {
+        let mut extra = BTreeMap::new();
+        if let Some(a) = p.approach {
+            extra.insert("approach".to_string(), Value::from(a));
+        }
         Observation {
             id: p.id,
             joints_rad: p.joints_rad,
             position_m: p.position_m,
             sigma_m: p.sigma_m,
-            extra: BTreeMap::new(),
+            extra,
         }
     }
 }
@@ -200,7 +218,13 @@ pub fn split_decode(bytes: &[u8], pieces: usize, dof: usize) -> Option<PointTabl
         };
         let mut c = Columns::new(dof, points.len());
         for p in &points {
-            c.push(&p.id, &p.joints_rad, p.position_m, p.sigma_m)?;
+            c.push_with(
+                &p.id,
+                &p.joints_rad,
+                p.position_m,
+                p.sigma_m,
+                p.approach.as_deref(),
+            )?;
         }
         Some((c, close))
     });
@@ -380,6 +404,24 @@ impl Observations {
                     format!("field points[{i}].position_m[{k}]"),
                     "expected a finite number",
                 ));
+            }
+            if let Some(a) = p.extra.get("approach") {
+                let n = dof.unwrap_or(p.joints_rad.len());
+                let ok = a.as_array().is_some_and(|v| {
+                    v.len() == n
+                        && v.iter()
+                            .all(|s| s.as_i64().is_some_and(|s| (-1..=1).contains(&s)))
+                });
+                if !ok {
+                    return Err(Error::input(
+                        file,
+                        format!("field points[{i}].approach (id {:?})", p.id),
+                        format!(
+                            "expected {n} approach signs (one per movable link: -1, 0 or 1, the sign of the \
+                             joint's last motion into the pose), got {a}"
+                        ),
+                    ));
+                }
             }
             if let Some(s) = p.sigma_m {
                 if !(s.is_finite() && s > 0.0) {

@@ -1,7 +1,10 @@
 //! Parameter naming, shared by fit flags, bounds and reports: `<link>.d_m`, `<link>.theta_deg`,
 //! `<link>.a_m`, `<link>.alpha_deg`, `base.{x,y,z}_m`, `base.{roll,pitch,yaw}_deg`,
-//! `tool.{x,y,z}_m`. Internally every parameter lives in SI units (m, rad) at a fixed index of
-//! the full parameter vector: four per link in link order, then six base, then three tool.
+//! `tool.{x,y,z}_m`, and the non-geometric joint parameters of revolute links
+//! `<link>.backlash_deg` and `<link>.compliance_deg_per_nm`. Internally every parameter lives in
+//! SI units (m, rad, rad/(N m)) at a fixed index of the full parameter vector: four per link in
+//! link order, then six base, then three tool (the geometric parameters, whose Jacobian columns
+//! [`crate::Kinematics`] forms), then one backlash and one compliance per link.
 
 use crate::error::{Error, Result};
 use crate::robot::Robot;
@@ -42,6 +45,10 @@ pub enum ParamId {
     Base(usize),
     /// Tool point: 0..3.
     Tool(usize),
+    /// Total play of link `link`'s joint (rad).
+    Backlash(usize),
+    /// Compliance of link `link`'s joint (rad per N m of gravity torque).
+    Compliance(usize),
 }
 
 /// What a parameter measures, which decides its default bound and display unit.
@@ -51,19 +58,52 @@ pub enum ParamKind {
     Length,
     /// An angle, internally rad, displayed in deg.
     Angle,
+    /// A joint compliance, internally rad/(N m), displayed in deg/(N m).
+    Compliance,
 }
 
 impl ParamId {
-    /// Number of parameters of a model with `n_links` links.
+    /// Number of parameters of a model with `n_links` links (geometric and joint parameters).
     pub fn count(n_links: usize) -> usize {
+        6 * n_links + 9
+    }
+
+    /// Number of geometric parameters (the first ones of the full vector, whose Jacobian
+    /// columns [`crate::Kinematics`] forms).
+    pub fn geometric_count(n_links: usize) -> usize {
         4 * n_links + 9
     }
 
-    /// Every parameter of `robot`, in index order.
+    /// Every parameter of `robot`, in index order: the geometric ones, then the backlash and
+    /// compliance of every revolute link (the others have none).
     pub fn all(robot: &Robot) -> Vec<ParamId> {
         (0..Self::count(robot.links.len()))
             .map(|i| Self::from_index(i, robot.links.len()))
+            .filter(|p| match p.joint_link() {
+                Some(l) => robot.links[l].joint == crate::JointKind::Revolute,
+                None => true,
+            })
             .collect()
+    }
+
+    /// Every geometric parameter of `robot`, in index order.
+    pub fn all_geometric(robot: &Robot) -> Vec<ParamId> {
+        (0..Self::geometric_count(robot.links.len()))
+            .map(|i| Self::from_index(i, robot.links.len()))
+            .collect()
+    }
+
+    /// The link of a joint parameter (backlash or compliance); `None` for a geometric one.
+    pub fn joint_link(self) -> Option<usize> {
+        match self {
+            ParamId::Backlash(l) | ParamId::Compliance(l) => Some(l),
+            _ => None,
+        }
+    }
+
+    /// Whether this is a geometric parameter (a DH field, base or tool).
+    pub fn is_geometric(self) -> bool {
+        self.joint_link().is_none()
     }
 
     /// Position in the full parameter vector.
@@ -72,6 +112,8 @@ impl ParamId {
             ParamId::Link { link, field } => 4 * link + field as usize,
             ParamId::Base(k) => 4 * n_links + k,
             ParamId::Tool(k) => 4 * n_links + 6 + k,
+            ParamId::Backlash(l) => 4 * n_links + 9 + l,
+            ParamId::Compliance(l) => 5 * n_links + 9 + l,
         }
     }
 
@@ -84,12 +126,16 @@ impl ParamId {
             }
         } else if i < 4 * n_links + 6 {
             ParamId::Base(i - 4 * n_links)
-        } else {
+        } else if i < 4 * n_links + 9 {
             ParamId::Tool(i - 4 * n_links - 6)
+        } else if i < 5 * n_links + 9 {
+            ParamId::Backlash(i - 4 * n_links - 9)
+        } else {
+            ParamId::Compliance(i - 5 * n_links - 9)
         }
     }
 
-    /// Length or angle.
+    /// Length, angle or compliance.
     pub fn kind(self) -> ParamKind {
         match self {
             ParamId::Link {
@@ -97,24 +143,37 @@ impl ParamId {
                 ..
             } => ParamKind::Angle,
             ParamId::Base(k) if k >= 3 => ParamKind::Angle,
+            ParamId::Backlash(_) => ParamKind::Angle,
+            ParamId::Compliance(_) => ParamKind::Compliance,
             _ => ParamKind::Length,
         }
     }
 
-    /// Factor from the internal SI value to the named unit (deg for angles, m for lengths).
+    /// Factor from the internal SI value to the named unit (deg for angles, m for lengths,
+    /// deg/(N m) for compliances).
     pub fn display_scale(self) -> f64 {
         match self.kind() {
-            ParamKind::Angle => 180.0 / std::f64::consts::PI,
+            ParamKind::Angle | ParamKind::Compliance => 180.0 / std::f64::consts::PI,
             ParamKind::Length => 1.0,
         }
     }
 
     /// An internal (SI) value in the named unit as dhcal writes it: metres as they are, an
-    /// angle in degrees by [`crate::robot::degrees_of`].
+    /// angle (or a compliance) in degrees by [`crate::robot::degrees_of`].
     pub fn display(self, si: f64) -> f64 {
         match self.kind() {
-            ParamKind::Angle => crate::robot::degrees_of(si),
+            ParamKind::Angle | ParamKind::Compliance => crate::robot::degrees_of(si),
             ParamKind::Length => si,
+        }
+    }
+
+    /// The box a parameter with value `nominal` and bound `bound` may move in: `nominal +-
+    /// bound`, except that a play or compliance cannot go below 0 (`[max(0, nominal - bound),
+    /// nominal + bound]`).
+    pub fn range(self, nominal: f64, bound: f64) -> [f64; 2] {
+        match self {
+            ParamId::Backlash(_) | ParamId::Compliance(_) => [(nominal - bound).max(0.0), nominal + bound],
+            _ => [nominal - bound, nominal + bound],
         }
     }
 
@@ -149,6 +208,8 @@ impl ParamId {
             ParamId::Link { field, .. } => field.suffix(),
             ParamId::Base(k) => BASE_SUFFIX[k],
             ParamId::Tool(k) => TOOL_SUFFIX[k],
+            ParamId::Backlash(_) => "backlash_deg",
+            ParamId::Compliance(_) => "compliance_deg_per_nm",
         }
     }
 
@@ -158,6 +219,9 @@ impl ParamId {
             ParamId::Link { link, field } => format!("{}.{}", robot.links[link].name, field.suffix()),
             ParamId::Base(k) => format!("base.{}", BASE_SUFFIX[k]),
             ParamId::Tool(k) => format!("tool.{}", TOOL_SUFFIX[k]),
+            ParamId::Backlash(l) | ParamId::Compliance(l) => {
+                format!("{}.{}", robot.links[l].name, self.suffix())
+            }
         }
     }
 
@@ -181,6 +245,8 @@ impl ParamId {
             ParamId::Base(k) if k < 3 => robot.base_xyz[k],
             ParamId::Base(k) => robot.base_rpy[k - 3],
             ParamId::Tool(k) => robot.tool[k],
+            ParamId::Backlash(l) => robot.links[l].backlash.unwrap_or(0.0),
+            ParamId::Compliance(l) => robot.links[l].compliance.unwrap_or(0.0),
         }
     }
 
@@ -199,6 +265,8 @@ impl ParamId {
             ParamId::Base(k) if k < 3 => robot.base_xyz[k] = value,
             ParamId::Base(k) => robot.base_rpy[k - 3] = value,
             ParamId::Tool(k) => robot.tool[k] = value,
+            ParamId::Backlash(l) => robot.links[l].backlash = Some(value),
+            ParamId::Compliance(l) => robot.links[l].compliance = Some(value),
         }
     }
 }
@@ -257,6 +325,12 @@ pub fn default_bound(p: ParamId) -> f64 {
         "d_m" | "a_m" => 0.005,
         "theta_deg" | "alpha_deg" => 2f64.to_radians(),
         "x_m" | "y_m" | "z_m" => 0.05,
+        // Play from 0 to 1 deg: gear trains of small arms have arc-minutes to half a degree
+        // (the demo's 3-8 mrad); 1 deg also holds worn spur gears, and more is a broken arm.
+        "backlash_deg" => 1f64.to_radians(),
+        // Up to 0.1 deg per N m (1.7 mrad/(N m)): a humanoid's or a light arm's joints deflect
+        // 0.01-0.05 deg per N m; at 20 N m the bound is a 2 deg sag, far beyond a stiff arm.
+        "compliance_deg_per_nm" => 0.1f64.to_radians(),
         _ => 5f64.to_radians(),
     }
 }
@@ -342,7 +416,8 @@ pub fn resolve_bounds(robot: &Robot, params: &[ParamId], flags: &[String]) -> Re
         if !suffixes.contains(&key.as_str()) {
             return Err(Error::usage(format!(
                 "--bound {key}={v}: {key:?} is neither a field (d_m, theta_deg, a_m, alpha_deg, x_m, \
-                 y_m, z_m, roll_deg, pitch_deg, yaw_deg) nor a parameter name"
+                 y_m, z_m, roll_deg, pitch_deg, yaw_deg, backlash_deg, compliance_deg_per_nm) nor a \
+                 parameter name"
             )));
         }
         for (b, p) in bounds.iter_mut().zip(params) {

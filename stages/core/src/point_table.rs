@@ -22,6 +22,8 @@ pub struct PointTable {
     joints: Arc<Vec<f64>>,
     positions: Arc<Vec<Vector3<f64>>>,
     sigma_m: Vec<Option<f64>>,
+    /// Approach signs (`dof` per point, -1, 0 or +1), when any point has them.
+    approach: Option<Arc<Vec<i8>>>,
     /// The document's frame.
     frame: Frame,
 }
@@ -89,6 +91,19 @@ impl PointTable {
         &self.sigma_m
     }
 
+    /// The approach signs of every point (`dof` per point, row-major; 0 for a point without
+    /// them), or `None` when no point has any.
+    pub fn approach(&self) -> Option<&Arc<Vec<i8>>> {
+        self.approach.as_ref()
+    }
+
+    /// The approach signs of point `i`, if the table has any.
+    pub fn approach_of(&self, i: usize) -> Option<&[i8]> {
+        self.approach
+            .as_ref()
+            .map(|a| &a[i * self.dof..(i + 1) * self.dof])
+    }
+
     /// Every `stride`-th point (from the first), as a table of its own.
     pub fn every(&self, stride: usize) -> PointTable {
         let stride = stride.max(1);
@@ -100,11 +115,12 @@ impl PointTable {
     pub fn subset(&self, indices: &[usize]) -> PointTable {
         let mut c = Columns::new(self.dof, indices.len());
         for &i in indices {
-            c.push(
+            c.push_with(
                 self.id(i),
                 self.joints_of(i),
                 self.positions[i].into(),
                 self.sigma_m[i],
+                self.approach_of(i),
             )
             .expect("a table's points are valid");
         }
@@ -121,6 +137,7 @@ impl PointTable {
             joints: self.joints.clone(),
             positions: Arc::new(self.positions.iter().map(f).collect()),
             sigma_m: self.sigma_m.clone(),
+            approach: self.approach.clone(),
             frame,
         }
     }
@@ -130,7 +147,13 @@ impl PointTable {
     pub fn from_points(points: &[Observation], dof: usize) -> Option<PointTable> {
         let mut c = Columns::new(dof, points.len());
         for o in points {
-            c.push(&o.id, &o.joints_rad, o.position_m, o.sigma_m)?;
+            c.push_with(
+                &o.id,
+                &o.joints_rad,
+                o.position_m,
+                o.sigma_m,
+                o.approach().as_deref(),
+            )?;
         }
         Some(c.finish())
     }
@@ -145,6 +168,8 @@ pub struct Columns {
     joints: Vec<f64>,
     positions: Vec<Vector3<f64>>,
     sigma_m: Vec<Option<f64>>,
+    /// Approach signs, from the first point that has any on (zeros before it).
+    approach: Option<Vec<i8>>,
 }
 
 impl Columns {
@@ -157,6 +182,7 @@ impl Columns {
             joints: Vec::with_capacity(points * dof),
             positions: Vec::with_capacity(points),
             sigma_m: Vec::with_capacity(points),
+            approach: None,
         }
     }
 
@@ -172,10 +198,34 @@ impl Columns {
     /// values are finite and a sigma is positive: what [`crate::observations::Observations::validate`]
     /// requires, so that a table only ever holds points a validated document holds.
     pub fn push(&mut self, id: &str, joints: &[f64], position: [f64; 3], sigma: Option<f64>) -> Option<()> {
+        self.push_with(id, joints, position, sigma, None)
+    }
+
+    /// [`Columns::push`] with the point's approach signs (`dof` of -1, 0, +1), if it has any.
+    pub fn push_with(
+        &mut self,
+        id: &str,
+        joints: &[f64],
+        position: [f64; 3],
+        sigma: Option<f64>,
+        approach: Option<&[i8]>,
+    ) -> Option<()> {
         let finite = joints.iter().chain(&position).all(|v| v.is_finite());
         let sigma_ok = sigma.is_none_or(|s| s.is_finite() && s > 0.0);
-        if joints.len() != self.dof || !finite || !sigma_ok {
+        let approach_ok =
+            approach.is_none_or(|a| a.len() == self.dof && a.iter().all(|s| (-1..=1).contains(s)));
+        if joints.len() != self.dof || !finite || !sigma_ok || !approach_ok {
             return None;
+        }
+        match (approach, self.approach.as_mut()) {
+            (Some(a), Some(v)) => v.extend_from_slice(a),
+            (Some(a), None) => {
+                let mut v = vec![0; self.len() * self.dof];
+                v.extend_from_slice(a);
+                self.approach = Some(v);
+            }
+            (None, Some(v)) => v.extend(std::iter::repeat_n(0, self.dof)),
+            (None, None) => {}
         }
         self.ids.push_str(id);
         self.id_ends.push(self.ids.len());
@@ -192,6 +242,17 @@ impl Columns {
         self.ids.push_str(&other.ids);
         self.id_ends.extend(other.id_ends.iter().map(|e| e + base));
         self.joints.extend_from_slice(&other.joints);
+        let (before, added) = (self.len() - other.len(), other.len());
+        match (self.approach.as_mut(), other.approach) {
+            (Some(v), Some(o)) => v.extend(o),
+            (Some(v), None) => v.extend(std::iter::repeat_n(0, added * self.dof)),
+            (None, Some(o)) => {
+                let mut v = vec![0; before * self.dof];
+                v.extend(o);
+                self.approach = Some(v);
+            }
+            (None, None) => {}
+        }
         self.positions.extend_from_slice(&other.positions);
         self.sigma_m.extend_from_slice(&other.sigma_m);
     }
@@ -204,6 +265,7 @@ impl Columns {
             joints: Arc::new(self.joints),
             positions: Arc::new(self.positions),
             sigma_m: self.sigma_m,
+            approach: self.approach.map(Arc::new),
             frame: Frame::Base,
         }
     }

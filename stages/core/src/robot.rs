@@ -61,6 +61,14 @@ pub struct LinkDoc {
     /// Centre of that mass, m, in this link's own frame (the frame after its DH/MDH transform).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub com_m: Option<[f64; 3]>,
+    /// Total play of the joint's gear train, deg (>= 0; revolute links only). The link lags
+    /// the encoder by half of it against the direction of the last motion into a pose.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub backlash_deg: Option<f64>,
+    /// Deflection of the joint per N m of static gravity torque about its axis, deg/(N m)
+    /// (>= 0; revolute links only; needs masses outboard of the joint).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub compliance_deg_per_nm: Option<f64>,
     /// Optional further per-link fields (encoder scales, ...), kept sorted.
     #[serde(flatten)]
     pub extra: BTreeMap<String, Value>,
@@ -113,6 +121,10 @@ pub struct Link {
     pub mass: Option<f64>,
     /// Its centre of mass in this link's frame (m), if known.
     pub com: Option<Vector3<f64>>,
+    /// Total joint play (rad), if the document gives one (absent means none).
+    pub backlash: Option<f64>,
+    /// Joint compliance (rad per N m of gravity torque), if the document gives one.
+    pub compliance: Option<f64>,
     /// Optional further document fields of this link, carried through.
     pub extra: BTreeMap<String, Value>,
 }
@@ -202,6 +214,19 @@ impl Robot {
                     f(*v, &format!("com_m[{k}]"))?;
                 }
             }
+            if l.mass_kg.is_some() != l.com_m.is_some() {
+                return Err(Error::input(
+                    file,
+                    format!("field links[{i}] ({:?})", l.name),
+                    if l.mass_kg.is_some() {
+                        "a link with mass_kg needs com_m, its centre of mass in the link's frame (m)"
+                    } else {
+                        "a link with com_m needs mass_kg, the mass at that centre (kg)"
+                    },
+                ));
+            }
+            let backlash = joint_error(l, i, file, "backlash_deg", l.backlash_deg)?;
+            let compliance = joint_error(l, i, file, "compliance_deg_per_nm", l.compliance_deg_per_nm)?;
             links.push(Link {
                 name: l.name.clone(),
                 joint: l.joint,
@@ -212,8 +237,24 @@ impl Robot {
                 limits,
                 mass: l.mass_kg,
                 com: l.com_m.map(Vector3::from),
+                backlash,
+                compliance,
                 extra: l.extra.clone(),
             });
+        }
+        // Compliance deflects a joint under the gravity torque of the masses outboard of it:
+        // without any, the field would silently do nothing.
+        for (i, l) in links.iter().enumerate() {
+            if l.compliance.is_some_and(|c| c != 0.0)
+                && links[i..].iter().all(|k| k.mass.is_none_or(|m| m == 0.0))
+            {
+                return Err(Error::input(
+                    file,
+                    format!("field links[{i}].compliance_deg_per_nm ({:?})", l.name),
+                    "a compliance needs masses outboard of the joint to act on it: give mass_kg and \
+                     com_m on this link or a later one",
+                ));
+            }
         }
         let (base_xyz, base_rpy) = match &doc.base {
             Some(b) => {
@@ -273,6 +314,8 @@ impl Robot {
                     limits_m: l.limits.filter(|_| l.joint == JointKind::Prismatic),
                     mass_kg: l.mass,
                     com_m: l.com.map(Into::into),
+                    backlash_deg: l.backlash.map(degrees_of),
+                    compliance_deg_per_nm: l.compliance.map(degrees_of),
                     extra: l.extra.clone(),
                 })
                 .collect(),
@@ -297,6 +340,27 @@ impl Robot {
     pub fn base_rotation(&self) -> Matrix3<f64> {
         rpy_matrix(self.base_rpy)
     }
+}
+
+/// A link's backlash or compliance field (deg or deg/(N m)) in radians, checked: finite,
+/// `>= 0`, and on a revolute link only (both act on a joint angle).
+fn joint_error(l: &LinkDoc, i: usize, file: &str, field: &str, value: Option<f64>) -> Result<Option<f64>> {
+    let Some(v) = value else { return Ok(None) };
+    if l.joint != JointKind::Revolute {
+        return Err(Error::input(
+            file,
+            format!("field links[{i}].{field} ({:?})", l.name),
+            "only a revolute link has a joint play or compliance (both are angles)",
+        ));
+    }
+    if !(v.is_finite() && v >= 0.0) {
+        return Err(Error::input(
+            file,
+            format!("field links[{i}].{field} ({:?})", l.name),
+            format!("expected a finite number >= 0, got {v}"),
+        ));
+    }
+    Ok(Some(v.to_radians()))
 }
 
 /// The typed limits of link `i` (rad or m), checked: the unit must match the joint kind and

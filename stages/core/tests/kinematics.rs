@@ -27,6 +27,8 @@ fn random_robot(rng: &mut Lcg, n: usize, convention: Convention) -> Robot {
             limits: None,
             mass: None,
             com: None,
+            backlash: None,
+            compliance: None,
             extra: Default::default(),
         });
     }
@@ -40,6 +42,8 @@ fn random_robot(rng: &mut Lcg, n: usize, convention: Convention) -> Robot {
         limits: None,
         mass: None,
         com: None,
+        backlash: None,
+        compliance: None,
         extra: Default::default(),
     });
     common::random_placed("random", convention, links)
@@ -51,7 +55,7 @@ fn analytic_jacobian_matches_central_differences() {
     for convention in [Convention::Dh, Convention::Mdh] {
         for n in 3..=7 {
             let robot = random_robot(&mut rng, n, convention);
-            let params = ParamId::all(&robot);
+            let params = ParamId::all_geometric(&robot);
             for _ in 0..5 {
                 let q: Vec<f64> = (0..robot.dof()).map(|_| rng.range(-2.5, 2.5)).collect();
                 let mut jac = PointJacobian::new(robot.links.len());
@@ -222,7 +226,7 @@ fn selected_columns_equal_the_full_jacobian_scaled() {
             let dof = robot.dof();
             let k = Kinematics::new(&robot);
             // Every parameter, in a scrambled order, each with its own scale.
-            let cols: Vec<usize> = (0..ParamId::count(nl)).rev().collect();
+            let cols: Vec<usize> = (0..ParamId::geometric_count(nl)).rev().collect();
             let scale: Vec<f64> = cols.iter().map(|&c| 0.5 + c as f64).collect();
             let qs: Vec<f64> = (0..LANES * dof).map(|_| rng.range(-2.5, 2.5)).collect();
             let trigs = joint_trig(&qs);
@@ -270,7 +274,7 @@ fn streaming_r_factor_matches_the_stacked_jacobian() {
     // block, chunk and merge boundaries are all crossed; a 6-DOF arm with base and tool free.
     let mut rng = Lcg(41);
     let robot = random_robot(&mut rng, 6, Convention::Mdh);
-    let params = ParamId::all(&robot);
+    let params = ParamId::all_geometric(&robot);
     let scale: Vec<f64> = (0..params.len()).map(|i| 0.01 * (1.0 + i as f64)).collect();
     let n = 2048 + 777;
     let points: Vec<dhcal_core::Observation> = (0..n)

@@ -33,6 +33,8 @@ fn random_robot(rng: &mut Lcg, n: usize, convention: Convention) -> Robot {
             limits,
             mass: None,
             com: None,
+            backlash: None,
+            compliance: None,
             extra: Default::default(),
         });
     }

@@ -255,10 +255,17 @@ pub fn build_model(robot: &Robot, joints: &[Vec<f64>], opts: &Options) -> Result
     if free.is_empty() {
         return Err(Error::usage("no free parameters (--fix holds them all)"));
     }
+    if let Some(p) = free.iter().find(|p| !p.is_geometric()) {
+        return Err(Error::usage(format!(
+            "{} is a joint parameter: dhcal-design plans the geometric parameters (a candidate pose has no \
+             approach direction to plan a play or compliance with); --fix it",
+            p.name(robot)
+        )));
+    }
     let bounds = resolve_bounds(robot, &free, &opts.bounds)?;
     let flat: Vec<f64> = joints.iter().flatten().copied().collect();
     let trig = joint_trig(&flat);
-    let rf = scaled_jacobian_trig(robot, &free, &bounds, &flat, &trig);
+    let rf = scaled_jacobian_trig(robot, &free, &bounds, &flat, &trig, None);
     let split = split_dependent(&rf, EXACT_TOL);
     let kept = split.kept.clone();
     let held: Vec<usize> = split.held.iter().map(|h| h.column).collect();

@@ -200,11 +200,16 @@ fn identify(
                 let stride = points.len().div_ceil(PROBE_POINTS);
                 let mut j = Vec::new();
                 let mut t = Vec::new();
+                let mut s = Vec::new();
                 for k in (0..points.len()).step_by(stride) {
                     j.extend_from_slice(&joints[k * dof..(k + 1) * dof]);
                     t.extend_from_slice(&trig[k * dof..(k + 1) * dof]);
+                    if let Some(a) = points.approach_of(k) {
+                        s.extend_from_slice(a);
+                    }
                 }
-                scaled_jacobian_trig(&probe, free, bounds, &j, &t)
+                let s = points.approach().map(|_| s.as_slice());
+                scaled_jacobian_trig(&probe, free, bounds, &j, &t, s)
             } else {
                 if std::env::var_os("DHCAL_DEBUG").is_some() {
                     eprintln!(
@@ -216,9 +221,10 @@ fn identify(
                         }
                     );
                 }
-                r_at_solution
-                    .take()
-                    .unwrap_or_else(|| scaled_jacobian_trig(&probe, free, bounds, &joints, &trig))
+                r_at_solution.take().unwrap_or_else(|| {
+                    let s = points.approach().map(|a| a.as_slice());
+                    scaled_jacobian_trig(&probe, free, bounds, &joints, &trig, s)
+                })
             };
             let j = select_columns(&r_full, &order);
             let deferred: Vec<bool> = order.iter().map(|&i| at_bound(&at, i)).collect();
@@ -296,6 +302,7 @@ fn identify(
             joints: joints.clone(),
             trig: trig.clone(),
             targets: targets.clone(),
+            approach: points.approach().cloned(),
             dof,
             objective: opts.objective,
             delta: opts.huber_delta_m,

@@ -8,6 +8,7 @@
 use std::sync::Arc;
 
 use dhcal_core::identifiability::{put_lanes, Triangle};
+use dhcal_core::joint_errors::{ColumnPlan, Walked};
 use dhcal_core::kinematics::{lane, lane_inputs, LaneBuf, LANES};
 use dhcal_core::par::{dot, dot_tile};
 use dhcal_core::{Kinematics, ParamId, PointJacobian, Robot};
@@ -121,6 +122,8 @@ pub struct Problem {
     pub targets: Arc<Vec<Vector3<f64>>>,
     /// `[sin q, cos q]` of every joint value (same layout as `joints`), computed once.
     pub trig: Arc<Vec<[f64; 2]>>,
+    /// Approach signs of every point (`dof` per point), for the joint model's play.
+    pub approach: Option<Arc<Vec<i8>>>,
     /// Joints per point.
     pub dof: usize,
     /// Loss.
@@ -182,21 +185,34 @@ impl Problem {
         r
     }
 
-    fn q(&self, j: usize) -> &[f64] {
-        &self.joints[j * self.dof..(j + 1) * self.dof]
+    fn approach(&self) -> Option<&[i8]> {
+        self.approach.as_deref().map(|v| v.as_slice())
     }
 
-    fn t(&self, j: usize) -> &[[f64; 2]] {
-        &self.trig[j * self.dof..(j + 1) * self.dof]
+    /// The model at `x`, prepared, and the joint tables its points are walked at: the encoder
+    /// tables, or the link angles when the joint model is active (see
+    /// [`dhcal_core::joint_errors::tables`]) with the gravity torques there.
+    fn at(&self, x: &[f64]) -> (Kinematics, Walked<'_>) {
+        let robot = self.robot_at(x);
+        let k = Kinematics::new(&robot);
+        let walked = dhcal_core::joint_errors::tables(
+            &robot,
+            &k,
+            &self.params,
+            &self.joints,
+            &self.trig,
+            self.approach(),
+        );
+        (k, walked)
     }
 
     /// `f(|r_j|)` for the points `a..b` in order, four at a time through the lane kernel.
     #[inline]
-    fn each_distance(&self, k: &Kinematics, a: usize, b: usize, mut f: impl FnMut(f64)) {
+    fn each_distance(&self, k: &Kinematics, tb: &Walked<'_>, a: usize, b: usize, mut f: impl FnMut(f64)) {
         let mut pad = Default::default();
         let mut j = a;
         while j < b {
-            let (q, t, used) = lane_inputs(&self.joints, &self.trig, self.dof, j, b, &mut pad);
+            let (q, t, used) = lane_inputs(&tb.joints, &tb.trig, self.dof, j, b, &mut pad);
             let pos = k.position_lanes(q, t);
             for ln in 0..used {
                 f((lane(&pos, ln) - self.targets[j + ln]).norm());
@@ -207,11 +223,11 @@ impl Problem {
 
     /// Distance |X_j - X'_j| of every point at `x` (m), in point order.
     pub fn distances(&self, x: &[f64]) -> Vec<f64> {
-        let k = Kinematics::new(&self.robot_at(x));
+        let (k, tb) = self.at(x);
         let chunks: Vec<(usize, usize)> = chunk_ranges(self.len());
         par_map(&chunks, |&(a, b)| {
             let mut out = Vec::with_capacity(b - a);
-            self.each_distance(&k, a, b, |n| out.push(n));
+            self.each_distance(&k, &tb, a, b, |n| out.push(n));
             out
         })
         .concat()
@@ -219,11 +235,11 @@ impl Problem {
 
     /// Objective value at `x`.
     pub fn value(&self, x: &[f64]) -> f64 {
-        let k = Kinematics::new(&self.robot_at(x));
+        let (k, tb) = self.at(x);
         let chunks: Vec<(usize, usize)> = chunk_ranges(self.len());
         let partial = par_map(&chunks, |&(a, b)| {
             let mut s = 0.0;
-            self.each_distance(&k, a, b, |n| s += self.objective.loss(n, self.delta));
+            self.each_distance(&k, &tb, a, b, |n| s += self.objective.loss(n, self.delta));
             s
         });
         partial.into_iter().sum()
@@ -231,21 +247,31 @@ impl Problem {
 
     /// Stacked residual vector (3N) and scaled Jacobian (3N x P) at `x`.
     pub fn jacobian(&self, x: &[f64]) -> (DVector<f64>, DMatrix<f64>) {
-        let k = Kinematics::new(&self.robot_at(x));
+        let (k, tb) = self.at(x);
         let n = self.len();
         let p = self.params.len();
         let nl = self.nominal.links.len();
+        let plan = ColumnPlan::new(&self.nominal, &self.params);
         let mut r = DVector::zeros(3 * n);
         let mut jm = DMatrix::zeros(3 * n, p);
         let mut buf = PointJacobian::new(nl);
+        let mut cols = vec![Vector3::zeros(); p];
+        let d = self.dof;
         for j in 0..n {
-            k.jacobian_into_trig(self.q(j), Some(self.t(j)), &mut buf);
+            k.jacobian_into_trig(
+                &tb.joints[j * d..(j + 1) * d],
+                Some(&tb.trig[j * d..(j + 1) * d]),
+                &mut buf,
+            );
             let res = buf.position - self.targets[j];
             for a in 0..3 {
                 r[3 * j + a] = res[a];
             }
-            for (c, (pid, s)) in self.params.iter().zip(&self.scale).enumerate() {
-                let col = buf.columns[pid.index(nl)] * *s;
+            for ((col, &g), s) in cols.iter_mut().zip(&plan.cols).zip(&self.scale) {
+                *col = buf.columns[g] * *s;
+            }
+            plan.apply(&mut cols, self.approach(), tb.tau(), d, j);
+            for (c, col) in cols.iter().enumerate() {
                 for a in 0..3 {
                     jm[(3 * j + a, c)] = col[a];
                 }
@@ -352,13 +378,15 @@ impl Problem {
         majorize: bool,
         with_qr: bool,
     ) -> (QuadModel, Vec<Kink>, Option<AtSolution>) {
-        let k = Kinematics::new(&self.robot_at(x));
+        let (k, tb) = self.at(x);
         let p = self.params.len();
         let nl = self.nominal.links.len();
-        let cols: Vec<usize> = self.params.iter().map(|q| q.index(nl)).collect();
+        let plan = ColumnPlan::new(&self.nominal, &self.params);
+        let cols = &plan.cols;
+        let tau = tb.tau();
         // With the QR: its columns, and where each of the model's sits among them.
         let qr = self.qr.as_deref().filter(|_| with_qr).map(|q| {
-            let qcols: Vec<usize> = q.params.iter().map(|c| c.index(nl)).collect();
+            let qplan = ColumnPlan::new(&self.nominal, &q.params);
             let pick: Vec<usize> = self
                 .params
                 .iter()
@@ -369,7 +397,7 @@ impl Problem {
                         .expect("solved parameters are free")
                 })
                 .collect();
-            (q, qcols, pick)
+            (q, qplan, pick)
         });
         let chunks = chunk_ranges(self.len());
         let partial = par_map(&chunks, |&(a, b)| {
@@ -398,11 +426,20 @@ impl Problem {
             // Four points at a time through the lane kernel (the last group padded).
             let mut j = a;
             while j < b {
-                let (q, t, used) = lane_inputs(&self.joints, &self.trig, self.dof, j, b, &mut pad);
+                let (q, t, used) = lane_inputs(&tb.joints, &tb.trig, self.dof, j, b, &mut pad);
                 let pos = match &qr {
-                    None => k.columns_lanes(q, t, &cols, &self.scale, &mut lanes, &mut jc),
-                    Some((qc, qcols, pick)) => {
-                        let pos = k.columns_lanes(q, t, qcols, &qc.scale, &mut lanes, &mut jq);
+                    None => {
+                        let pos = k.columns_lanes(q, t, cols, &self.scale, &mut lanes, &mut jc);
+                        if plan.has_factors() {
+                            plan.apply_lanes(&mut jc, self.approach(), tau, self.dof, j, used);
+                        }
+                        pos
+                    }
+                    Some((qc, qplan, pick)) => {
+                        let pos = k.columns_lanes(q, t, &qplan.cols, &qc.scale, &mut lanes, &mut jq);
+                        if qplan.has_factors() {
+                            qplan.apply_lanes(&mut jq, self.approach(), tau, self.dof, j, used);
+                        }
                         for (c, &i) in pick.iter().enumerate() {
                             jc[c] = jq[i];
                         }

@@ -325,6 +325,7 @@ pub fn build<'a>(
             bounds,
             &problem.joints,
             &problem.trig,
+            problem.approach.as_deref().map(|v| v.as_slice()),
         )
     });
     let summary = svd_summary(&j_all, n);

@@ -35,6 +35,7 @@ fn problem_of(
         trig: Arc::new(dhcal_core::kinematics::joint_trig(&joints)),
         joints: Arc::new(joints),
         targets: Arc::new(pts.iter().map(|o| Vector3::from(o.position_m)).collect()),
+        approach: None,
         dof: nominal.dof(),
         objective: Objective::SumNorm,
         delta: 0.0,
@@ -747,6 +748,7 @@ fn a_model_build_forms_the_identifiability_qrs_factor_and_the_distances_bit_for_
         &bounds,
         &joints,
         &trig,
+        None,
     );
     let bits = |m: &nalgebra::DMatrix<f64>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
     assert_eq!(bits(&r), bits(&alone), "the fused factor differs from the QR's");

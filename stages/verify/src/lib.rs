@@ -3,7 +3,8 @@
 //!
 //! For every verification point (its mean joints `q` and, when `dhcal-extract` kept them, every
 //! Vicon frame `x_f` of its dwell) and every model `M`, the error of frame `f` is
-//! `|FK_M(q) - x_f|`. A point's entry is the mean over its frames with the 95% confidence
+//! `|FK_M(q) - x_f|` (for a model with joint play or compliance, `FK_M` at the link angles the
+//! point's `approach` gives: see `Kinematics::link_angles`). A point's entry is the mean over its frames with the 95% confidence
 //! half-width of that mean (Student t), the standard deviation and the largest frame error; a
 //! model's summary is the average of its point means and its improvement over the nominal model
 //! in percent. A truth model (known in simulation) gives the noise floor.
@@ -108,7 +109,7 @@ pub fn run(
     let model: Vec<Vector3<f64>> = obs
         .points
         .iter()
-        .map(|p| kins[0].position(&p.joints_rad))
+        .map(|p| kins[0].position_measured(&p.joints_rad, p.approach().as_deref()))
         .collect();
     let measured: Vec<Vector3<f64>> = obs.points.iter().map(|p| Vector3::from(p.position_m)).collect();
     if let Some(why) = dhcal_core::stats::scale_mismatch(&model, &measured) {
@@ -131,12 +132,15 @@ pub fn run(
             None => vec![Vector3::from(p.position_m)],
         };
         let measured = Vector3::from(p.position_m);
+        let approach = p.approach();
         let n = frames.len();
         let errors = models
             .iter()
             .zip(&kins)
             .map(|(m, k)| {
-                let fk = k.position(&p.joints_rad);
+                // A model with play or compliance is judged at the link angles of the approach
+                // the point was measured with.
+                let fk = k.position_measured(&p.joints_rad, approach.as_deref());
                 let e: Vec<f64> = frames.iter().map(|x| (fk - x).norm() * 1e3).collect();
                 let mean = e.iter().sum::<f64>() / n as f64;
                 let sd = if n > 1 {

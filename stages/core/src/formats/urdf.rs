@@ -641,6 +641,8 @@ pub fn import(urdf: &Urdf, base: &str, tip: &str, point: Vector3<f64>) -> Result
             limits: if joint == JointKind::Fixed { None } else { limits },
             mass: None,
             com: None,
+            backlash: None,
+            compliance: None,
             extra: Default::default(),
         };
         let mut tilt = None;

@@ -38,6 +38,8 @@ pub fn link(name: &str, joint: JointKind, d: f64, th_deg: f64, a: f64, al_deg: f
         limits: None,
         mass: None,
         com: None,
+        backlash: None,
+        compliance: None,
         extra: Default::default(),
     }
 }
