@@ -206,7 +206,7 @@ fn identify(
                 }
                 scaled_jacobian_trig(&probe, free, bounds, &j, &t)
             } else {
-                if std::env::var_os("DHCAL_DEBUG").is_some() {
+                if opts.settings.trace {
                     eprintln!(
                         "identifiability QR at the solution: {}",
                         if r_at_solution.is_some() {
@@ -250,7 +250,7 @@ fn identify(
             }
             solve_idx.sort_unstable();
             pinned.sort_unstable();
-            if std::env::var_os("DHCAL_DEBUG").is_some() {
+            if opts.settings.trace {
                 let nm = |v: &[usize]| {
                     v.iter()
                         .map(|&i| free[i].name(nominal))
@@ -340,7 +340,7 @@ fn identify(
             history.push(it);
         }
         at = problem.robot_at(&outcome.x);
-        if std::env::var_os("DHCAL_DEBUG").is_some() {
+        if opts.settings.trace {
             eprintln!(
                 "round {rounds} solved: E {:.10} at bound [{}]",
                 outcome.objective_final,

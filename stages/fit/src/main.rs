@@ -128,6 +128,8 @@ fn mm4(v: f64) -> String {
 }
 
 fn run(args: Args) -> Result<()> {
+    // The one place the trace switch is read: it reaches the library as `Settings::trace`.
+    let trace = std::env::var_os("DHCAL_DEBUG").is_some();
     check_positive_m(
         "--huber-delta-m",
         args.huber_delta_m,
@@ -156,7 +158,7 @@ fn run(args: Args) -> Result<()> {
     // written: the decode and the fit have both cores to themselves.)
     let (obs_bytes, obs_digest) = artefact::read_input_large_hashing(&args.observations)?;
     let obs_bytes = std::sync::Arc::new(obs_bytes);
-    if std::env::var_os("DHCAL_DEBUG").is_some() {
+    if trace {
         eprintln!(
             "observations hashed while read: {} of {} bytes",
             obs_digest.hashed(),
@@ -214,6 +216,7 @@ fn run(args: Args) -> Result<()> {
             },
             max_iterations: args.max_iterations,
             ftol: args.ftol,
+            trace,
             ..Settings::default()
         },
         ..FitOptions::default()
