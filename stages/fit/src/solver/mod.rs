@@ -1,27 +1,46 @@
-//! The sequential convex programming engine. At each iterate `x` the residuals are linearised
-//! with the analytic Jacobian and a convex subproblem is solved with clarabel inside the box
-//! bounds intersected with an infinity-norm trust region:
-//! - `Subproblem::Quadratic` (default): the quadratic model of the objective
-//!   (Gauss–Newton for least squares; the loss's exact Hessian in `r` for sum-norm and Huber),
-//!   a P-variable box QP whatever the number of points, solved exactly by a primal active-set
-//!   method (clarabel where points sit at their kink or a face is singular);
-//! - `Subproblem::Cone`: the exact linearised objective as a second-order cone program
-//!   (`min sum t_j` s.t. `|r_j + J_j s| <= t_j` for sum-norm; its Huber analogue), with N cones.
+//! The sequential convex programming engine: minimise the problem's objective over the box
+//! `x in [-1, 1]^P` (bound units). At each iterate the residuals are linearised with the
+//! analytic Jacobian and a convex subproblem gives the step:
+//! - the quadratic model (`Subproblem::Quadratic`; `Auto`, the default, starts with it): the
+//!   loss's exact Hessian in `r` for sum-norm and Huber, Gauss–Newton's for least squares, with
+//!   Levenberg–Marquardt damping, a P-variable box QP whatever the number of points; points
+//!   sitting at their kink `|r| = 0`, where the norm is not smooth, held as exact cones;
+//! - the exact linearised objective as a second-order cone program (`Subproblem::Cone`, or
+//!   where `Auto` switches to it), with N cones, inside an infinity-norm trust region.
 //!
-//! A step is accepted or the region shrunk by the ratio of actual to predicted decrease. A
-//! steady crawl along a curved valley towards a bound (a weak direction such as the paper's
-//! d2 / alpha3 pair) is cut short by pinning the leading variable on that bound and
-//! re-solving the rest, kept only when lower. Both
-//! subproblems have the same fixed points (the KKT points of the bounded problem), so they reach
-//! the same optimum; the quadratic one does it in O(P^3) per iteration after an O(N P^2)
-//! accumulation. The outcome (status, iterations, history) is data; only the binary decides
-//! what is fatal.
+//! Both subproblems have the same fixed points (the KKT points of the bounded problem), so they
+//! reach the same optimum; the quadratic one does it in O(P^3) per iteration after an O(N P^2)
+//! accumulation. A step is accepted by the ratio of actual to predicted decrease, and the solve
+//! stops when the model predicts a decrease below `ftol` of the objective (a KKT point). The
+//! outcome (status, iterations, history) is data; only the binary decides what is fatal.
+//!
+//! The files, in the order an iteration meets them:
+//! - `engine` — the loop, `solve_pinned`: step, checkpoints, stop or accept / reject, jumps;
+//! - `state` — `State`, everything a solve carries, and its moves `step`, `accept`, `reject`;
+//! - `model` — `ModelCache`, the quadratic model at an iterate, and the curvature it takes
+//!   beyond Gauss–Newton's (a secant along a rejected step; Newton's after `CURVED_AFTER`);
+//! - `subproblem` — `qp_step`, the quadratic subproblem by its cheapest route first;
+//! - `box_qp` — the box QP: Newton inside the box, a primal active-set method;
+//! - `kink_cones` — points at their kink as exact cones: the KKT system of a face, Newton on it;
+//! - `clarabel_glue` — every clarabel call (box QP, QP with kink cones, the cone subproblem)
+//!   and the active-set polish of its answers;
+//! - `damping` — `Damping`, the damping rule of the quadratic subproblem;
+//! - `strategy` — `Strategy`, the named switches (Newton's models, the cone subproblem, harder
+//!   damping, an undamped look, kinks as cones, a wider trust region) and their checkpoints;
+//! - `valley_jumps` — cutting a crawl along a curved weak valley short (a weak direction such
+//!   as the paper's d2 / alpha3 pair): the leading variable pinned where the valley bottoms
+//!   out or on the bound ahead, the rest re-solved, kept only when lower; the pattern move.
+//!
+//! `Settings::trace` prints the iterations and the switches to stderr.
 
 mod box_qp;
 mod clarabel_glue;
+mod damping;
 mod engine;
 mod kink_cones;
 mod model;
+mod state;
+mod strategy;
 mod subproblem;
 mod valley_jumps;
 

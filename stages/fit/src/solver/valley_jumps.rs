@@ -1,6 +1,16 @@
-//! Valley jumps: a steady crawl along a curved weak valley (such as the paper's d2 / alpha3
-//! pair) is cut short by sending its leading variable to where the valley bottoms out or to
-//! the bound ahead, and re-solving the rest with it pinned there.
+//! Valley jumps and the pattern move: a steady crawl along a curved weak valley (such as the
+//! paper's d2 / alpha3 pair) is cut short by sending its leading variable to where the valley
+//! bottoms out or to the bound ahead (`valley_jump`, after a crawl; `valley_step`, after a
+//! rejected long step; `floor_vertex`, after three such sub-solves) and re-solving the rest with
+//! it pinned there (`State::valley_jumps`), kept only when lower; two accepted steps the same
+//! way are doubled while the objective falls (`State::pattern_move`).
+
+use std::collections::VecDeque;
+
+use super::engine::solve_pinned;
+use super::state::State;
+use super::{Settings, Subproblem};
+use crate::problem::AtSolution;
 
 /// Valley jumps are tried only when the model's predicted decrease is below this fraction of
 /// the objective.
@@ -169,6 +179,114 @@ pub(super) fn valley_step(x: &[f64], step: &[f64], pinned: &[bool]) -> Vec<(Vec<
     }
     out.push((end, lead));
     out
+}
+
+impl State<'_> {
+    /// Pattern move: when two accepted steps in a row point the same way, the iterate is
+    /// creeping along a curved valley the local model cannot see; try doubling the step along
+    /// it while the objective keeps falling (one evaluation per try).
+    pub(super) fn pattern_move(&mut self, step: &[f64]) {
+        let Some(prev) = &self.last_step else {
+            return;
+        };
+        if !cosine(prev, step).is_some_and(|c| c > 0.95) {
+            return;
+        }
+        let mut scale = 1.0;
+        loop {
+            scale *= 2.0;
+            let probe: Vec<f64> = self
+                .x
+                .iter()
+                .zip(step)
+                .map(|(xi, si)| (xi + scale * si).clamp(-1.0, 1.0))
+                .collect();
+            let fp = self.problem.value(&probe);
+            if fp < self.f && scale < 1e6 {
+                self.x = probe;
+                self.f = fp;
+                self.expect_last = false;
+            } else {
+                break;
+            }
+        }
+    }
+
+    /// Valley jumps after an iteration (its `step`, whether it was `accepted`, the decrease
+    /// the model `predicted`): after a steady crawl, or when a rejected step ran its leading
+    /// variable onto a bound (the valley leads there but curves away from the straight step).
+    /// Only once the strong directions have converged (the model promises little): earlier, a
+    /// rejected long step is ordinary, and a greedy jump can change basin. Each jump is a
+    /// pinned sub-solve of at most 50 iterations (its iterations join this solve's record),
+    /// taken when lower; three taken along one variable lead straight to the floor's vertex.
+    pub(super) fn valley_jumps(&mut self, accepted: bool, step: &[f64], predicted: f64) {
+        let jumps_to: Vec<(Vec<f64>, usize)> = if !self.jumps
+            || self.jumps_left == 0
+            || self.mode == Subproblem::Cone
+            || self.majorize
+            || predicted > VALLEY_PHASE * self.f.abs()
+        {
+            vec![]
+        } else if accepted {
+            valley_jump(&self.trail, self.pinned, &self.failed)
+                .into_iter()
+                .collect()
+        } else {
+            valley_step(&self.x, step, self.pinned)
+                .into_iter()
+                .filter(|(xj, lead)| !self.failed.contains(&(*lead, xj[*lead])))
+                .collect()
+        };
+        if !jumps_to.is_empty() {
+            self.jumps_left -= 1;
+            self.trail.clear();
+        }
+        let mut queue: VecDeque<(Vec<f64>, usize, bool)> =
+            jumps_to.into_iter().map(|(xj, lead)| (xj, lead, false)).collect();
+        while let Some((xj, lead, from_floor)) = queue.pop_front() {
+            let target = (lead, xj[lead]);
+            let mut pin2 = self.pinned.to_vec();
+            pin2[lead] = true;
+            let sub_settings = Settings {
+                max_iterations: 50,
+                initial_damping: 1e-6,
+                ..self.settings.clone()
+            };
+            let (sub, sub_model, sub_kinks) = solve_pinned(self.problem, &sub_settings, xj, &pin2, false);
+            self.iterations.extend(sub.iterations.iter().cloned());
+            if sub.objective_final < self.f {
+                self.x = sub.x;
+                self.f = sub.objective_final;
+                // (At the sub-solve's answer, like its last model.)
+                self.end_at_x = sub
+                    .r_factor
+                    .zip(sub.distances)
+                    .map(|(r_factor, distances)| AtSolution { r_factor, distances });
+                self.expect_last = false;
+                // The sub-solve's last model is at its answer and covers every variable
+                // (pinning only closes the box): no need to build it again.
+                self.model_cache = if sub_kinks == self.use_kinks && !self.majorize && !self.curved {
+                    sub_model
+                } else {
+                    None
+                };
+                self.cone_cache = None;
+                self.last_step = None;
+                self.damping.after_jump();
+                self.history.push(self.f);
+                // Three such floor points along one variable: straight to the parabola's vertex.
+                self.floor.push((lead, self.x.clone(), self.f));
+                queue.clear();
+                if !from_floor {
+                    queue.extend(floor_vertex(&self.floor, lead).map(|xv| (xv, lead, true)));
+                }
+                continue;
+            }
+            if target.1.abs() == 1.0 && !from_floor {
+                self.failed.push(target);
+            }
+        }
+    }
 }
 
 #[cfg(test)]
