@@ -171,3 +171,20 @@ pub fn solve_from(problem: &Problem, settings: &Settings, x0: Vec<f64>) -> Outco
     let free = vec![false; problem.params.len()];
     solve_pinned(problem, settings, x0, &free, true).0
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_trace_setting_stays_out_of_the_report() {
+        // fit.json and the provenance serialise the settings: tracing must not change a byte.
+        let traced = Settings {
+            trace: true,
+            ..Settings::default()
+        };
+        let a = serde_json::to_string(&traced).unwrap();
+        assert_eq!(a, serde_json::to_string(&Settings::default()).unwrap());
+        assert!(!a.contains("trace"), "{a}");
+    }
+}
