@@ -211,7 +211,7 @@ fn identify(
                 let s = points.approach().map(|_| s.as_slice());
                 scaled_jacobian_trig(&probe, free, bounds, &j, &t, s)
             } else {
-                if std::env::var_os("DHCAL_DEBUG").is_some() {
+                if opts.settings.trace {
                     eprintln!(
                         "identifiability QR at the solution: {}",
                         if r_at_solution.is_some() {
@@ -256,7 +256,7 @@ fn identify(
             }
             solve_idx.sort_unstable();
             pinned.sort_unstable();
-            if std::env::var_os("DHCAL_DEBUG").is_some() {
+            if opts.settings.trace {
                 let nm = |v: &[usize]| {
                     v.iter()
                         .map(|&i| free[i].name(nominal))
@@ -347,7 +347,7 @@ fn identify(
             history.push(it);
         }
         at = problem.robot_at(&outcome.x);
-        if std::env::var_os("DHCAL_DEBUG").is_some() {
+        if opts.settings.trace {
             eprintln!(
                 "round {rounds} solved: E {:.10} at bound [{}]",
                 outcome.objective_final,
