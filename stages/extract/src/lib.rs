@@ -23,8 +23,15 @@
 //! is the marker, with every frame of the dwell kept (`frames_m`) so that `dhcal-verify` can give
 //! the per-frame mean and confidence interval of the paper's Table 4.
 //!
+//! Every point, calibration or verification, carries `approach`: per joint the sign (-1, 0, +1)
+//! of its last significant motion up to the dwell, for a backlash model `q_link = q_encoder -
+//! s * backlash / 2` ([`approach`]: a motion is significant above the larger of 12 x the
+//! joint's encoder noise and 2 mrad; a joint keeps its sign through dwells it stood still in,
+//! and is 0 until it first moves that much).
+//!
 //! `--merge` pools observation files (ids are `<recording>/<cavity>` and so stay unique).
 
+pub mod approach;
 pub mod dwell;
 mod run;
 
@@ -87,6 +94,9 @@ pub(crate) struct JointLog {
     pub(crate) dof: usize,
     pub(crate) dwells: Vec<Dwell>,
     pub(crate) file: String,
+    /// Each joint's floor of significant motion ([`approach::MIN_MOTION_RAD`] or, prismatic,
+    /// [`approach::MIN_MOTION_M`]).
+    pub(crate) min_motion: Vec<f64>,
 }
 
 impl JointLog {
@@ -94,11 +104,18 @@ impl JointLog {
         let jfile = path.display().to_string();
         let reader: StreamReader<_, JointMsg> = StreamReader::open(path, Stream::Joints)?;
         let names = reader.names("joints")?;
-        let movable: Vec<&str> = robot
+        let links: Vec<&dhcal_core::Link> = robot
             .links
             .iter()
             .filter(|l| l.joint != JointKind::Fixed)
-            .map(|l| l.name.as_str())
+            .collect();
+        let movable: Vec<&str> = links.iter().map(|l| l.name.as_str()).collect();
+        let min_motion = links
+            .iter()
+            .map(|l| match l.joint {
+                JointKind::Prismatic => approach::MIN_MOTION_M,
+                _ => approach::MIN_MOTION_RAD,
+            })
             .collect();
         if names != movable {
             return Err(Error::input(
@@ -144,6 +161,7 @@ impl JointLog {
             dof,
             dwells,
             file: jfile,
+            min_motion,
         })
     }
 
@@ -267,6 +285,16 @@ fn ambiguous_edges(file: &str, place: &str, dwells: &[Dwell], expected: &str, cl
     )
 }
 
+/// The median of `v` (the mean of the middle pair for an even count), 0 when it is empty.
+pub(crate) fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => 0.0,
+        n if n % 2 == 1 => v[n / 2],
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
 /// Where the order check puts one dwell: the nearest cavity other than its own (an index into
 /// the cavities) and the distances to both, m.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -290,15 +318,7 @@ pub(crate) fn order_check(
     cavities: &[Vector3<f64>],
 ) -> (Vector3<f64>, Vec<Nearest>) {
     let errors: Vec<Vector3<f64>> = nominal.iter().zip(own).map(|(x, &i)| x - cavities[i]).collect();
-    let median = Vector3::from_fn(|c, _| {
-        let mut v: Vec<f64> = errors.iter().map(|e| e[c]).collect();
-        v.sort_by(f64::total_cmp);
-        match v.len() {
-            0 => 0.0,
-            n if n % 2 == 1 => v[n / 2],
-            n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
-        }
-    });
+    let median = Vector3::from_fn(|c, _| median(errors.iter().map(|e| e[c]).collect()));
     let nearest = nominal
         .iter()
         .zip(own)
@@ -343,7 +363,7 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
     let settings = &session.extract;
 
     let log = JointLog::read(inp.joints, &robot, settings)?;
-    let (times, qs, dof, jfile) = (&log.times, &log.qs, log.dof, &log.file);
+    let (times, qs, jfile) = (&log.times, &log.qs, &log.file);
 
     // What the dwells should be, in order.
     if rec.use_ == Use::Calibration && cav.board.is_none() {
@@ -494,14 +514,23 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
         }
     }
 
+    // The approach of every joint into every dwell: the sign of its last significant motion
+    // up to the dwell's last averaged sample (approach.rs).
+    let approaches = {
+        let spreads: Vec<&[f64]> = means.iter().map(|m| m.1.as_slice()).collect();
+        let at: Vec<usize> = dwells
+            .iter()
+            .map(|d| trimmed(times, d, settings.trim_s).1 - 1)
+            .collect();
+        approach::signs(qs, &at, &approach::thresholds(&spreads, &log.min_motion))
+    };
+
     let mut points = Vec::new();
-    for (k, (d, ((id, pos, sigma, _), (q, spread, samples, _)))) in
-        dwells.iter().zip(expected.iter().zip(means)).enumerate()
+    for (k, (d, ((id, pos, sigma, _), ((q, spread, samples, _), approach)))) in dwells
+        .iter()
+        .zip(expected.iter().zip(means.into_iter().zip(approaches)))
+        .enumerate()
     {
-        // Approach direction of each joint: the sign of its motion into the dwell.
-        let before = times.partition_point(|t| *t < d.t0 - 0.3).min(d.first);
-        let qb = &qs[before * dof..(before + 1) * dof];
-        let approach: Vec<i32> = qb.iter().zip(&q).map(|(a, b)| (b - a).signum() as i32).collect();
         let mut extra = BTreeMap::new();
         extra.insert("recording".into(), json!(rec.name));
         extra.insert("samples".into(), json!(samples));
