@@ -664,6 +664,38 @@ impl MarkerTrack {
     }
 }
 
+/// How far one pair's midpoint difference may be from the median of them all, s: more is a
+/// joint dwell paired with the wrong end-effector dwell (they are 1 s or more apart). Backlash
+/// delays the tool behind the joints (the tip starts moving only once the play is taken up,
+/// up to about 0.12 s later), and the marker's dwells are found with a wider speed window, so
+/// the differences spread by a tenth of a second or two about the median.
+pub(crate) const MAX_PAIR_SHIFT_S: f64 = 0.3;
+
+/// The encoder-minus-Vicon clock offset from the joint dwells and the end-effector dwells
+/// paired in order (equal counts, at least one): the median of the differences of their
+/// midpoints, s. A lag
+/// of the tool behind the joints common to every dwell is part of every difference and so of
+/// the median, whatever its size (the dwells' frames are then taken where the tool is still);
+/// a difference more than [`MAX_PAIR_SHIFT_S`] from the median is `Err((median, that
+/// difference))`, the one farthest off.
+pub(crate) fn clock_offset(joint: &[Dwell], marker: &[Dwell]) -> std::result::Result<f64, (f64, f64)> {
+    let mut diffs: Vec<f64> = joint.iter().zip(marker).map(|(j, m)| j.mid() - m.mid()).collect();
+    if diffs.is_empty() {
+        return Ok(0.0); // no visits: nothing to align
+    }
+    diffs.sort_by(f64::total_cmp);
+    // Of an even count, the upper of the middle pair (an offset of one pair's, as it always was).
+    let offset_s = diffs[diffs.len() / 2];
+    match diffs
+        .iter()
+        .copied()
+        .max_by(|a, b| (a - offset_s).abs().total_cmp(&(b - offset_s).abs()))
+    {
+        Some(bad) if (bad - offset_s).abs() > MAX_PAIR_SHIFT_S => Err((offset_s, bad)),
+        _ => Ok(offset_s),
+    }
+}
+
 pub(crate) fn read_marker(
     path: &Path,
     session: &Session,
@@ -764,23 +796,16 @@ pub(crate) fn read_marker(
             )
         },
     )?;
-    let mut diffs: Vec<f64> = joint_dwells
-        .iter()
-        .zip(md)
-        .map(|(j, m)| j.mid() - m.mid())
-        .collect();
-    diffs.sort_by(f64::total_cmp);
-    let offset_s = diffs[diffs.len() / 2];
-    if let Some(bad) = diffs.iter().find(|d| (*d - offset_s).abs() > 0.3) {
-        return Err(Error::input(
+    let offset_s = clock_offset(joint_dwells, md).map_err(|(offset_s, bad)| {
+        Error::input(
             &file,
             format!("marker {ee}"),
             format!(
-                "the end-effector dwells do not line up with the joint dwells (clock offsets {:.2} and {:.2} s)",
-                offset_s, bad
+                "the end-effector dwells do not line up with the joint dwells (clock offsets {offset_s:.2} and \
+                 {bad:.2} s, more than {MAX_PAIR_SHIFT_S} s apart)"
             ),
-        ));
-    }
+        )
+    })?;
     Ok(Some(MarkerTrack {
         times,
         pos,
@@ -877,6 +902,47 @@ mod tests {
             "{:?}",
             nearest[0]
         );
+    }
+
+    /// Dwells of 2 s every 3 s from `t0`, with `shift[k]` added to the end of dwell `k`.
+    fn dwells_at(t0: f64, shift: &[f64]) -> Vec<Dwell> {
+        shift
+            .iter()
+            .enumerate()
+            .map(|(k, s)| Dwell {
+                first: 0,
+                last: 0,
+                t0: t0 + 3.0 * k as f64,
+                t1: t0 + 3.0 * k as f64 + 2.0 + s,
+                at_start: false,
+                at_end: false,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_systematic_tool_lag_with_jitter_still_aligns_the_clocks() {
+        // Encoder clock = Vicon clock + 3.217 s; the tool's dwells lag the joints' by 0.12 s
+        // (both ends) and by up to 0.15 s more at their end (backlash at a reversal).
+        let jitter = [0.0, 0.15, 0.02, 0.0, 0.11, 0.15, 0.0, 0.07];
+        let joints = dwells_at(10.0, &[0.0; 8]);
+        let marker = dwells_at(10.0 - 3.217 + 0.12, &jitter);
+        let offset = clock_offset(&joints, &marker).expect("aligned");
+        assert!((offset - (3.217 - 0.12 - 0.5 * 0.02)).abs() < 1e-9, "{offset}");
+        // The same with a lag of 0.15 s and the jitter at every other dwell.
+        let marker = dwells_at(10.0 - 3.217 + 0.15, &[0.0, 0.15, 0.0, 0.15, 0.0, 0.15, 0.0]);
+        let offset = clock_offset(&joints[..7], &marker).expect("aligned");
+        assert!((offset - (3.217 - 0.15)).abs() < 1e-9, "{offset}");
+        // A dwell paired with the wrong one (a second off) is refused, naming it.
+        let mut wrong = dwells_at(10.0 - 3.217 + 0.12, &jitter);
+        wrong[5].t0 += 1.0;
+        wrong[5].t1 += 1.0;
+        let (median, bad) = clock_offset(&joints, &wrong).unwrap_err();
+        assert!(
+            (median - (3.217 - 0.12 - 0.5 * 0.02)).abs() < 1e-9
+                && (bad - (3.217 - 1.12 - 0.075)).abs() < 1e-9
+        );
+        assert_eq!(clock_offset(&[], &[]), Ok(0.0));
     }
 
     #[test]

@@ -5,7 +5,8 @@
 //! swapped visits and a cavity visited twice are refused, naming the visits; the arm's rest at
 //! the start and end of a recording is dropped with one note on stderr, in calibration and in a
 //! closed-loop run, while an extra dwell between visits, or rest that cannot be told from the
-//! last visit, is still refused.
+//! last visit, is still refused. A tool lagging the joints (backlash) still pairs its dwells
+//! with theirs.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -222,6 +223,30 @@ impl Motion {
         Motion(pieces)
     }
 
+    /// The tool's motion when it lags the joints by `lag` s, and leaves the `k`th hold
+    /// `extra(k)` s later still (backlash: at a reversal the tip starts only once the play is
+    /// taken up), arriving with the joints (plus `lag`).
+    fn lagging(&self, lag: f64, extra: impl Fn(usize) -> f64) -> Motion {
+        let (mut holds, mut delay) = (0, 0.0);
+        let pieces = self
+            .0
+            .iter()
+            .map(|(t0, t1, a, b)| {
+                let (mut s0, mut s1) = (t0 + lag, t1 + lag);
+                if a == b {
+                    delay = extra(holds);
+                    s1 += delay;
+                    holds += 1;
+                } else {
+                    s0 += delay;
+                    delay = 0.0;
+                }
+                (s0, s1, a.clone(), b.clone())
+            })
+            .collect();
+        Motion(pieces)
+    }
+
     fn end(&self) -> f64 {
         self.0.last().unwrap().1
     }
@@ -338,14 +363,19 @@ fn extract(rig: &Rig, session: &Path, joints: &Path, mocap: Option<&Path>) -> Ou
     run(&args, &rig.path("observations.json"))
 }
 
-/// Record the arm visiting `order` (cavity ids) shaped by `shape`: joints.mcap, and
-/// mocap.mcap when `mocap`.
-fn record(rig: &Rig, name: &str, order: &[&str], shape: Shape, mocap: bool) -> (PathBuf, Option<PathBuf>) {
+/// The arm visiting `order` (cavity ids) shaped by `shape`.
+fn motion(rig: &Rig, order: &[&str], shape: Shape) -> Motion {
     let stops: Vec<&[f64]> = order
         .iter()
         .map(|id| rig.joints[rig.index(id)].as_slice())
         .collect();
-    let motion = Motion::new(&rig.home, &stops, shape);
+    Motion::new(&rig.home, &stops, shape)
+}
+
+/// Record the arm visiting `order` (cavity ids) shaped by `shape`: joints.mcap, and
+/// mocap.mcap when `mocap`.
+fn record(rig: &Rig, name: &str, order: &[&str], shape: Shape, mocap: bool) -> (PathBuf, Option<PathBuf>) {
+    let motion = motion(rig, order, shape);
     let joints = rig.path(&format!("{name}.joints.mcap"));
     motion.write_joints(&joints);
     let m = mocap.then(|| {
@@ -656,4 +686,48 @@ fn a_closed_loop_run_may_rest_at_both_ends() {
     };
     assert_eq!(poses_of(&a).len(), 8);
     assert_eq!(poses_of(&a), poses_of(&b));
+}
+
+#[test]
+fn the_tool_lagging_the_joints_still_pairs_the_dwells() {
+    // The tool's dwells lag the joints' by 0.12 s, and every third one ends 0.15 s later
+    // still, every third 0.05 s (backlash at a reversal): the clocks are still aligned, and
+    // every dwell's marker frames are taken where the tool is still, as without the lag.
+    let rig = Rig::new("lag");
+    let order = in_order(&rig);
+    let session = write_session(&rig.dir, "session.json", &order, json!({}));
+    let arm = motion(&rig, &order, PLAIN);
+    let joints = rig.path("rec.joints.mcap");
+    arm.write_joints(&joints);
+    let (plain_m, lag_m) = (rig.path("plain.mocap.mcap"), rig.path("lag.mocap.mcap"));
+    arm.write_mocap(&rig.kin, &plain_m);
+    arm.lagging(0.12, |k| [0.0, 0.15, 0.05][k % 3])
+        .write_mocap(&rig.kin, &lag_m);
+    let plain = extract(&rig, &session, &joints, Some(&plain_m));
+    assert_eq!(plain.code, Some(0), "{}", plain.stderr);
+    let lag = extract(&rig, &session, &joints, Some(&lag_m));
+    assert_eq!(lag.code, Some(0), "{}", lag.stderr);
+    assert_eq!(lag.stderr, "");
+    let (plain, lag) = (plain.output.unwrap(), lag.output.unwrap());
+    let offset = |v: &Value| v["provenance"]["parameters"]["clock_offset_s"].as_f64().unwrap();
+    assert!(
+        (offset(&plain) - CLOCK_OFFSET_S).abs() < 0.01,
+        "{}",
+        offset(&plain)
+    );
+    // The lag is taken in by the offset: 0.12 s, plus half a jitter at most.
+    let taken = CLOCK_OFFSET_S - offset(&lag);
+    assert!((0.12..=0.12 + 0.075 + 0.01).contains(&taken), "{taken}");
+    let points = |v: &Value| v["points"].as_array().unwrap().clone();
+    for (a, b) in points(&plain).iter().zip(&points(&lag)) {
+        for c in 0..3 {
+            let (x, y) = (
+                a["marker_m"][c].as_f64().unwrap(),
+                b["marker_m"][c].as_f64().unwrap(),
+            );
+            assert!((x - y).abs() < 1e-8, "{}: {x} {y}", a["id"]);
+        }
+        let frames = |v: &Value| v["marker_frames"].as_i64().unwrap();
+        assert!((frames(a) - frames(b)).abs() <= 1, "{}", a["id"]);
+    }
 }
