@@ -672,12 +672,11 @@ impl MarkerTrack {
 pub(crate) const MAX_PAIR_SHIFT_S: f64 = 0.3;
 
 /// The encoder-minus-Vicon clock offset from the joint dwells and the end-effector dwells
-/// paired in order (equal counts, at least one): the median of the differences of their
-/// midpoints, s. A lag
-/// of the tool behind the joints common to every dwell is part of every difference and so of
-/// the median, whatever its size (the dwells' frames are then taken where the tool is still);
-/// a difference more than [`MAX_PAIR_SHIFT_S`] from the median is `Err((median, that
-/// difference))`, the one farthest off.
+/// paired in order (equal counts): the median of the differences of their midpoints, s (0
+/// with no dwells). A lag of the tool behind the joints common to every dwell is part of every
+/// difference and so of the median, whatever its size (the dwells' frames are then taken where
+/// the tool is still); a difference more than [`MAX_PAIR_SHIFT_S`] from the median is
+/// `Err((median, that difference))`, the one farthest off.
 pub(crate) fn clock_offset(joint: &[Dwell], marker: &[Dwell]) -> std::result::Result<f64, (f64, f64)> {
     let mut diffs: Vec<f64> = joint.iter().zip(marker).map(|(j, m)| j.mid() - m.mid()).collect();
     if diffs.is_empty() {
