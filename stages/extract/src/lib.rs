@@ -23,8 +23,15 @@
 //! is the marker, with every frame of the dwell kept (`frames_m`) so that `dhcal-verify` can give
 //! the per-frame mean and confidence interval of the paper's Table 4.
 //!
+//! Every point, calibration or verification, carries `approach`: per joint the sign (-1, 0, +1)
+//! of its last significant motion up to the dwell, for a backlash model `q_link = q_encoder -
+//! s * backlash / 2` ([`approach`]: a motion is significant above the larger of 12 x the
+//! joint's encoder noise and 2 mrad; a joint keeps its sign through dwells it stood still in,
+//! and is 0 until it first moves that much).
+//!
 //! `--merge` pools observation files (ids are `<recording>/<cavity>` and so stay unique).
 
+pub mod approach;
 pub mod dwell;
 mod run;
 
@@ -87,6 +94,9 @@ pub(crate) struct JointLog {
     pub(crate) dof: usize,
     pub(crate) dwells: Vec<Dwell>,
     pub(crate) file: String,
+    /// Each joint's floor of significant motion ([`approach::MIN_MOTION_RAD`] or, prismatic,
+    /// [`approach::MIN_MOTION_M`]).
+    pub(crate) min_motion: Vec<f64>,
 }
 
 impl JointLog {
@@ -94,11 +104,18 @@ impl JointLog {
         let jfile = path.display().to_string();
         let reader: StreamReader<_, JointMsg> = StreamReader::open(path, Stream::Joints)?;
         let names = reader.names("joints")?;
-        let movable: Vec<&str> = robot
+        let links: Vec<&dhcal_core::Link> = robot
             .links
             .iter()
             .filter(|l| l.joint != JointKind::Fixed)
-            .map(|l| l.name.as_str())
+            .collect();
+        let movable: Vec<&str> = links.iter().map(|l| l.name.as_str()).collect();
+        let min_motion = links
+            .iter()
+            .map(|l| match l.joint {
+                JointKind::Prismatic => approach::MIN_MOTION_M,
+                _ => approach::MIN_MOTION_RAD,
+            })
             .collect();
         if names != movable {
             return Err(Error::input(
@@ -144,6 +161,7 @@ impl JointLog {
             dof,
             dwells,
             file: jfile,
+            min_motion,
         })
     }
 
@@ -267,6 +285,16 @@ fn ambiguous_edges(file: &str, place: &str, dwells: &[Dwell], expected: &str, cl
     )
 }
 
+/// The median of `v` (the mean of the middle pair for an even count), 0 when it is empty.
+pub(crate) fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => 0.0,
+        n if n % 2 == 1 => v[n / 2],
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
 /// Where the order check puts one dwell: the nearest cavity other than its own (an index into
 /// the cavities) and the distances to both, m.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -290,15 +318,7 @@ pub(crate) fn order_check(
     cavities: &[Vector3<f64>],
 ) -> (Vector3<f64>, Vec<Nearest>) {
     let errors: Vec<Vector3<f64>> = nominal.iter().zip(own).map(|(x, &i)| x - cavities[i]).collect();
-    let median = Vector3::from_fn(|c, _| {
-        let mut v: Vec<f64> = errors.iter().map(|e| e[c]).collect();
-        v.sort_by(f64::total_cmp);
-        match v.len() {
-            0 => 0.0,
-            n if n % 2 == 1 => v[n / 2],
-            n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
-        }
-    });
+    let median = Vector3::from_fn(|c, _| median(errors.iter().map(|e| e[c]).collect()));
     let nearest = nominal
         .iter()
         .zip(own)
@@ -343,7 +363,7 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
     let settings = &session.extract;
 
     let log = JointLog::read(inp.joints, &robot, settings)?;
-    let (times, qs, dof, jfile) = (&log.times, &log.qs, log.dof, &log.file);
+    let (times, qs, jfile) = (&log.times, &log.qs, &log.file);
 
     // What the dwells should be, in order.
     if rec.use_ == Use::Calibration && cav.board.is_none() {
@@ -494,14 +514,23 @@ pub fn run(inp: &Inputs, output: &Path) -> Result<()> {
         }
     }
 
+    // The approach of every joint into every dwell: the sign of its last significant motion
+    // up to the dwell's last averaged sample (approach.rs).
+    let approaches = {
+        let spreads: Vec<&[f64]> = means.iter().map(|m| m.1.as_slice()).collect();
+        let at: Vec<usize> = dwells
+            .iter()
+            .map(|d| trimmed(times, d, settings.trim_s).1 - 1)
+            .collect();
+        approach::signs(qs, &at, &approach::thresholds(&spreads, &log.min_motion))
+    };
+
     let mut points = Vec::new();
-    for (k, (d, ((id, pos, sigma, _), (q, spread, samples, _)))) in
-        dwells.iter().zip(expected.iter().zip(means)).enumerate()
+    for (k, (d, ((id, pos, sigma, _), ((q, spread, samples, _), approach)))) in dwells
+        .iter()
+        .zip(expected.iter().zip(means.into_iter().zip(approaches)))
+        .enumerate()
     {
-        // Approach direction of each joint: the sign of its motion into the dwell.
-        let before = times.partition_point(|t| *t < d.t0 - 0.3).min(d.first);
-        let qb = &qs[before * dof..(before + 1) * dof];
-        let approach: Vec<i32> = qb.iter().zip(&q).map(|(a, b)| (b - a).signum() as i32).collect();
         let mut extra = BTreeMap::new();
         extra.insert("recording".into(), json!(rec.name));
         extra.insert("samples".into(), json!(samples));
@@ -635,6 +664,37 @@ impl MarkerTrack {
     }
 }
 
+/// How far one pair's midpoint difference may be from the median of them all, s: more is a
+/// joint dwell paired with the wrong end-effector dwell (they are 1 s or more apart). Backlash
+/// delays the tool behind the joints (the tip starts moving only once the play is taken up,
+/// up to about 0.12 s later), and the marker's dwells are found with a wider speed window, so
+/// the differences spread by a tenth of a second or two about the median.
+pub(crate) const MAX_PAIR_SHIFT_S: f64 = 0.3;
+
+/// The encoder-minus-Vicon clock offset from the joint dwells and the end-effector dwells
+/// paired in order (equal counts): the median of the differences of their midpoints, s (0
+/// with no dwells). A lag of the tool behind the joints common to every dwell is part of every
+/// difference and so of the median, whatever its size (the dwells' frames are then taken where
+/// the tool is still); a difference more than [`MAX_PAIR_SHIFT_S`] from the median is
+/// `Err((median, that difference))`, the one farthest off.
+pub(crate) fn clock_offset(joint: &[Dwell], marker: &[Dwell]) -> std::result::Result<f64, (f64, f64)> {
+    let mut diffs: Vec<f64> = joint.iter().zip(marker).map(|(j, m)| j.mid() - m.mid()).collect();
+    if diffs.is_empty() {
+        return Ok(0.0); // no visits: nothing to align
+    }
+    diffs.sort_by(f64::total_cmp);
+    // Of an even count, the upper of the middle pair (an offset of one pair's, as it always was).
+    let offset_s = diffs[diffs.len() / 2];
+    match diffs
+        .iter()
+        .copied()
+        .max_by(|a, b| (a - offset_s).abs().total_cmp(&(b - offset_s).abs()))
+    {
+        Some(bad) if (bad - offset_s).abs() > MAX_PAIR_SHIFT_S => Err((offset_s, bad)),
+        _ => Ok(offset_s),
+    }
+}
+
 pub(crate) fn read_marker(
     path: &Path,
     session: &Session,
@@ -735,23 +795,16 @@ pub(crate) fn read_marker(
             )
         },
     )?;
-    let mut diffs: Vec<f64> = joint_dwells
-        .iter()
-        .zip(md)
-        .map(|(j, m)| j.mid() - m.mid())
-        .collect();
-    diffs.sort_by(f64::total_cmp);
-    let offset_s = diffs[diffs.len() / 2];
-    if let Some(bad) = diffs.iter().find(|d| (*d - offset_s).abs() > 0.3) {
-        return Err(Error::input(
+    let offset_s = clock_offset(joint_dwells, md).map_err(|(offset_s, bad)| {
+        Error::input(
             &file,
             format!("marker {ee}"),
             format!(
-                "the end-effector dwells do not line up with the joint dwells (clock offsets {:.2} and {:.2} s)",
-                offset_s, bad
+                "the end-effector dwells do not line up with the joint dwells (clock offsets {offset_s:.2} and \
+                 {bad:.2} s, more than {MAX_PAIR_SHIFT_S} s apart)"
             ),
-        ));
-    }
+        )
+    })?;
     Ok(Some(MarkerTrack {
         times,
         pos,
@@ -848,6 +901,47 @@ mod tests {
             "{:?}",
             nearest[0]
         );
+    }
+
+    /// Dwells of 2 s every 3 s from `t0`, with `shift[k]` added to the end of dwell `k`.
+    fn dwells_at(t0: f64, shift: &[f64]) -> Vec<Dwell> {
+        shift
+            .iter()
+            .enumerate()
+            .map(|(k, s)| Dwell {
+                first: 0,
+                last: 0,
+                t0: t0 + 3.0 * k as f64,
+                t1: t0 + 3.0 * k as f64 + 2.0 + s,
+                at_start: false,
+                at_end: false,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_systematic_tool_lag_with_jitter_still_aligns_the_clocks() {
+        // Encoder clock = Vicon clock + 3.217 s; the tool's dwells lag the joints' by 0.12 s
+        // (both ends) and by up to 0.15 s more at their end (backlash at a reversal).
+        let jitter = [0.0, 0.15, 0.02, 0.0, 0.11, 0.15, 0.0, 0.07];
+        let joints = dwells_at(10.0, &[0.0; 8]);
+        let marker = dwells_at(10.0 - 3.217 + 0.12, &jitter);
+        let offset = clock_offset(&joints, &marker).expect("aligned");
+        assert!((offset - (3.217 - 0.12 - 0.5 * 0.02)).abs() < 1e-9, "{offset}");
+        // The same with a lag of 0.15 s and the jitter at every other dwell.
+        let marker = dwells_at(10.0 - 3.217 + 0.15, &[0.0, 0.15, 0.0, 0.15, 0.0, 0.15, 0.0]);
+        let offset = clock_offset(&joints[..7], &marker).expect("aligned");
+        assert!((offset - (3.217 - 0.15)).abs() < 1e-9, "{offset}");
+        // A dwell paired with the wrong one (a second off) is refused, naming it.
+        let mut wrong = dwells_at(10.0 - 3.217 + 0.12, &jitter);
+        wrong[5].t0 += 1.0;
+        wrong[5].t1 += 1.0;
+        let (median, bad) = clock_offset(&joints, &wrong).unwrap_err();
+        assert!(
+            (median - (3.217 - 0.12 - 0.5 * 0.02)).abs() < 1e-9
+                && (bad - (3.217 - 1.12 - 0.075)).abs() < 1e-9
+        );
+        assert_eq!(clock_offset(&[], &[]), Ok(0.0));
     }
 
     #[test]
