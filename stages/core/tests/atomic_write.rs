@@ -4,20 +4,14 @@
 //! failure — a value that cannot be encoded, a directory that does not exist — leaving the target
 //! as it was and no temporary file behind.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use dhcal_core::artefact::{to_json_bytes, write_json_atomic};
+use dhcal_testkit::Scratch;
 use serde::ser::{Error as _, SerializeSeq};
 use serde::{Serialize, Serializer};
 
 /// A fresh empty directory for one test.
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dhcal-atomic-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
 /// The names in `dir`, sorted.
 fn listing(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(dir)
@@ -56,7 +50,7 @@ fn doc(n: usize) -> Doc {
 
 #[test]
 fn streamed_bytes_equal_the_one_buffer_encoding_small_and_many_pieces() {
-    let dir = scratch("bytes");
+    let dir = Scratch::new("atomic-bytes");
     // 3 points: one buffer, written at commit. 60 000 points: about 6 MiB, six pieces and more
     // than one sync on the writer thread.
     for n in [3, 60_000] {
@@ -70,19 +64,17 @@ fn streamed_bytes_equal_the_one_buffer_encoding_small_and_many_pieces() {
         }
     }
     assert_eq!(listing(&dir), ["doc3.json", "doc60000.json"]);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn an_old_file_is_replaced_whole() {
-    let dir = scratch("replace");
+    let dir = Scratch::new("atomic-replace");
     let path = dir.join("fit.json");
     std::fs::write(&path, vec![b'x'; 9 << 20]).unwrap();
     let d = doc(1000);
     write_json_atomic(&path, &d).unwrap();
     assert_eq!(std::fs::read(&path).unwrap(), to_json_bytes(&d).unwrap());
     assert_eq!(listing(&dir), ["fit.json"]);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// A sequence whose element `fail_at` refuses to be encoded, after `fail_at` good ones.
@@ -105,7 +97,7 @@ impl Serialize for FailsAt {
 
 #[test]
 fn an_encoding_failure_leaves_the_old_file_and_no_temporary() {
-    let dir = scratch("fail");
+    let dir = Scratch::new("atomic-fail");
     let path = dir.join("fit.json");
     std::fs::write(&path, b"old\n").unwrap();
     // Early (nothing shipped yet) and late (pieces already written and synced by the worker).
@@ -119,16 +111,14 @@ fn an_encoding_failure_leaves_the_old_file_and_no_temporary() {
         assert_eq!(std::fs::read(&path).unwrap(), b"old\n");
         assert_eq!(listing(&dir), ["fit.json"], "no temporary file left");
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn a_missing_directory_is_an_io_error_naming_the_path() {
-    let dir = scratch("missing");
+    let dir = Scratch::new("atomic-missing");
     let path = dir.join("no-such-dir").join("fit.json");
     let e = write_json_atomic(&path, &doc(3)).unwrap_err();
     // The path asked for, not the temporary file beside it.
     assert!(e.to_string().contains("no-such-dir/fit.json:"), "{e}");
     assert_eq!(listing(&dir), Vec::<String>::new());
-    std::fs::remove_dir_all(&dir).unwrap();
 }

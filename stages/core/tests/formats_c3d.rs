@@ -21,21 +21,10 @@ fn fixture(name: &str) -> PathBuf {
         .join(name)
 }
 
-/// A file of shared/data/external, or None (and a SKIP line) when shared/ is not there.
+/// A file of shared/data/external (unlicensed test data, kept outside the repository), or None
+/// after a SKIP line when it is absent (a failure under DHCAL_REQUIRE_EXTERNAL=1).
 fn shared(rel: &str) -> Option<PathBuf> {
-    let candidates = [
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../../shared/data/external")
-            .join(rel),
-        Path::new("/work/shared/data/external").join(rel),
-    ];
-    let found = candidates.into_iter().find(|p| p.is_file());
-    if found.is_none() {
-        eprintln!(
-            "SKIP: shared/data/external/{rel} is not present (unlicensed test data, kept outside the repo)"
-        );
-    }
-    found
+    dhcal_testkit::external(&format!("data/external/{rel}"))
 }
 
 struct Counts {

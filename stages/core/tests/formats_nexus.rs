@@ -87,17 +87,10 @@ fn pyomeca_markers_csv_counts() {
 
 #[test]
 fn pyomeca_devices_section_before_and_after_trajectories() {
-    let analogs = Path::new("/work/shared/data/external/pyomeca-nexus/analogs.csv");
-    let analogs = std::fs::read(analogs).or_else(|_| {
-        std::fs::read(
-            Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("../../../shared/data/external/pyomeca-nexus/analogs.csv"),
-        )
-    });
-    let Ok(analogs) = analogs else {
-        eprintln!("SKIP: shared/data/external/pyomeca-nexus/analogs.csv not present");
+    let Some(analogs) = dhcal_testkit::external("data/external/pyomeca-nexus/analogs.csv") else {
         return;
     };
+    let analogs = std::fs::read(analogs).unwrap();
     let markers = std::fs::read(fixture("pyomeca-nexus/markers.csv")).unwrap();
     // A Devices-only file has no trajectories.
     let e = NexusReader::from_reader("analogs.csv", Cursor::new(analogs.clone()))

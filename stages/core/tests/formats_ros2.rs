@@ -7,7 +7,7 @@ mod formats_support;
 
 use std::collections::BTreeMap;
 use std::io::Cursor;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use dhcal_core::formats::ros2::{
     decode_cdr, encode_cdr, list_topics, list_topics_from, msg, JointStateReader, PoseReader, RigidPose,
@@ -16,17 +16,9 @@ use dhcal_core::formats::ros2::{
 use dhcal_core::Error;
 use formats_support::{header, transform, write_bag};
 
+/// The nav2 bag (GPL-3.0 test data, kept outside the repository).
 fn nav2() -> Option<PathBuf> {
-    let candidates = [
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../../shared/data/external/evo-nav2-mcap/nav2_turtlebot.mcap"),
-        PathBuf::from("/work/shared/data/external/evo-nav2-mcap/nav2_turtlebot.mcap"),
-    ];
-    let found = candidates.into_iter().find(|p| p.is_file());
-    if found.is_none() {
-        eprintln!("SKIP: shared/data/external/evo-nav2-mcap/nav2_turtlebot.mcap is not present (GPL-3.0 test data, kept outside the repo)");
-    }
-    found
+    dhcal_testkit::external("data/external/evo-nav2-mcap/nav2_turtlebot.mcap")
 }
 
 #[test]

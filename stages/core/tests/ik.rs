@@ -7,10 +7,8 @@ use std::path::Path;
 
 use dhcal_core::ik::{IkSettings, IkSolver, IkStatus};
 use dhcal_core::{Kinematics, Robot};
+use dhcal_testkit::{paper_arm, Arm, Rng};
 use nalgebra::Vector3;
-
-mod common;
-use common::Lcg;
 
 fn fixture(name: &str) -> Robot {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -20,14 +18,14 @@ fn fixture(name: &str) -> Robot {
 }
 
 /// Random joint values inside the limits (or [-π, π]).
-fn random_joints(rng: &mut Lcg, robot: &Robot) -> Vec<f64> {
+fn random_joints(rng: &mut Rng, robot: &Robot) -> Vec<f64> {
     robot
         .links
         .iter()
         .filter(|l| l.joint != dhcal_core::JointKind::Fixed)
         .map(|l| {
             let [lo, hi] = l.limits.unwrap_or([-std::f64::consts::PI, std::f64::consts::PI]);
-            rng.range(lo, hi)
+            rng.unit_range(lo, hi)
         })
         .collect()
 }
@@ -36,7 +34,7 @@ fn random_joints(rng: &mut Lcg, robot: &Robot) -> Vec<f64> {
 fn round_trip(robot: &Robot, n: usize, seed: u64) -> (f64, usize) {
     let solver = IkSolver::new(robot, IkSettings::default());
     let kin = Kinematics::new(robot);
-    let mut rng = Lcg(seed);
+    let mut rng = Rng(seed);
     let (mut worst, mut ok) = (0.0f64, 0);
     for _ in 0..n {
         let q = random_joints(&mut rng, robot);
@@ -57,7 +55,7 @@ fn round_trip(robot: &Robot, n: usize, seed: u64) -> (f64, usize) {
 
 #[test]
 fn paper_arm_fk_of_ik_is_identity() {
-    let robot = fixture("paper.robot.json");
+    let robot = paper_arm(Arm::Nominal);
     let (worst, ok) = round_trip(&robot, 400, 1);
     assert_eq!(ok, 400, "every reachable target converges");
     assert!(worst < 1e-6, "worst FK(IK(x)) error {worst} m");
@@ -94,7 +92,7 @@ fn calibrated_model_is_solved_from_the_nominal_solution() {
     // A "calibrated" paper arm a few mm and tenths of a degree off the nominal (about the size of
     // the paper's Table 5 deviations): starting at the nominal model's solution, a handful of
     // iterations reach the target on the calibrated model, in the same branch.
-    let nominal = fixture("paper.robot.json");
+    let nominal = paper_arm(Arm::Nominal);
     let mut calibrated = nominal.clone();
     calibrated.links[0].d -= 0.0005;
     calibrated.links[0].theta -= 0.6036f64.to_radians();
@@ -103,7 +101,7 @@ fn calibrated_model_is_solved_from_the_nominal_solution() {
     calibrated.links[2].alpha -= 0.526f64.to_radians();
     let nominal_ik = IkSolver::new(&nominal, IkSettings::default());
     let calibrated_ik = IkSolver::new(&calibrated, IkSettings::default());
-    let mut rng = Lcg(4);
+    let mut rng = Rng(4);
     let mut steps = Vec::new();
     for _ in 0..200 {
         let q = random_joints(&mut rng, &nominal);
@@ -139,7 +137,7 @@ fn calibrated_model_is_solved_from_the_nominal_solution() {
 
 #[test]
 fn target_out_of_reach_is_not_converged() {
-    let robot = fixture("paper.robot.json");
+    let robot = paper_arm(Arm::Nominal);
     let solver = IkSolver::new(&robot, IkSettings::default());
     // The arm reaches at most about 0.4 + 0.3543 + 0.076 m from the base.
     let sol = solver.solve(&Vector3::new(2.0, 0.0, 0.0), None, None);

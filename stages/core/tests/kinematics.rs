@@ -5,12 +5,12 @@
 
 use dhcal_core::robot::{Convention, JointKind, Link, Robot};
 use dhcal_core::{Kinematics, ParamId, PointJacobian};
+use dhcal_testkit::{paper_arm, Arm, Rng};
 use nalgebra::{Matrix4, Vector3};
 
 mod common;
-use common::Lcg;
 
-fn random_robot(rng: &mut Lcg, n: usize, convention: Convention) -> Robot {
+fn random_robot(rng: &mut Rng, n: usize, convention: Convention) -> Robot {
     let mut links = Vec::new();
     for i in 0..n {
         let joint = match i % 5 {
@@ -20,10 +20,10 @@ fn random_robot(rng: &mut Lcg, n: usize, convention: Convention) -> Robot {
         links.push(Link {
             name: format!("j{}", i + 1),
             joint,
-            d: rng.range(-0.3, 0.3),
-            theta: rng.range(-3.0, 3.0),
-            a: rng.range(-0.4, 0.4),
-            alpha: rng.range(-3.0, 3.0),
+            d: rng.unit_range(-0.3, 0.3),
+            theta: rng.unit_range(-3.0, 3.0),
+            a: rng.unit_range(-0.4, 0.4),
+            alpha: rng.unit_range(-3.0, 3.0),
             limits: None,
             mass: None,
             com: None,
@@ -47,13 +47,13 @@ fn random_robot(rng: &mut Lcg, n: usize, convention: Convention) -> Robot {
 
 #[test]
 fn analytic_jacobian_matches_central_differences() {
-    let mut rng = Lcg(7);
+    let mut rng = Rng(7);
     for convention in [Convention::Dh, Convention::Mdh] {
         for n in 3..=7 {
             let robot = random_robot(&mut rng, n, convention);
             let params = ParamId::all(&robot);
             for _ in 0..5 {
-                let q: Vec<f64> = (0..robot.dof()).map(|_| rng.range(-2.5, 2.5)).collect();
+                let q: Vec<f64> = (0..robot.dof()).map(|_| rng.unit_range(-2.5, 2.5)).collect();
                 let mut jac = PointJacobian::new(robot.links.len());
                 Kinematics::new(&robot).jacobian_into(&q, &mut jac);
                 assert!((jac.position - Kinematics::new(&robot).position(&q)).norm() < 1e-15);
@@ -79,13 +79,13 @@ fn analytic_jacobian_matches_central_differences() {
 
 #[test]
 fn joint_jacobian_matches_central_differences() {
-    let mut rng = Lcg(11);
+    let mut rng = Rng(11);
     for convention in [Convention::Dh, Convention::Mdh] {
         for n in 3..=7 {
             let robot = random_robot(&mut rng, n, convention);
             let kin = Kinematics::new(&robot);
             for _ in 0..5 {
-                let q: Vec<f64> = (0..robot.dof()).map(|_| rng.range(-2.5, 2.5)).collect();
+                let q: Vec<f64> = (0..robot.dof()).map(|_| rng.unit_range(-2.5, 2.5)).collect();
                 let (p, jac) = kin.joint_jacobian(&q);
                 assert!((p - kin.position(&q)).norm() < 1e-15);
                 assert_eq!(jac.ncols(), robot.dof());
@@ -163,7 +163,7 @@ fn eq10(d: f64, th: f64, l: f64, al: f64) -> Matrix4<f64> {
 
 #[test]
 fn paper_arm_matches_appendix_matrices() {
-    let robot = common::paper_robot();
+    let robot = paper_arm(Arm::Nominal);
     let k = Kinematics::new(&robot);
     let r90 = 90f64.to_radians();
     for q in [
@@ -195,7 +195,7 @@ fn paper_arm_matches_appendix_matrices() {
 
 #[test]
 fn base_rpy_is_rz_ry_rx() {
-    let mut robot = random_robot(&mut Lcg(3), 3, Convention::Dh);
+    let mut robot = random_robot(&mut Rng(3), 3, Convention::Dh);
     robot.base_rpy = Vector3::new(0.3, 0.0, 0.0);
     let r = robot.base_rotation();
     assert!((r * Vector3::y() - Vector3::new(0.0, 0.3f64.cos(), 0.3f64.sin())).norm() < 1e-15);
@@ -214,7 +214,7 @@ fn base_rpy_is_rz_ry_rx() {
 #[test]
 fn selected_columns_equal_the_full_jacobian_scaled() {
     use dhcal_core::kinematics::{joint_trig, lane, LaneBuf, LANES};
-    let mut rng = Lcg(23);
+    let mut rng = Rng(23);
     for convention in [Convention::Dh, Convention::Mdh] {
         for n in 3..=7 {
             let robot = random_robot(&mut rng, n, convention);
@@ -224,7 +224,7 @@ fn selected_columns_equal_the_full_jacobian_scaled() {
             // Every parameter, in a scrambled order, each with its own scale.
             let cols: Vec<usize> = (0..ParamId::count(nl)).rev().collect();
             let scale: Vec<f64> = cols.iter().map(|&c| 0.5 + c as f64).collect();
-            let qs: Vec<f64> = (0..LANES * dof).map(|_| rng.range(-2.5, 2.5)).collect();
+            let qs: Vec<f64> = (0..LANES * dof).map(|_| rng.unit_range(-2.5, 2.5)).collect();
             let trigs = joint_trig(&qs);
             let mut lanes = LaneBuf::new(nl);
             let mut lane_out = vec![[[0.0; LANES]; 3]; cols.len()];
@@ -268,7 +268,7 @@ fn selected_columns_equal_the_full_jacobian_scaled() {
 fn streaming_r_factor_matches_the_stacked_jacobian() {
     // More points than one parallel chunk (2048) and not a multiple of the 64-point block, so
     // block, chunk and merge boundaries are all crossed; a 6-DOF arm with base and tool free.
-    let mut rng = Lcg(41);
+    let mut rng = Rng(41);
     let robot = random_robot(&mut rng, 6, Convention::Mdh);
     let params = ParamId::all(&robot);
     let scale: Vec<f64> = (0..params.len()).map(|i| 0.01 * (1.0 + i as f64)).collect();
@@ -276,7 +276,7 @@ fn streaming_r_factor_matches_the_stacked_jacobian() {
     let points: Vec<dhcal_core::Observation> = (0..n)
         .map(|i| dhcal_core::Observation {
             id: format!("p{i}"),
-            joints_rad: (0..robot.dof()).map(|_| rng.range(-2.5, 2.5)).collect(),
+            joints_rad: (0..robot.dof()).map(|_| rng.unit_range(-2.5, 2.5)).collect(),
             position_m: [0.0; 3],
             sigma_m: None,
             extra: Default::default(),

@@ -176,14 +176,8 @@ fn the_printed_matrices_are_rigid_motions() {
 
 #[test]
 fn the_ideal_models_are_table_2() {
-    let candidates = [
-        repo("../../../shared/data/paper/tables.json"),
-        PathBuf::from("/work/shared/data/paper/tables.json"),
-    ];
-    let Some(path) = candidates.iter().find(|p| p.is_file()) else {
-        eprintln!(
-            "SKIP: shared/data/paper/tables.json is not present (the paper's tables, kept outside the repo)"
-        );
+    // The paper's tables, kept outside the repository.
+    let Some(path) = dhcal_testkit::external("data/paper/tables.json") else {
         return;
     };
     let text = std::fs::read_to_string(path).unwrap();

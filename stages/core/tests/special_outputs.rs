@@ -9,18 +9,12 @@
 use std::collections::BTreeMap;
 use std::io::Read;
 use std::os::unix::fs::FileTypeExt;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 use dhcal_core::artefact::{write_atomic, write_json_atomic, AtomicFile, Provenance};
 use dhcal_core::mcap_io::{self, JointMsg, Stream};
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("dhcal-special-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+use dhcal_testkit::Scratch;
 
 fn listing(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(dir)
@@ -52,7 +46,7 @@ fn is_fifo(p: &Path) -> bool {
 
 #[test]
 fn a_fifo_and_a_link_to_one_are_written_in_place_and_stay_fifos() {
-    let dir = scratch("fifo");
+    let dir = Scratch::new("special-fifo");
     let fifo = dir.join("out.json");
     mkfifo(&fifo);
     let reader = drain(&fifo);
@@ -70,7 +64,6 @@ fn a_fifo_and_a_link_to_one_are_written_in_place_and_stay_fifos() {
     assert!(is_fifo(&fifo));
     assert!(reader.join().unwrap().starts_with(b"{"));
     assert_eq!(listing(&dir), ["link.json", "out.json"]);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -93,7 +86,7 @@ fn dev_null_is_written_and_dev_full_fails_with_exit_1_both_left_as_devices() {
 
 #[test]
 fn a_link_to_a_file_stays_a_link_and_its_file_is_replaced() {
-    let dir = scratch("link");
+    let dir = Scratch::new("special-link");
     let real = dir.join("real.json");
     std::fs::write(&real, b"old").unwrap();
     let link = dir.join("link.json");
@@ -102,12 +95,11 @@ fn a_link_to_a_file_stays_a_link_and_its_file_is_replaced() {
     assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
     assert_eq!(std::fs::read(&real).unwrap(), b"new");
     assert_eq!(listing(&dir), ["link.json", "real.json"]);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn a_directory_or_a_dangling_link_is_refused_and_nothing_is_left() {
-    let dir = scratch("dir");
+    let dir = Scratch::new("special-dir");
     let sub = dir.join("fit.json");
     std::fs::create_dir(&sub).unwrap();
     for e in [
@@ -127,16 +119,15 @@ fn a_directory_or_a_dangling_link_is_refused_and_nothing_is_left() {
         .is_symlink());
     assert_eq!(listing(&dir), ["fit.json", "gone.json"]);
     assert!(listing(&sub).is_empty());
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// A 64 KiB tmpfs mounted on a fresh directory, unmounted when dropped; `None` where this
 /// process may not mount.
-struct SmallDisk(PathBuf);
+struct SmallDisk(Scratch);
 
 impl SmallDisk {
     fn mount(name: &str) -> Option<SmallDisk> {
-        let dir = scratch(name);
+        let dir = Scratch::new(&format!("special-{name}"));
         let ok = Command::new("mount")
             .args(["-t", "tmpfs", "-o", "size=64k", "tmpfs"])
             .arg(&dir)
@@ -154,8 +145,8 @@ impl SmallDisk {
 
 impl Drop for SmallDisk {
     fn drop(&mut self) {
+        // (The scratch folder goes after this.)
         let _ = Command::new("umount").arg(&self.0).status();
-        let _ = std::fs::remove_dir_all(&self.0);
     }
 }
 

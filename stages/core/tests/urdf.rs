@@ -9,12 +9,12 @@ use std::path::Path;
 
 use dhcal_core::robot::{Convention, JointKind, Link, Robot};
 use dhcal_core::Kinematics;
+use dhcal_testkit::Rng;
 use nalgebra::{Matrix3, Matrix4, Rotation3, Unit, Vector3};
 
 mod common;
-use common::Lcg;
 
-fn random_robot(rng: &mut Lcg, n: usize, convention: Convention) -> Robot {
+fn random_robot(rng: &mut Rng, n: usize, convention: Convention) -> Robot {
     let mut links = Vec::new();
     for i in 0..n {
         let joint = match i % 4 {
@@ -26,10 +26,10 @@ fn random_robot(rng: &mut Lcg, n: usize, convention: Convention) -> Robot {
         links.push(Link {
             name: format!("l{}", i + 1),
             joint,
-            d: rng.range(-0.3, 0.3),
-            theta: rng.range(-3.0, 3.0),
-            a: rng.range(-0.4, 0.4),
-            alpha: rng.range(-3.0, 3.0),
+            d: rng.unit_range(-0.3, 0.3),
+            theta: rng.unit_range(-3.0, 3.0),
+            a: rng.unit_range(-0.4, 0.4),
+            alpha: rng.unit_range(-3.0, 3.0),
             limits,
             mass: None,
             com: None,
@@ -118,7 +118,7 @@ fn urdf_fk(joints: &HashMap<String, UrdfJoint>, q: &HashMap<String, f64>) -> Mat
     t
 }
 
-fn check(robot: &Robot, rng: &mut Lcg, configs: usize) {
+fn check(robot: &Robot, rng: &mut Rng, configs: usize) {
     let urdf = dhcal_core::urdf::to_urdf(robot);
     assert_eq!(urdf, dhcal_core::urdf::to_urdf(robot), "deterministic");
     let joints = parse(&urdf);
@@ -129,7 +129,7 @@ fn check(robot: &Robot, rng: &mut Lcg, configs: usize) {
         .filter(|l| l.joint != JointKind::Fixed)
         .collect();
     for _ in 0..configs {
-        let q: Vec<f64> = movable.iter().map(|_| rng.range(-2.0, 2.5)).collect();
+        let q: Vec<f64> = movable.iter().map(|_| rng.unit_range(-2.0, 2.5)).collect();
         let by_name = movable
             .iter()
             .zip(&q)
@@ -166,7 +166,7 @@ fn check(robot: &Robot, rng: &mut Lcg, configs: usize) {
 
 #[test]
 fn urdf_chain_reproduces_dh_and_mdh_forward_kinematics() {
-    let mut rng = Lcg(5);
+    let mut rng = Rng(5);
     for convention in [Convention::Dh, Convention::Mdh] {
         for n in 3..=7 {
             let robot = random_robot(&mut rng, n, convention);
@@ -177,7 +177,7 @@ fn urdf_chain_reproduces_dh_and_mdh_forward_kinematics() {
 
 #[test]
 fn urdf_of_fixture_arms() {
-    let mut rng = Lcg(6);
+    let mut rng = Rng(6);
     for name in ["paper.robot.json", "puma560.robot.json"] {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("tests/fixtures")

@@ -14,10 +14,8 @@ use std::path::PathBuf;
 
 use dhcal_core::formats::urdf::{calibrated_onto, import, OntoInputs, Urdf, MEASUREMENT_FRAME};
 use dhcal_core::{JointKind, Kinematics, Robot};
+use dhcal_testkit::Rng;
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
-
-mod common;
-use common::Lcg;
 
 fn data(rel: &str) -> (String, String) {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..").join(rel);
@@ -116,12 +114,12 @@ fn movable(chain: &[J]) -> Vec<&J> {
 }
 
 /// A random configuration within the URDF limits (continuous: a full turn and more).
-fn random_q(rng: &mut Lcg, chain: &[J]) -> (Vec<f64>, HashMap<String, f64>) {
+fn random_q(rng: &mut Rng, chain: &[J]) -> (Vec<f64>, HashMap<String, f64>) {
     let q: Vec<f64> = movable(chain)
         .iter()
         .map(|j| match (j.kind.as_str(), j.limits) {
-            ("continuous", _) | (_, None) => rng.range(-4.0, 4.0),
-            (_, Some([lo, hi])) => rng.range(lo, hi),
+            ("continuous", _) | (_, None) => rng.unit_range(-4.0, 4.0),
+            (_, Some([lo, hi])) => rng.unit_range(lo, hi),
         })
         .collect();
     let by_name = movable(chain)
@@ -152,7 +150,7 @@ fn max_fk_error(
     let urdf_names: Vec<&str> = movable(&chain).iter().map(|j| j.name.as_str()).collect();
     assert_eq!(names, urdf_names, "model links are the URDF's movable joints");
     let kin = Kinematics::new(robot);
-    let mut rng = Lcg(seed);
+    let mut rng = Rng(seed);
     let mut worst: f64 = 0.0;
     for _ in 0..n {
         let (q, by_name) = random_q(&mut rng, &chain);
@@ -492,7 +490,7 @@ fn perpendicular_axes_far_apart_keep_their_common_normal() {
 
 #[test]
 fn random_chains() {
-    let mut rng = Lcg(77);
+    let mut rng = Rng(77);
     for n in 0..40 {
         let k = 2 + n % 6;
         let kinds = ["revolute", "continuous", "prismatic", "fixed", "revolute"];
@@ -501,9 +499,15 @@ fn random_chains() {
                 let kind = if i == 0 {
                     "revolute"
                 } else {
-                    kinds[(rng.next() * 5.0) as usize]
+                    kinds[(rng.unit() * 5.0) as usize]
                 };
-                let mut r3 = |s: f64| [rng.range(-s, s), rng.range(-s, s), rng.range(-s, s)];
+                let mut r3 = |s: f64| {
+                    [
+                        rng.unit_range(-s, s),
+                        rng.unit_range(-s, s),
+                        rng.unit_range(-s, s),
+                    ]
+                };
                 let xyz = r3(0.3);
                 let rpy = r3(3.1);
                 let axis = r3(1.0);
@@ -688,15 +692,15 @@ fn base_equal_to_tip_has_no_joint() {
 
 /// The model as a calibration leaves it: every DH parameter, the base and the tool moved by
 /// up to the default bounds (5 mm, 2 deg).
-fn perturbed(robot: &Robot, rng: &mut Lcg, move_base: bool) -> Robot {
+fn perturbed(robot: &Robot, rng: &mut Rng, move_base: bool) -> Robot {
     let mut r = robot.clone();
     let deg = 2f64.to_radians();
     for l in &mut r.links {
-        l.d += rng.range(-0.005, 0.005);
-        l.a += rng.range(-0.005, 0.005);
-        l.alpha += rng.range(-deg, deg);
+        l.d += rng.unit_range(-0.005, 0.005);
+        l.a += rng.unit_range(-0.005, 0.005);
+        l.alpha += rng.unit_range(-deg, deg);
         if l.joint != JointKind::Fixed {
-            l.theta += rng.range(-deg, deg);
+            l.theta += rng.unit_range(-deg, deg);
         }
     }
     if move_base {
@@ -725,7 +729,7 @@ fn write_back_text(
     let (file, text) = (rel.to_string(), text.to_string());
     let urdf = Urdf::parse(&file, &text).unwrap();
     let nominal = import(&urdf, base, tip, point).unwrap().robot;
-    let mut rng = Lcg(seed);
+    let mut rng = Rng(seed);
     let cal = perturbed(&nominal, &mut rng, move_base);
     let out = calibrated_onto(&OntoInputs {
         text: &text,
@@ -837,7 +841,7 @@ fn calibrated_synthetic_chain_with_fixed_joints_and_a_missing_origin() {
         nominal.links.iter().any(|l| l.joint == JointKind::Fixed),
         "a tilt link"
     );
-    let mut rng = Lcg(8);
+    let mut rng = Rng(8);
     let cal = perturbed(&nominal, &mut rng, true);
     let out = calibrated_onto(&OntoInputs {
         text: &text,
