@@ -10,10 +10,11 @@
 
 mod common;
 
-use common::Rng;
+use common::assert_converged;
 use dhcal_core::point_table::PointTable;
 use dhcal_core::{Kinematics, Observation, Robot};
 use dhcal_fit::{fit, FitOptions};
+use dhcal_testkit::Rng;
 use nalgebra::Vector3;
 use serde_json::{json, Value};
 
@@ -83,6 +84,7 @@ fn bounds_hold_in_the_written_units_and_held_values_are_written_as_given() {
         ..FitOptions::default()
     };
     let result = fit(&nominal, &table, &opts).expect("fit");
+    assert_converged(&result, "tight bounds");
     let written = serde_json::to_value(result.calibrated.to_doc()).expect("JSON");
 
     let free: Vec<&str> = result

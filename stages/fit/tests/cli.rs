@@ -6,6 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use dhcal_testkit::Scratch;
 use serde_json::Value;
 
 fn bin() -> &'static str {
@@ -58,23 +59,16 @@ fn observations(n: usize) -> String {
     serde_json::json!({"schema": "dhcal.observations/1", "frame": "base", "points": pts}).to_string()
 }
 
-struct Dir(PathBuf);
+/// A scratch folder (the test kit's, removed on drop) and the files a test writes into it.
+struct Dir(Scratch);
 impl Dir {
     fn new(name: &str) -> Self {
-        let d = std::env::temp_dir().join(format!("dhcal-fit-cli-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        Dir(d)
+        Dir(Scratch::new(&format!("fit-cli-{name}")))
     }
     fn file(&self, name: &str, text: &str) -> PathBuf {
         let p = self.0.join(name);
         std::fs::write(&p, text).unwrap();
         p
-    }
-}
-impl Drop for Dir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
     }
 }
 

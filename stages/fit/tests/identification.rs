@@ -12,11 +12,12 @@
 
 mod common;
 
-use common::{link, Rng};
+use common::{assert_converged, link};
 use dhcal_core::point_table::PointTable;
 use dhcal_core::robot::{Convention, JointKind, Link, Robot};
 use dhcal_core::{Kinematics, Observation};
 use dhcal_fit::{fit, FitOptions, Objective, Settings, Subproblem};
+use dhcal_testkit::Rng;
 use nalgebra::Vector3;
 
 /// The sum-norm problem over `params` (scaled by `scale`) on `pts`, no QR columns.
@@ -230,6 +231,7 @@ fn paper_arm_reaches_the_noise_floor_on_held_out_points() {
             ..FitOptions::default()
         };
         let f = fit(&nominal, &cal_table, &opts).unwrap();
+        assert_converged(&f, &format!("{objective:?}"));
         let after = mean_error_mm(&f.calibrated, &held_out);
         assert!(
             after <= noise_floor_mm(),
@@ -261,14 +263,8 @@ fn paper_arm_reaches_the_noise_floor_on_held_out_points() {
 
 #[test]
 fn the_truth_is_table_5_normal() {
-    let candidates = [
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/paper/tables.json"),
-        std::path::PathBuf::from("/work/shared/data/paper/tables.json"),
-    ];
-    let Some(path) = candidates.iter().find(|p| p.is_file()) else {
-        eprintln!(
-            "SKIP: shared/data/paper/tables.json is not present (the paper's tables, kept outside the repo)"
-        );
+    // The paper's tables, kept outside the repository.
+    let Some(path) = dhcal_testkit::external("data/paper/tables.json") else {
         return;
     };
     let tables: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
@@ -305,6 +301,7 @@ fn identifiability_of_the_papers_fourteen_parameters() {
     let cal = sample(&paper_truth(), 300, &mut rng, &PAPER_RANGES);
     let cal_table = table(&cal);
     let f = fit(&paper_nominal(), &cal_table, &FitOptions::default()).unwrap();
+    assert_converged(&f, "paper arm");
     let id = &f.report.identifiability;
     assert_eq!(id.parameters, 15);
     // tool.alpha_deg moves nothing; links 3 and 4 reach the tool point only through its
@@ -342,6 +339,7 @@ fn sum_norm_optimum_is_a_local_minimum() {
     let cal = sample(&paper_truth(), 60, &mut rng, &PAPER_RANGES);
     let cal_table = table(&cal);
     let f = fit(&paper_nominal(), &cal_table, &FitOptions::default()).unwrap();
+    assert_converged(&f, "paper arm");
     let e = |r: &Robot| mean_error_mm(r, &cal) * cal.len() as f64;
     let e0 = e(&f.calibrated);
     let params = dhcal_fit::problem::resolve_free(&paper_nominal(), &[], &[]).unwrap();
@@ -388,6 +386,8 @@ fn a_large_set_started_on_a_subsample_reaches_the_full_datas_optimum() {
         };
         let cal_table = table(&cal);
         let cold = fit(&paper_nominal(), &cal_table, &cold_opts).unwrap();
+        assert_converged(&warm, &format!("{objective:?} warm"));
+        assert_converged(&cold, &format!("{objective:?} cold"));
         let (w, c) = (warm.report.objective_after, cold.report.objective_after);
         assert!(w <= c * (1.0 + 1e-9), "{objective:?}: warm {w} vs cold {c}");
         assert!(mean_error_mm(&warm.calibrated, &held_out) <= noise_floor_mm());
@@ -489,7 +489,9 @@ fn cone_and_quadratic_subproblems_reach_the_same_optimum() {
             ..FitOptions::default()
         };
         let cal_table = table(&cal);
-        es.push(fit(&paper_nominal(), &cal_table, &opts).unwrap().report.e_after_m);
+        let f = fit(&paper_nominal(), &cal_table, &opts).unwrap();
+        assert_converged(&f, &format!("{sub:?}"));
+        es.push(f.report.e_after_m);
     }
     assert!((es[0] - es[1]).abs() <= 1e-6 * es[1], "{es:?}");
 }
@@ -529,6 +531,7 @@ fn six_dof_arm_with_tool_offset() {
     };
     let cal_table = table(&cal);
     let f = fit(&nominal, &cal_table, &opts).unwrap();
+    assert_converged(&f, "6-DOF");
     let after = mean_error_mm(&f.calibrated, &held_out);
     assert!(mean_error_mm(&nominal, &held_out) > 3.0);
     assert!(after <= noise_floor_mm(), "6-DOF held-out mean {after} mm");
@@ -592,6 +595,7 @@ fn seven_dof_arms_with_the_base_free() {
         };
         let cal_table = table(&cal);
         let f = fit(&nominal, &cal_table, &opts).unwrap();
+        assert_converged(&f, &nominal.name);
         let before = mean_error_mm(&nominal, &held_out);
         let after = mean_error_mm(&f.calibrated, &held_out);
         assert!(before > 3.0, "{}: nominal error {before} mm", nominal.name);
@@ -659,6 +663,7 @@ fn arms_with_a_prismatic_joint() {
         let held_out = sample(&truth, 400, &mut rng, ranges);
         let cal_table = table(&cal);
         let f = fit(&nominal, &cal_table, &FitOptions::default()).unwrap();
+        assert_converged(&f, &nominal.name);
         let before = mean_error_mm(&nominal, &held_out);
         let after = mean_error_mm(&f.calibrated, &held_out);
         assert!(before > 2.0, "{}: nominal error {before} mm", nominal.name);

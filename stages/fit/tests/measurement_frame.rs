@@ -6,23 +6,9 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use dhcal_core::{Kinematics, Robot};
+use dhcal_core::Kinematics;
+use dhcal_testkit::{assert_exit, paper_arm, paper_arm_path, Arm, Scratch};
 use nalgebra::{Rotation3, Vector3};
-
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("dhcal-fit-frame-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("scratch");
-    d
-}
-
-fn repo(p: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(p)
-}
-
-fn robot(p: &str) -> Robot {
-    dhcal_core::artefact::read_robot(&repo(p)).expect("model")
-}
 
 /// 120 poses of the paper's arm, measured on the demo's truth model, with a little deterministic
 /// noise, each position put through `place` (m), in `frame`.
@@ -32,7 +18,7 @@ fn points(
     place: impl Fn(Vector3<f64>) -> Vector3<f64>,
     odd: Option<usize>,
 ) -> PathBuf {
-    let truth = Kinematics::new(&robot("pipelines/demo/truth.robot.json"));
+    let truth = Kinematics::new(&paper_arm(Arm::Truth));
     let pts: Vec<String> = (0..120)
         .map(|i| {
             let f = i as f64;
@@ -67,7 +53,7 @@ fn points(
 fn fit(dir: &Path, obs: &Path, extra: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_dhcal-fit"))
         .arg("--robot")
-        .arg(repo("pipelines/demo/nominal.robot.json"))
+        .arg(paper_arm_path(Arm::Nominal))
         .arg("--observations")
         .arg(obs)
         .arg("--output")
@@ -85,12 +71,12 @@ fn report(dir: &Path) -> serde_json::Value {
 
 #[test]
 fn a_tracker_frame_is_found_and_the_model_placed_in_it() {
-    let d = scratch("tracker");
+    let d = Scratch::new("fit-frame-tracker");
     let rot = *Rotation3::from_euler_angles(0.4, -2.9, 1.3).matrix();
     let t = Vector3::new(1.5, -2.0, 0.7);
     let obs = points(&d, "measurement", |x| rot * x + t, None);
     let o = fit(&d, &obs, &[]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
     let r = report(&d);
     assert_eq!(r["status"], "converged");
     assert_eq!(r["frame"], "measurement");
@@ -115,55 +101,60 @@ fn a_tracker_frame_is_found_and_the_model_placed_in_it() {
 
 #[test]
 fn millimetres_are_refused_naming_the_unit() {
-    let d = scratch("mm");
+    let d = Scratch::new("fit-frame-mm");
     let obs = points(&d, "measurement", |x| x * 1000.0, None);
     let o = fit(&d, &obs, &[]);
-    assert_eq!(o.status.code(), Some(2));
+    assert_exit(&o, 2);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("millimetres") && err.contains("obs"), "{err}");
     assert!(!d.join("cal.json").exists() && !d.join("fit.json").exists());
     let base = points(&d, "base", |x| x * 1000.0, None);
     let o = fit(&d, &base, &[]);
-    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 2);
 }
 
 #[test]
 fn a_base_beyond_its_bounds_fails_instead_of_converging() {
-    let d = scratch("bounds");
+    let d = Scratch::new("fit-frame-bounds");
     let obs = points(&d, "base", |x| x + Vector3::new(0.2, 0.0, 0.0), None);
     let o = fit(&d, &obs, &["--free", "base.*"]);
-    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 1);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("base.x_m") && err.contains("measurement"), "{err}");
     // The outputs are there for inspection.
     assert!(d.join("fit.json").exists());
+    // The solver itself converged: what fails is the result (the base piled on its bounds).
+    assert_eq!(report(&d)["status"], "converged");
 }
 
 #[test]
 fn a_gross_outlier_is_named_and_can_be_rejected() {
-    let d = scratch("outlier");
+    let d = Scratch::new("fit-frame-outlier");
     let obs = points(&d, "measurement", |x| x, Some(17));
     let o = fit(&d, &obs, &[]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
+    assert_eq!(report(&d)["status"], "converged");
     assert_eq!(report(&d)["outliers"], serde_json::json!(["p017"]));
     assert!(String::from_utf8_lossy(&o.stderr).contains("p017"));
     let o = fit(&d, &obs, &["--reject-outliers"]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
     let r = report(&d);
+    assert_eq!(r["status"], "converged");
     assert_eq!(r["rejected"], serde_json::json!(["p017"]));
     assert_eq!(r["points"], 119);
 }
 
 #[test]
 fn fixing_everything_leaves_nothing_to_fit() {
-    let d = scratch("nothing");
+    let d = Scratch::new("fit-frame-nothing");
     let obs = points(&d, "base", |x| x, None);
     let o = fit(&d, &obs, &["--fix", "*"]);
-    assert_eq!(o.status.code(), Some(2));
+    assert_exit(&o, 2);
     assert!(String::from_utf8_lossy(&o.stderr).contains("no parameter to fit"));
     // --free beats the glob: the base alone.
     let o = fit(&d, &obs, &["--fix", "*", "--free", "base.*"]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
+    assert_eq!(report(&d)["status"], "converged");
     let fitted: Vec<String> = report(&d)["parameters"]
         .as_array()
         .expect("parameters")
@@ -175,12 +166,11 @@ fn fixing_everything_leaves_nothing_to_fit() {
 
 #[test]
 fn joints_beyond_the_limits_are_named_in_a_warning() {
-    let d = scratch("limits");
+    let d = Scratch::new("fit-frame-limits");
     let obs = points(&d, "base", |x| x, None);
     // The nominal model with a tight limit on j1: the points' j1 swings +-0.9 rad.
     let mut doc: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(repo("pipelines/demo/nominal.robot.json")).expect("model"))
-            .expect("json");
+        serde_json::from_slice(&std::fs::read(paper_arm_path(Arm::Nominal)).expect("model")).expect("json");
     doc["links"][0]["limits_deg"] = serde_json::json!([-30, 30]);
     let robot = d.join("limited.robot.json");
     std::fs::write(&robot, serde_json::to_vec(&doc).expect("json")).expect("write");
@@ -195,7 +185,8 @@ fn joints_beyond_the_limits_are_named_in_a_warning() {
         .arg(d.join("fit.json"))
         .output()
         .expect("dhcal-fit");
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
+    assert_eq!(report(&d)["status"], "converged");
     let w = report(&d)["warnings"].to_string();
     assert!(
         w.contains("outside the model's limits") && w.contains("j1 = "),

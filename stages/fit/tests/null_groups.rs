@@ -12,11 +12,12 @@
 
 mod common;
 
-use common::{link, Rng};
+use common::{assert_converged, link};
 use dhcal_core::point_table::PointTable;
 use dhcal_core::robot::{Convention, JointKind, Robot};
 use dhcal_core::{Kinematics, Observation};
 use dhcal_fit::{fit, FitOptions, Status};
+use dhcal_testkit::Rng;
 use nalgebra::Vector3;
 
 const SIGMA: f64 = 0.28e-3;
@@ -115,6 +116,7 @@ fn a_group_beyond_one_bound_is_fitted_to_the_bounded_optimum() {
         },
     )
     .expect("fit with every parameter free");
+    assert_converged(&free_all, "every parameter free");
     let e = held.report.objective_after;
     let e_truth = cal.len() as f64 * mean_error(&truth, &cal);
     let e_free = free_all.report.objective_after;

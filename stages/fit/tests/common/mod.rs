@@ -1,30 +1,11 @@
-//! Helpers the fit's integration tests share: a seeded generator (uniform and Gaussian
-//! draws, no dependency) and a link built from human units.
+//! Helpers the fit's integration tests share: a link built from human units and the solver
+//! status assertion every fit test makes (the seeded generator is the test kit's,
+//! `dhcal_testkit::Rng`).
 
 #![allow(dead_code)]
 
 use dhcal_core::robot::{JointKind, Link};
-
-/// A 64-bit linear congruential generator: the same points on every machine.
-pub struct Rng(pub u64);
-
-impl Rng {
-    pub fn uniform(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 + 0.5) / ((1u64 << 53) as f64)
-    }
-    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.uniform()
-    }
-    /// Standard normal (Box-Muller).
-    pub fn gauss(&mut self) -> f64 {
-        let (u, v) = (self.uniform(), self.uniform());
-        (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
-    }
-}
+use dhcal_fit::{Fit, Status};
 
 /// A link from d (m), theta (deg), a (m), alpha (deg).
 pub fn link(name: &str, joint: JointKind, d: f64, th_deg: f64, a: f64, al_deg: f64) -> Link {
@@ -40,4 +21,17 @@ pub fn link(name: &str, joint: JointKind, d: f64, th_deg: f64, a: f64, al_deg: f
         com: None,
         extra: Default::default(),
     }
+}
+
+/// The fit ended at a KKT point (`Status::Converged`); `what` names the case in the message,
+/// with the solver's own.
+#[track_caller]
+pub fn assert_converged(f: &Fit, what: &str) {
+    assert_eq!(
+        f.status,
+        Status::Converged,
+        "{what}: {} after {} iterations",
+        f.report.message,
+        f.report.iterations.len()
+    );
 }
