@@ -9,33 +9,18 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use dhcal_core::mcap_io::{MarkerMsg, Stream, StreamReader};
+use dhcal_testkit::{assert_exit, Scratch};
 
+/// A file of shared/data/external (test data kept outside the repository), or None after a
+/// SKIP line when it is absent (a failure under DHCAL_REQUIRE_EXTERNAL=1).
 fn shared(rel: &str) -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data/external")
-        .join(rel);
-    if p.is_file() {
-        Some(p)
-    } else {
-        eprintln!(
-            "SKIP: {} is absent (test data kept outside the repository)",
-            p.display()
-        );
-        None
-    }
+    dhcal_testkit::external(&format!("data/external/{rel}"))
 }
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../core/tests/fixtures/pyomeca-nexus")
         .join(name)
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("dhcal-vicon-formats-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 fn ingest(input: &Path, output: &Path, extra: &[&str]) -> Output {
@@ -63,7 +48,7 @@ fn pycgm2_model_outputs_are_not_markers() {
     let Some(c3d) = shared("c3dorg-vicon/pyCGM2_lower_limb_CGM24_Walking01.c3d") else {
         return;
     };
-    let d = scratch("pycgm2");
+    let d = Scratch::new("vicon-formats-pycgm2");
     let out = d.join("mocap.mcap");
     let o = ingest(&c3d, &out, &["-q"]);
     let err = String::from_utf8_lossy(&o.stderr);
@@ -103,13 +88,12 @@ fn pycgm2_model_outputs_are_not_markers() {
         let want: Vec<_> = idx.iter().map(|&i| ma.positions_m[i]).collect();
         assert_eq!(m.positions_m, want);
     }
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 /// No model-output lists (the pyomeca C3D): the option changes no frame and no metadata.
 #[test]
 fn c3d_without_model_outputs_is_unchanged() {
-    let d = scratch("plain");
+    let d = Scratch::new("vicon-formats-plain");
     let (a, b) = (d.join("a.mcap"), d.join("b.mcap"));
     let c3d = fixture("markers_analogs.c3d");
     let o = ingest(&c3d, &a, &["-q"]);
@@ -119,19 +103,18 @@ fn c3d_without_model_outputs_is_unchanged() {
         String::from_utf8_lossy(&o.stderr)
     );
     let o = ingest(&c3d, &b, &["-q", "--keep-model-outputs"]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
     let (ra, rb) = (read(&a), read(&b));
     assert_eq!(ra.1.len(), 51);
     assert_eq!(ra.0, rb.0);
     assert_eq!(ra.1, rb.1);
     assert_eq!(ra.2, rb.2);
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 /// The audit's case: the names row holds `Robot:B1` twice.
 #[test]
 fn nexus_csv_duplicate_marker_is_refused() {
-    let d = scratch("dup");
+    let d = Scratch::new("vicon-formats-dup");
     let text = "Trajectories\n100\n,,Table:T1,,,Robot:B1,,,Robot:B1,,\n\
 Frame,Sub Frame,X,Y,Z,X,Y,Z,X,Y,Z\n,,mm,mm,mm,mm,mm,mm,mm,mm,mm\n1,0,1,2,3,4,5,6,7,8,9\n";
     let csv = d.join("vicon.csv");
@@ -151,6 +134,5 @@ Frame,Sub Frame,X,Y,Z,X,Y,Z,X,Y,Z\n,,mm,mm,mm,mm,mm,mm,mm,mm,mm\n1,0,1,2,3,4,5,6
     )
     .unwrap();
     let o = ingest(&csv, &out, &[]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let _ = std::fs::remove_dir_all(&d);
+    assert_exit(&o, 0);
 }

@@ -13,19 +13,12 @@ use std::process::Command;
 use dhcal_core::formats::ros2::{encode_cdr, msg, TF_MESSAGE};
 use dhcal_core::mcap_io::{MarkerMsg, Stream, StreamReader};
 use dhcal_ingest_vicon::Ros2Options;
+use dhcal_testkit::{assert_exit, Scratch};
 
+/// The nav2 bag (GPL-3.0 test data, read from the shared folder only), or None after a SKIP
+/// line when it is absent (a failure under DHCAL_REQUIRE_EXTERNAL=1).
 fn nav2() -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data/external/evo-nav2-mcap/nav2_turtlebot.mcap");
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!(
-            "SKIP: {} is absent (GPL-3.0 test data, read from ../shared only)",
-            p.display()
-        );
-        None
-    }
+    dhcal_testkit::external("data/external/evo-nav2-mcap/nav2_turtlebot.mcap")
 }
 
 fn tf(topic: &str, parent: Option<&str>) -> Ros2Options {
@@ -56,7 +49,8 @@ fn read(out: &Path) -> Mocap {
 #[test]
 fn nav2_tf_ingests_one_parent_frame() {
     let Some(bag) = nav2() else { return };
-    let out = std::env::temp_dir().join(format!("dhcal-nav2-{}.mcap", std::process::id()));
+    let d = Scratch::new("vicon-nav2");
+    let out = d.join("mocap.mcap");
     let done = dhcal_ingest_vicon::run_ros2(&bag, &out, &tf("/tf", Some("odom")), true).unwrap();
     assert_eq!(done.frames, 2639);
     assert_eq!(done.notes.len(), 1, "{:?}", done.notes);
@@ -78,7 +72,6 @@ fn nav2_tf_ingests_one_parent_frame() {
         (p[0] + 2.8019).abs() < 1e-4 && (p[1] - 1.0978).abs() < 1e-4 && p[2].abs() < 1e-9,
         "{p:?}"
     );
-    let _ = std::fs::remove_file(&out);
 }
 
 /// nav2's /tf has the parents odom, base_link and map: refused (exit 2), naming each with its
@@ -86,7 +79,8 @@ fn nav2_tf_ingests_one_parent_frame() {
 #[test]
 fn nav2_several_parents_are_refused_unless_one_is_picked() {
     let Some(bag) = nav2() else { return };
-    let out = std::env::temp_dir().join(format!("dhcal-nav2-parents-{}.mcap", std::process::id()));
+    let d = Scratch::new("vicon-nav2-parents");
+    let out = d.join("mocap.mcap");
     let run = |extra: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_dhcal-ingest-vicon"))
             .args([
@@ -139,7 +133,6 @@ fn nav2_several_parents_are_refused_unless_one_is_picked() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("static"), "{err}");
-    let _ = std::fs::remove_file(&out);
 }
 
 #[test]
@@ -149,7 +142,8 @@ fn list_and_missing_topic() {
     for t in ["/odom", "/tf", "/tf_static", "/amcl_pose"] {
         assert!(text.contains(t), "{text}");
     }
-    let out = std::env::temp_dir().join(format!("dhcal-nav2-missing-{}.mcap", std::process::id()));
+    let d = Scratch::new("vicon-nav2-missing");
+    let out = d.join("mocap.mcap");
     let run = Command::new(env!("CARGO_BIN_EXE_dhcal-ingest-vicon"))
         .args([
             "--input",
@@ -161,12 +155,7 @@ fn list_and_missing_topic() {
         ])
         .output()
         .unwrap();
-    assert_eq!(
-        run.status.code(),
-        Some(2),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    assert_exit(&run, 2);
     assert!(!out.exists());
 }
 
@@ -175,7 +164,8 @@ fn list_and_missing_topic() {
 #[test]
 fn gaps_are_counted_per_marker() {
     let csv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../core/tests/fixtures/pyomeca-nexus/markers.csv");
-    let out = std::env::temp_dir().join(format!("dhcal-gaps-{}.mcap", std::process::id()));
+    let d = Scratch::new("vicon-gaps");
+    let out = d.join("mocap.mcap");
     let done = dhcal_ingest_vicon::run(&csv, &out, false, true).unwrap();
     assert_eq!(done.frames, 580);
     assert!(done.notes.is_empty());
@@ -192,7 +182,6 @@ fn gaps_are_counted_per_marker() {
         serde_json::from_str(&meta.metadata["missing_samples"]).unwrap();
     assert_eq!(per.len(), 51);
     assert_eq!(per.values().sum::<u64>(), 305);
-    let _ = std::fs::remove_file(&out);
 }
 
 /// A frame as written: log time, time_s, positions.
@@ -251,19 +240,12 @@ fn write_tf_bag(path: &Path, messages: &[Tf<'_>]) {
     std::fs::write(path, out.into_inner()).unwrap();
 }
 
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("dhcal-vicon-ros2-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
 /// Stamps out of order and one stamp's bodies over two messages: one frame per stamp, in stamp
 /// order, time from the first stamp; a /tf_static stamped 0 is left out (no frame at time 0,
 /// no -1 s), with a note; a NaN translation is a gap.
 #[test]
 fn frames_are_stamps_in_order_and_static_transforms_are_left_out() {
-    let d = scratch("order");
+    let d = Scratch::new("vicon-ros2-order");
     let bag = d.join("bag.mcap");
     write_tf_bag(
         &bag,
@@ -317,7 +299,6 @@ fn frames_are_stamps_in_order_and_static_transforms_are_left_out() {
             (1_000_000_000, 1.0, vec![None, Some([6.0, 0.0, 0.0])]),
         ]
     );
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 /// Two parents: refused naming both and their counts; `--tf-parent` takes one, says how many
@@ -325,7 +306,7 @@ fn frames_are_stamps_in_order_and_static_transforms_are_left_out() {
 /// stamp is refused naming the record; the same pose twice is one.
 #[test]
 fn parents_and_duplicate_poses() {
-    let d = scratch("parents");
+    let d = Scratch::new("vicon-ros2-parents");
     let bag = d.join("bag.mcap");
     write_tf_bag(
         &bag,
@@ -385,14 +366,13 @@ fn parents_and_duplicate_poses() {
         "{text}"
     );
     assert!(!d.join("y.mcap").exists());
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 /// `--tf-parent` on a CSV is a usage error; `--keep-model-outputs` on a bag too.
 #[test]
 fn ros2_flags_elsewhere_are_usage_errors() {
     let csv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../core/tests/fixtures/pyomeca-nexus/markers.csv");
-    let d = scratch("flags");
+    let d = Scratch::new("vicon-ros2-flags");
     let o = Command::new(env!("CARGO_BIN_EXE_dhcal-ingest-vicon"))
         .args([
             "--input",
@@ -404,7 +384,7 @@ fn ros2_flags_elsewhere_are_usage_errors() {
         .arg(d.join("m.mcap"))
         .output()
         .unwrap();
-    assert_eq!(o.status.code(), Some(2));
+    assert_exit(&o, 2);
     assert!(String::from_utf8_lossy(&o.stderr).contains("--tf-parent"));
     let bag = d.join("bag.mcap");
     write_tf_bag(&bag, &[("/tf", vec![("odom", "base", 1, 0, [1.0, 0.0, 0.0])])]);
@@ -418,8 +398,7 @@ fn ros2_flags_elsewhere_are_usage_errors() {
         .arg(d.join("m.mcap"))
         .output()
         .unwrap();
-    assert_eq!(o.status.code(), Some(2));
+    assert_exit(&o, 2);
     assert!(String::from_utf8_lossy(&o.stderr).contains("--keep-model-outputs"));
     assert!(!d.join("m.mcap").exists());
-    let _ = std::fs::remove_dir_all(&d);
 }
