@@ -5,7 +5,7 @@
 //! checks must catch a page with a broken script, an external style sheet or image, or a
 //! missing local file, and a blank render; and `make render` without a browser must fail
 //! saying how to install one and leave no PNG. Without /usr/bin/chromium the browser cases
-//! print why they skip (CI installs it in `.ci/run`).
+//! print why they skip, or fail where `DHCAL_REQUIRE_EXTERNAL=1` (CI installs it in `.ci/run`).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -13,12 +13,14 @@ use std::process::Command;
 use dhcal_e2e::browser::{self, Image};
 use dhcal_e2e::*;
 
+/// The browser, or None after a SKIP line when it is not installed (a failure under
+/// DHCAL_REQUIRE_EXTERNAL=1, as in CI, which installs it).
 fn chromium_or_skip() -> Option<PathBuf> {
     let c = browser::chromium();
     if c.is_none() {
-        eprintln!(
-            "skipping: {} not installed (apt-get install chromium)",
-            browser::chromium_path().display()
+        dhcal_testkit::absent(
+            &format!("{} is not installed", browser::chromium_path().display()),
+            "apt-get install chromium, or set CHROMIUM to the browser",
         );
     }
     c
