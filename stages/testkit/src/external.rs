@@ -36,10 +36,12 @@ pub fn require_external() -> bool {
 /// The file or folder `rel` of the shared data folder (`external("data/paper/tables.json")`),
 /// or None after one `SKIP:` line on stderr when it is absent. Panics instead where
 /// `DHCAL_REQUIRE_EXTERNAL=1`.
+#[track_caller]
 pub fn external(rel: &str) -> Option<PathBuf> {
     resolve(&shared_root(), rel, require_external())
 }
 
+#[track_caller]
 fn resolve(root: &Path, rel: &str, require: bool) -> Option<PathBuf> {
     let p = root.join(rel);
     if p.exists() {
@@ -56,10 +58,12 @@ fn resolve(root: &Path, rel: &str, require: bool) -> Option<PathBuf> {
 /// Something a test needs from outside the repository (`what`, with a `hint` on how to
 /// provide it) is missing: one `SKIP:` line on stderr, or a panic where
 /// `DHCAL_REQUIRE_EXTERNAL=1`. The caller returns early after it.
+#[track_caller]
 pub fn absent(what: &str, hint: &str) {
     report_absent(what, hint, require_external());
 }
 
+#[track_caller]
 fn report_absent(what: &str, hint: &str, require: bool) {
     let test = std::thread::current().name().unwrap_or("?").to_string();
     if require {
