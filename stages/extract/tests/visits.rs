@@ -17,21 +17,9 @@ use dhcal_core::ik::{IkSettings, IkSolver, IkStatus};
 use dhcal_core::mcap_io::{self, JointMsg, MarkerMsg, Stream};
 use dhcal_core::setpoints::{Setpoint, SetpointsDoc, SetpointsSummary, SETPOINTS_SCHEMA};
 use dhcal_core::Kinematics;
+use dhcal_testkit::{paper_arm_path, Arm, Scratch};
 use nalgebra::Vector3;
 use serde_json::{json, Value};
-
-const ROBOT: &str = r#"{
- "schema": "dhcal.robot/1",
- "name": "paper-3dof-right-arm",
- "convention": "dh",
- "links": [
-  {"name": "j1", "joint": "revolute", "d_m": 0.076, "theta_deg": 0, "a_m": 0, "alpha_deg": 90},
-  {"name": "j2", "joint": "revolute", "d_m": 0, "theta_deg": 90, "a_m": 0.4, "alpha_deg": 0},
-  {"name": "j3", "joint": "revolute", "d_m": -0.012, "theta_deg": 0, "a_m": 0, "alpha_deg": 90},
-  {"name": "tool", "joint": "fixed", "d_m": 0.3543, "theta_deg": 0, "a_m": 0, "alpha_deg": 90}
- ]
-}
-"#;
 
 /// Encoder samples per second, and the seconds a visit's dwell and a move last.
 const RATE_HZ: f64 = 200.0;
@@ -43,18 +31,9 @@ const REST_S: f64 = 3.0;
 /// Vicon clock = encoder clock - this, s.
 const CLOCK_OFFSET_S: f64 = 0.4;
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join("extract-visits")
-        .join(name);
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
 /// The board: cavity ids, their positions in the base frame, and the joints of a dwell in each.
 struct Rig {
-    dir: PathBuf,
+    dir: Scratch,
     kin: Kinematics,
     ids: Vec<String>,
     cavities: Vec<Vector3<f64>>,
@@ -64,8 +43,9 @@ struct Rig {
 
 impl Rig {
     fn new(name: &str) -> Rig {
-        let dir = scratch(name);
-        std::fs::write(dir.join("robot.json"), ROBOT).unwrap();
+        let dir = Scratch::new(&format!("extract-visits-{name}"));
+        // The paper's arm, Table 2 (the demo's nominal model).
+        std::fs::copy(paper_arm_path(Arm::Nominal), dir.join("robot.json")).unwrap();
         let robot = artefact::read_robot(&dir.join("robot.json")).unwrap();
         let kin = Kinematics::new(&robot);
         let ik = IkSolver::new(&robot, IkSettings::default());
