@@ -1,5 +1,5 @@
-//! dhcal-compensate end to end: the real binary on fixture files (the paper's arm, nominal and
-//! the paper's Table 5 "normal" calibration, Table 4 points and a circle), asserting exit codes,
+//! dhcal-compensate end to end: the real binary on fixture files (the paper's arm, nominal from
+//! `pipelines/demo` and the paper's Table 5 "normal" calibration, Table 4 points and a circle), asserting exit codes,
 //! the setpoints it writes and the MCAP (its messages and its provenance record), encoder scales
 //! from a session file, the sample limit of long trajectories, and that a failure on either
 //! output leaves neither; and the library on many random reachable targets.
@@ -12,17 +12,12 @@ use dhcal_core::artefact::Provenance;
 use dhcal_core::ik::IkSettings;
 use dhcal_core::setpoints::{PointTarget, SetpointsDoc, TargetsDoc};
 use dhcal_core::Kinematics;
+use dhcal_testkit::{assert_exit, paper_arm_path, Arm, Rng, Scratch};
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/fixtures")
         .join(name)
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("compensate");
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
 }
 
 fn run(args: &[&str]) -> Output {
@@ -38,7 +33,7 @@ fn s(p: &Path) -> &str {
 
 /// Run on the paper's nominal arm with `targets`, writing `out`, plus `extra` flags.
 fn run_paper(targets: &Path, out: &Path, extra: &[&str]) -> Output {
-    let robot = fixture("paper.robot.json");
+    let robot = paper_arm_path(Arm::Nominal);
     let mut args = vec!["--robot", s(&robot), "--targets", s(targets), "--output", s(out)];
     args.extend_from_slice(extra);
     run(&args)
@@ -46,10 +41,11 @@ fn run_paper(targets: &Path, out: &Path, extra: &[&str]) -> Output {
 
 #[test]
 fn points_and_circle_are_compensated() {
-    let (out, mcap) = (scratch("sp.json"), scratch("sp.mcap"));
+    let d = Scratch::new("compensate");
+    let (out, mcap) = (d.join("sp.json"), d.join("sp.mcap"));
     let (robot, nominal, targets) = (
         fixture("calibrated.robot.json"),
-        fixture("paper.robot.json"),
+        paper_arm_path(Arm::Nominal),
         fixture("targets.json"),
     );
     let args = [
@@ -67,7 +63,7 @@ fn points_and_circle_are_compensated() {
         "10",
     ];
     let o = run(&args);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
     let bytes = std::fs::read(&out).unwrap();
     let doc: SetpointsDoc = serde_json::from_slice(&bytes).unwrap();
     assert!(bytes.starts_with(b"{\n  \"schema\": \"dhcal.setpoints/1\""));
@@ -119,21 +115,22 @@ fn points_and_circle_are_compensated() {
     assert_eq!(m["trajectory"], "circle");
     assert_eq!(m["time_s"], 0.5);
     // Same inputs, same bytes.
-    let (out2, mcap2) = (scratch("sp2.json"), scratch("sp2.mcap"));
+    let (out2, mcap2) = (d.join("sp2.json"), d.join("sp2.mcap"));
     let mut args2 = args;
     args2[7] = s(&out2);
     args2[9] = s(&mcap2);
-    assert!(run(&args2).status.success());
+    assert_exit(&run(&args2), 0);
     assert_eq!(std::fs::read(&out2).unwrap(), bytes);
     assert_eq!(std::fs::read(&mcap2).unwrap(), data);
 }
 
 #[test]
 fn encoder_file_overrides_the_robot_scales() {
-    let out = scratch("enc.json");
+    let d = Scratch::new("compensate");
+    let out = d.join("enc.json");
     let o = run(&[
         "--robot",
-        s(&fixture("paper.robot.json")),
+        s(&paper_arm_path(Arm::Nominal)),
         "--targets",
         s(&fixture("targets.json")),
         "--encoders",
@@ -141,7 +138,7 @@ fn encoder_file_overrides_the_robot_scales() {
         "--output",
         s(&out),
     ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
     let doc: SetpointsDoc = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
     let p = &doc.points[2];
     // j3: 2048 counts/rev x 80, zero 500, sign +1.
@@ -152,7 +149,8 @@ fn encoder_file_overrides_the_robot_scales() {
 
 #[test]
 fn target_out_of_reach_exits_1_naming_it() {
-    let targets = scratch("far.targets.json");
+    let d = Scratch::new("compensate");
+    let targets = d.join("far.targets.json");
     std::fs::write(
         &targets,
         r#"{"schema": "dhcal.targets/1", "points": [
@@ -160,10 +158,10 @@ fn target_out_of_reach_exits_1_naming_it() {
             {"id": "far-away", "position_m": [1.5, 0, 0]}]}"#,
     )
     .unwrap();
-    let out = scratch("far.json");
+    let out = d.join("far.json");
     let _ = std::fs::remove_file(&out);
     let o = run_paper(&targets, &out, &[]);
-    assert_eq!(o.status.code(), Some(1));
+    assert_exit(&o, 1);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("\"far-away\"") && !err.contains("\"near\""), "{err}");
     assert!(!out.exists(), "nothing is written when a target fails");
@@ -171,28 +169,29 @@ fn target_out_of_reach_exits_1_naming_it() {
 
 #[test]
 fn bad_input_exits_2_naming_file_and_field() {
-    let targets = scratch("bad.targets.json");
+    let d = Scratch::new("compensate");
+    let targets = d.join("bad.targets.json");
     std::fs::write(
         &targets,
         r#"{"schema": "dhcal.targets/1", "trajectories": [{"id": "t", "waypoints": [
             {"time_s": 1, "position_m": [0.3, 0, 0.2]}, {"time_s": 1, "position_m": [0.3, 0.1, 0.2]}]}]}"#,
     )
     .unwrap();
-    let out = scratch("bad.json");
+    let out = d.join("bad.json");
     let o = run_paper(&targets, &out, &[]);
-    assert_eq!(o.status.code(), Some(2));
+    assert_exit(&o, 2);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         err.contains("bad.targets.json") && err.contains("trajectories[0].waypoints[1].time_s"),
         "{err}"
     );
     // A robot file given as targets: the schema tag is refused first.
-    let o = run_paper(&fixture("paper.robot.json"), &out, &[]);
-    assert_eq!(o.status.code(), Some(2));
+    let o = run_paper(&paper_arm_path(Arm::Nominal), &out, &[]);
+    assert_exit(&o, 2);
     assert!(String::from_utf8_lossy(&o.stderr).contains("dhcal.targets/1"));
     // Bad flag values are usage errors.
     let o = run_paper(&fixture("targets.json"), &out, &["--rate-hz", "0"]);
-    assert_eq!(o.status.code(), Some(2));
+    assert_exit(&o, 2);
 }
 
 #[test]
@@ -200,18 +199,12 @@ fn fk_of_compensated_commands_hits_random_reachable_targets() {
     // Targets made by FK of random joint values of the calibrated model; the library solves
     // them seeded from the nominal model, and FK(IK(x)) = x within 1 µm for every one.
     let cal = dhcal_core::artefact::read_robot(&fixture("calibrated.robot.json")).unwrap();
-    let nom = dhcal_core::artefact::read_robot(&fixture("paper.robot.json")).unwrap();
+    let nom = dhcal_core::artefact::read_robot(&paper_arm_path(Arm::Nominal)).unwrap();
     let kin = Kinematics::new(&cal);
-    let mut state = 12345u64;
-    let mut uniform = move || {
-        state = state
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((state >> 11) as f64) / ((1u64 << 53) as f64)
-    };
+    let mut rng = Rng(12345);
     let points: Vec<PointTarget> = (0..300)
         .map(|i| {
-            let q: Vec<f64> = (0..3).map(|_| (uniform() * 2.0 - 1.0) * 3.1).collect();
+            let q: Vec<f64> = (0..3).map(|_| (rng.unit() * 2.0 - 1.0) * 3.1).collect();
             PointTarget {
                 id: format!("r{i}"),
                 position_m: kin.position(&q).into(),
@@ -248,16 +241,17 @@ fn assert_valid(file: &str, instance: &serde_json::Value) {
 
 #[test]
 fn artefacts_match_their_schemas() {
+    let d = Scratch::new("compensate");
     let read =
         |p: &Path| -> serde_json::Value { serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap() };
     assert_valid("targets.v1.schema.json", &read(&fixture("targets.json")));
     assert_valid("encoders.v1.schema.json", &read(&fixture("encoders.json")));
-    let (out, mcap) = (scratch("schema.json"), scratch("schema.mcap"));
+    let (out, mcap) = (d.join("schema.json"), d.join("schema.mcap"));
     let o = run(&[
         "--robot",
         s(&fixture("calibrated.robot.json")),
         "--nominal",
-        s(&fixture("paper.robot.json")),
+        s(&paper_arm_path(Arm::Nominal)),
         "--targets",
         s(&fixture("targets.json")),
         "--output",
@@ -267,7 +261,7 @@ fn artefacts_match_their_schemas() {
         "--rate-hz",
         "5",
     ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
     assert_valid("setpoints.v1.schema.json", &read(&out));
     let data = std::fs::read(&mcap).unwrap();
     for m in mcap::MessageStream::new(&data).unwrap() {
@@ -312,17 +306,18 @@ fn enc(joint: &str, cpr: f64, gear: f64, zero: f64, sign: i32) -> serde_json::Va
 
 #[test]
 fn session_encoders_give_the_counts() {
+    let d = Scratch::new("compensate");
     // The calibrated fixture declares per-link scales of its own (j2: 4096 x 100, zero 1000,
     // sign -1); --session takes the session's instead, matched by link name (listed here out
     // of link order), the scales dhcal-ingest-encoders reads the recorded counts with.
-    let session = scratch("session.json");
+    let session = d.join("session.json");
     let scales = serde_json::json!([
         enc("j3", 16384.0, 50.0, 300000.0, 1),
         enc("j1", 16384.0, 50.0, 100000.0, 1),
         enc("j2", 16384.0, 50.0, 200000.0, -1)
     ]);
     std::fs::write(&session, serde_json::to_vec(&session_with(scales)).unwrap()).unwrap();
-    let out = scratch("session.sp.json");
+    let out = d.join("session.sp.json");
     let robot = fixture("calibrated.robot.json");
     let targets = fixture("targets.json");
     let args = [
@@ -334,7 +329,7 @@ fn session_encoders_give_the_counts() {
         s(&session),
     ];
     let o = run(&[&args[..], &["--output", s(&out), "--rate-hz", "5"]].concat());
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
     let doc: SetpointsDoc = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
     let per_rad = 16384.0 * 50.0 / std::f64::consts::TAU;
     for sp in doc.points.iter().chain(&doc.trajectories[0].samples) {
@@ -357,11 +352,11 @@ fn session_encoders_give_the_counts() {
     // Refused, exit 2 and nothing written: both --session and --encoders; a session missing a
     // joint; a session entry naming a link the model does not move; a joint given twice.
     let bad = |name: &str, extra: &[&str], scales: Option<serde_json::Value>, want: &[&str]| {
-        let path = scratch(&format!("{name}.session.json"));
+        let path = d.join(format!("{name}.session.json"));
         if let Some(v) = scales {
             std::fs::write(&path, serde_json::to_vec(&session_with(v)).unwrap()).unwrap();
         }
-        let out = scratch(&format!("{name}.sp.json"));
+        let out = d.join(format!("{name}.sp.json"));
         let _ = std::fs::remove_file(&out);
         let session = if extra.is_empty() { s(&path) } else { extra[0] };
         let mut a = vec![
@@ -429,12 +424,13 @@ fn session_encoders_give_the_counts() {
 
 #[test]
 fn mcap_carries_the_setpoints_provenance() {
-    let (out, mcap) = (scratch("prov.json"), scratch("prov.mcap"));
+    let d = Scratch::new("compensate");
+    let (out, mcap) = (d.join("prov.json"), d.join("prov.mcap"));
     let o = run(&[
         "--robot",
         s(&fixture("calibrated.robot.json")),
         "--nominal",
-        s(&fixture("paper.robot.json")),
+        s(&paper_arm_path(Arm::Nominal)),
         "--targets",
         s(&fixture("targets.json")),
         "--output",
@@ -444,7 +440,7 @@ fn mcap_carries_the_setpoints_provenance() {
         "--rate-hz",
         "10",
     ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
     let doc: SetpointsDoc = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
     // The `dhcal` metadata record, as every dhcal MCAP has it: the schema tag (the channel's
     // schema name) and the provenance, here exactly setpoints.json's.
@@ -470,10 +466,11 @@ fn mcap_carries_the_setpoints_provenance() {
 
 #[test]
 fn a_trajectory_beyond_the_sample_limit_is_refused() {
+    let d = Scratch::new("compensate");
     // The audit's crash: waypoints at 0 s and 1e9 s at 100 Hz are 1e11 + 1 samples (the old
     // code aborted allocating 800 GB). Now exit 2 naming the file, the field, the duration, the
     // rate and the limit, and nothing written, JSON or MCAP.
-    let targets = scratch("long.targets.json");
+    let targets = d.join("long.targets.json");
     std::fs::write(
         &targets,
         r#"{"schema": "dhcal.targets/1", "points": [{"id": "p", "position_m": [0.355, -0.275, 0.05]}],
@@ -481,7 +478,7 @@ fn a_trajectory_beyond_the_sample_limit_is_refused() {
             {"time_s": 0, "position_m": [0.35, 0.0, 0.2]}, {"time_s": 1e9, "position_m": [0.3, 0.05, 0.2]}]}]}"#,
     )
     .unwrap();
-    let (out, mcap) = (scratch("long.json"), scratch("long.mcap"));
+    let (out, mcap) = (d.join("long.json"), d.join("long.mcap"));
     let _ = std::fs::remove_file(&out);
     let _ = std::fs::remove_file(&mcap);
     let o = run_paper(&targets, &out, &["--output-mcap", s(&mcap)]);
@@ -498,7 +495,7 @@ fn a_trajectory_beyond_the_sample_limit_is_refused() {
     }
     assert!(!out.exists() && !mcap.exists(), "nothing is written");
     // Each under the limit but over it together: 6000 s at 100 Hz is 600 001 samples each.
-    let targets = scratch("two.targets.json");
+    let targets = d.join("two.targets.json");
     std::fs::write(
         &targets,
         r#"{"schema": "dhcal.targets/1", "trajectories": [
@@ -529,8 +526,8 @@ fn a_trajectory_beyond_the_sample_limit_is_refused() {
     assert!(help.contains(&format!("most {limit} samples")), "{help}");
     // The library refuses it too, before any IK.
     let doc: TargetsDoc =
-        serde_json::from_slice(&std::fs::read(scratch("long.targets.json")).unwrap()).unwrap();
-    let cal = dhcal_core::artefact::read_robot(&fixture("paper.robot.json")).unwrap();
+        serde_json::from_slice(&std::fs::read(d.join("long.targets.json")).unwrap()).unwrap();
+    let cal = dhcal_core::artefact::read_robot(&paper_arm_path(Arm::Nominal)).unwrap();
     let comp = Compensator::new(&cal, None, None, IkSettings::default());
     let e = comp
         .compensate(&doc, 100.0, Provenance::new("test"))
@@ -542,13 +539,14 @@ fn a_trajectory_beyond_the_sample_limit_is_refused() {
 
 #[test]
 fn a_failure_on_either_output_leaves_neither() {
+    let d = Scratch::new("compensate");
     let robot = fixture("calibrated.robot.json");
     let targets = fixture("targets.json");
-    let missing = scratch("no-such-dir");
+    let missing = d.join("no-such-dir");
     let _ = std::fs::remove_dir_all(&missing);
     // The JSON's folder is missing: the MCAP, already written to its temporary file, is not
     // renamed into place (nor left as a temporary file).
-    let mcap = scratch("alone.mcap");
+    let mcap = d.join("alone.mcap");
     let _ = std::fs::remove_file(&mcap);
     let json = missing.join("sp.json");
     let o = run(&[
@@ -562,7 +560,7 @@ fn a_failure_on_either_output_leaves_neither() {
         s(&mcap),
     ]);
     // (An output that cannot be written is a failure of the work: exit 1.)
-    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 1);
     assert!(!mcap.exists(), "the MCAP must not be left without its JSON");
     let leftovers: Vec<_> = std::fs::read_dir(mcap.parent().unwrap())
         .unwrap()
@@ -571,7 +569,7 @@ fn a_failure_on_either_output_leaves_neither() {
         .collect();
     assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
     // The MCAP's folder is missing: no JSON either.
-    let json = scratch("alone.json");
+    let json = d.join("alone.json");
     let _ = std::fs::remove_file(&json);
     let o = run(&[
         "--robot",
@@ -583,6 +581,6 @@ fn a_failure_on_either_output_leaves_neither() {
         "--output-mcap",
         s(&missing.join("sp.mcap")),
     ]);
-    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 1);
     assert!(!json.exists(), "the JSON must not be left without its MCAP");
 }

@@ -13,6 +13,7 @@ use dhcal_core::ik::IkSettings;
 use dhcal_core::iso9283::{self, Circle};
 use dhcal_core::setpoints::{TargetsDoc, TrajectoryTarget, WaypointDoc};
 use dhcal_core::Kinematics;
+use dhcal_testkit::{paper_arm, Arm};
 use nalgebra::{Unit, Vector3};
 
 #[test]
@@ -23,7 +24,7 @@ fn compensation_puts_the_executed_circle_on_the_ideal_one() {
             .join(n)
     };
     let real = read_robot(&fixture("calibrated.robot.json")).unwrap();
-    let nominal = read_robot(&fixture("paper.robot.json")).unwrap();
+    let nominal = paper_arm(Arm::Nominal);
     let (centre, radius, period) = (Vector3::new(0.3, 0.0, 0.2), 0.05, 12.0);
     let omega = std::f64::consts::TAU / period;
     let waypoints = (0..=12)
