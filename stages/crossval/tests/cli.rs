@@ -5,15 +5,10 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use dhcal_testkit::{assert_exit, Scratch};
+
 fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_dhcal-crossval")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("dhcal-crossval-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("scratch");
-    d
 }
 
 fn run(args: &[&str]) -> Output {
@@ -48,7 +43,7 @@ fn observations(dir: &Path, n: usize) -> PathBuf {
 
 #[test]
 fn folds_cover_every_point_once_and_pool_scores_the_truth_zero() {
-    let d = scratch("folds");
+    let d = Scratch::new("crossval-folds");
     let obs = observations(&d, 23);
     let folds = d.join("folds");
     std::fs::create_dir_all(&folds).expect("dir");
@@ -64,7 +59,7 @@ fn folds_cover_every_point_once_and_pool_scores_the_truth_zero() {
         "--output-dir",
         &s(&folds),
     ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
     let manifest: serde_json::Value =
         serde_json::from_slice(&std::fs::read(folds.join("folds.json")).expect("manifest")).expect("json");
     let mut seen = Vec::new();
@@ -129,7 +124,7 @@ fn folds_cover_every_point_once_and_pool_scores_the_truth_zero() {
         "--output",
         &s(&cv),
     ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&cv).expect("cv")).expect("json");
     assert_eq!(v["schema"], "dhcal.crossval/1");
     let pooled = &v["models"][0]["pooled"];
@@ -139,7 +134,7 @@ fn folds_cover_every_point_once_and_pool_scores_the_truth_zero() {
 
 #[test]
 fn bad_input_is_refused_and_nothing_is_written() {
-    let d = scratch("bad");
+    let d = Scratch::new("crossval-bad");
     let obs = observations(&d, 3);
     let out = d.join("out");
     std::fs::create_dir_all(&out).expect("dir");
@@ -153,7 +148,7 @@ fn bad_input_is_refused_and_nothing_is_written() {
         a.extend(args);
         a.extend(["--output-dir", out_s.as_str()]);
         let o = run(&a);
-        assert_eq!(o.status.code(), Some(2));
+        assert_exit(&o, 2);
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(err.contains(says), "{err}");
         assert_eq!(
@@ -171,6 +166,6 @@ fn bad_input_is_refused_and_nothing_is_written() {
         "--output",
         &s(&d.join("cv.json")),
     ]);
-    assert_eq!(o.status.code(), Some(2));
+    assert_exit(&o, 2);
     assert!(String::from_utf8_lossy(&o.stderr).contains("{k}"));
 }
