@@ -11,13 +11,8 @@ use std::process::{Command, Output};
 
 use dhcal_core::artefact::Provenance;
 use dhcal_core::mcap_io::{self, MarkerMsg, Stream};
+use dhcal_testkit::{assert_exit, Scratch};
 use serde_json::{json, Value};
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("table-board");
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
-}
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -99,14 +94,14 @@ fn mocap(path: &Path) {
     w.finish().unwrap().commit().unwrap();
 }
 
-/// Run dhcal-table on `board` and `session` (written under `name`), returning its output and
-/// the cavities file it was asked to write.
-fn table(name: &str, board: &Value, session: &Value) -> (Output, PathBuf) {
+/// Run dhcal-table on `board` and `session` (written under `name` in `dir`), returning its
+/// output and the cavities file it was asked to write.
+fn table(dir: &Path, name: &str, board: &Value, session: &Value) -> (Output, PathBuf) {
     let (b, se, m, out) = (
-        scratch(&format!("{name}.board.json")),
-        scratch(&format!("{name}.session.json")),
-        scratch(&format!("{name}.mocap.mcap")),
-        scratch(&format!("{name}.cavities.json")),
+        dir.join(format!("{name}.board.json")),
+        dir.join(format!("{name}.session.json")),
+        dir.join(format!("{name}.mocap.mcap")),
+        dir.join(format!("{name}.cavities.json")),
     );
     std::fs::write(&b, serde_json::to_vec_pretty(board).unwrap()).unwrap();
     std::fs::write(&se, serde_json::to_vec_pretty(session).unwrap()).unwrap();
@@ -129,8 +124,8 @@ fn table(name: &str, board: &Value, session: &Value) -> (Output, PathBuf) {
 }
 
 /// The run must fail with exit 2, its message holding every one of `want`, and write nothing.
-fn refused(name: &str, board: &Value, session: &Value, want: &[&str]) {
-    let (o, out) = table(name, board, session);
+fn refused(dir: &Path, name: &str, board: &Value, session: &Value, want: &[&str]) {
+    let (o, out) = table(dir, name, board, session);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{name}: {err}");
     for w in want {
@@ -142,13 +137,15 @@ fn refused(name: &str, board: &Value, session: &Value, want: &[&str]) {
 
 #[test]
 fn good_layout_carries_the_machining_sigma() {
+    let d = Scratch::new("table-board");
     let base = session(points(&BASE_MARKERS));
     let (o, out) = table(
+        &d,
         "good",
         &board(json!(0.0002), points(&BOARD_MARKERS), cavities()),
         &base,
     );
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
     let doc: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
     for c in doc["cavities"].as_array().unwrap() {
         let sigma = c["sigma_m"].as_f64().unwrap();
@@ -157,30 +154,35 @@ fn good_layout_carries_the_machining_sigma() {
     assert!((doc["cavities"][1]["position_m"][0].as_f64().unwrap() - 0.4).abs() < 1e-12);
     // 0 m (exact machining, the default when absent) is allowed too.
     let (o, _) = table(
+        &d,
         "exact",
         &board(json!(0.0), points(&BOARD_MARKERS), cavities()),
         &base,
     );
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
     let (o, _) = table(
+        &d,
         "absent",
         &board(Value::Null, points(&BOARD_MARKERS), cavities()),
         &base,
     );
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
 }
 
 #[test]
 fn negative_cavity_sigma_is_refused() {
+    let d = Scratch::new("table-board");
     // The audit's board: cavity_sigma_m -1 came out as sigma_m = 1 m for every cavity.
     let base = session(points(&BASE_MARKERS));
     refused(
+        &d,
         "negative",
         &board(json!(-1), points(&BOARD_MARKERS), cavities()),
         &base,
         &["negative.board.json: field cavity_sigma_m:", ">= 0", "got -1"],
     );
     refused(
+        &d,
         "tiny-negative",
         &board(json!(-1e-9), points(&BOARD_MARKERS), cavities()),
         &base,
@@ -190,12 +192,14 @@ fn negative_cavity_sigma_is_refused() {
 
 #[test]
 fn duplicate_names_are_refused_naming_both_entries() {
+    let d = Scratch::new("table-board");
     let base = session(points(&BASE_MARKERS));
     // The audit's board: Table:T1 twice (at two places), which used to read as a 139.694 mm
     // registration residual.
     let mut markers = points(&BOARD_MARKERS);
     markers[3]["name"] = json!("Table:T1");
     refused(
+        &d,
         "dup-marker",
         &board(json!(0.0), markers, cavities()),
         &base,
@@ -212,6 +216,7 @@ fn duplicate_names_are_refused_naming_both_entries() {
         {"id": "c01", "position_m": [0.35, 0.0, 0.0]}
     ]);
     refused(
+        &d,
         "dup-cavity",
         &board(json!(0.0), points(&BOARD_MARKERS), cav),
         &base,
@@ -226,6 +231,7 @@ fn duplicate_names_are_refused_naming_both_entries() {
     let mut twice = points(&BASE_MARKERS);
     twice.push(json!({"name": "Base:B2", "position_m": [0.0, 0.2, 0.0]}));
     refused(
+        &d,
         "dup-base",
         &good_board,
         &session(twice),
@@ -238,6 +244,7 @@ fn duplicate_names_are_refused_naming_both_entries() {
     let mut shared = points(&BOARD_MARKERS);
     shared[2]["name"] = json!("Base:B3");
     refused(
+        &d,
         "shared",
         &board(json!(0.0), shared, cavities()),
         &base,
