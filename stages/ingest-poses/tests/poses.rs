@@ -7,6 +7,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use dhcal_testkit::{assert_exit, Scratch};
 use serde_json::Value;
 
 const BIN: &str = env!("CARGO_BIN_EXE_dhcal-ingest-poses");
@@ -30,25 +31,13 @@ fn example(rel: &str) -> PathBuf {
         .join(rel)
 }
 
-/// A fresh empty directory for one test.
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("dhcal-ingest-poses-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
 fn run(args: &[&str]) -> Output {
     Command::new(BIN).args(args).output().expect("the binary runs")
 }
 
 fn ok(args: &[&str]) -> Value {
     let out = run(args);
-    assert!(
-        out.status.success(),
-        "{args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_exit(&out, 0);
     let at = args.iter().position(|a| *a == "--output").unwrap();
     serde_json::from_slice(&std::fs::read(args[at + 1]).unwrap()).unwrap()
 }
@@ -144,7 +133,7 @@ fn robot(dir: &Path, names: &[&str], prismatic: usize) -> PathBuf {
 
 #[test]
 fn talos_table_gives_61_points_of_9_joints_with_the_files_values_and_the_same_bytes_twice() {
-    let dir = scratch("talos");
+    let dir = Scratch::new("ingest-poses-talos");
     let input = example("talos/talos_left_arm_02_10_contact.csv");
     let out = dir.join("out.json");
     let args = [
@@ -192,7 +181,7 @@ fn talos_table_gives_61_points_of_9_joints_with_the_files_values_and_the_same_by
 
     let first = std::fs::read(&out).unwrap();
     let again = run(&args);
-    assert!(again.status.success());
+    assert_exit(&again, 0);
     assert_eq!(
         std::fs::read(&out).unwrap(),
         first,
@@ -207,7 +196,7 @@ fn talos_table_gives_61_points_of_9_joints_with_the_files_values_and_the_same_by
 
 #[test]
 fn tiago_table_takes_its_columns_from_the_robot_prismatic_first() {
-    let dir = scratch("tiago");
+    let dir = Scratch::new("ingest-poses-tiago");
     let input = example("tiago/qualysis_base_hand_calibration.csv");
     let robot = robot(&dir, &TIAGO_JOINTS, 1);
     let out = dir.join("out.json");
@@ -261,7 +250,7 @@ fn tiago_table_takes_its_columns_from_the_robot_prismatic_first() {
 
 #[test]
 fn positioner_yaml_gives_205_points_of_2_joints_with_unit_orientations_in_file_order() {
-    let dir = scratch("positioner");
+    let dir = Scratch::new("ingest-poses-positioner");
     let input = example("positioner/measurements.yaml");
     let out = dir.join("out.json");
     let doc = ok(&[
@@ -347,7 +336,7 @@ fn csv_args<'a>(input: &'a str, out: &'a str) -> Vec<&'a str> {
 
 #[test]
 fn bad_csv_tables_are_refused_naming_file_line_and_column() {
-    let dir = scratch("bad-csv");
+    let dir = Scratch::new("ingest-poses-bad-csv");
     let out = dir.join("out.json");
     let out = out.to_str().unwrap();
     let cases: &[(&str, &[u8], &[&str])] = &[
@@ -437,7 +426,7 @@ fn bad_csv_tables_are_refused_naming_file_line_and_column() {
 
 #[test]
 fn a_bom_is_accepted_and_millimetres_are_converted() {
-    let dir = scratch("bom");
+    let dir = Scratch::new("ingest-poses-bom");
     let out = dir.join("out.json");
     let mut bytes = b"\xEF\xBB\xBF".to_vec();
     bytes.extend_from_slice(b"id,x,y,z,q1,q2\na,115.4,-258.1,7,0.5,0.1\nb,98.5,-240.2,364.4,0.6,0.1\n");
@@ -456,7 +445,7 @@ fn a_bom_is_accepted_and_millimetres_are_converted() {
 
 #[test]
 fn joint_count_and_degrees_are_checked_against_the_robot() {
-    let dir = scratch("robot");
+    let dir = Scratch::new("ingest-poses-robot");
     let out = dir.join("out.json");
     let out_s = out.to_str().unwrap();
     let robot = robot(&dir, &["q1", "q2", "q3"], 0);
@@ -537,7 +526,7 @@ fn joint_count_and_degrees_are_checked_against_the_robot() {
 
 #[test]
 fn bad_yaml_files_are_refused_naming_file_key_and_field() {
-    let dir = scratch("bad-yaml");
+    let dir = Scratch::new("ingest-poses-bad-yaml");
     let out = dir.join("out.json");
     let out = out.to_str().unwrap();
     let entry = |key: &str, cam: &str, x: &str, qw: &str, joints: &str| {
@@ -607,7 +596,7 @@ fn bad_yaml_files_are_refused_naming_file_key_and_field() {
 
 #[test]
 fn usage_errors_exit_2() {
-    let dir = scratch("usage");
+    let dir = Scratch::new("ingest-poses-usage");
     let out = dir.join("out.json");
     let out = out.to_str().unwrap();
     let input = table(&dir, "t.csv", GOOD.as_bytes());
