@@ -7,16 +7,12 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use dhcal_core::mcap_io::{JointMsg, Stream, StreamReader};
-
-const ROBOT: &str = r#"{"schema":"dhcal.robot/1","name":"paper","convention":"dh","links":[
- {"name":"j1","joint":"revolute","d_m":0.076,"theta_deg":0,"a_m":0,"alpha_deg":90},
- {"name":"j2","joint":"revolute","d_m":0,"theta_deg":90,"a_m":0.4,"alpha_deg":0},
- {"name":"j3","joint":"revolute","d_m":-0.012,"theta_deg":0,"a_m":0,"alpha_deg":90},
- {"name":"tool","joint":"fixed","d_m":0.3543,"theta_deg":0,"a_m":0,"alpha_deg":90}]}"#;
+use dhcal_testkit::{assert_exit, paper_arm_path, Arm, Scratch};
 
 /// A session whose joints j1..j3 read `columns`.
 fn session(dir: &Path, columns: [&str; 3]) -> PathBuf {
-    std::fs::write(dir.join("robot.json"), ROBOT).unwrap();
+    // The paper's arm (the demo's nominal model).
+    std::fs::copy(paper_arm_path(Arm::Nominal), dir.join("robot.json")).unwrap();
     let joints: Vec<_> = ["j1", "j2", "j3"]
         .iter()
         .zip(columns)
@@ -34,13 +30,6 @@ fn session(dir: &Path, columns: [&str; 3]) -> PathBuf {
     let p = dir.join("session.json");
     std::fs::write(&p, serde_json::to_vec_pretty(&s).unwrap()).unwrap();
     p
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("dhcal-enc-csv-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 fn ingest(dir: &Path, csv: &str, columns: [&str; 3]) -> Output {
@@ -62,20 +51,19 @@ const GOOD: &str = "time_s,j1_counts,j2_counts,j3_counts\n0.0,0,1024,2048\n0.01,
 
 #[test]
 fn a_good_log_ingests() {
-    let d = tmp("good");
+    let d = Scratch::new("enc-csv-good");
     let o = ingest(&d, GOOD, COLUMNS);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
     let r: StreamReader<_, JointMsg> = StreamReader::open(&d.join("joints.mcap"), Stream::Joints).unwrap();
     let got: Vec<(u64, JointMsg)> = r.map(|m| m.unwrap()).collect();
     assert_eq!(got.len(), 2);
     assert_eq!(got[0].1.counts, Some(vec![0, 1024, 2048]));
     assert_eq!(got[0].1.joints_rad[1], std::f64::consts::FRAC_PI_2);
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]
 fn a_byte_order_mark_is_accepted_in_the_csv_and_in_the_json_inputs() {
-    let d = tmp("bom");
+    let d = Scratch::new("enc-csv-bom");
     let s = session(&d, COLUMNS);
     // Windows editors and spreadsheet exports start the text with U+FEFF.
     for p in [s.clone(), d.join("robot.json")] {
@@ -93,17 +81,16 @@ fn a_byte_order_mark_is_accepted_in_the_csv_and_in_the_json_inputs() {
         .arg(d.join("joints.mcap"))
         .output()
         .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
     let r: StreamReader<_, JointMsg> = StreamReader::open(&d.join("joints.mcap"), Stream::Joints).unwrap();
     let got: Vec<(u64, JointMsg)> = r.map(|m| m.unwrap()).collect();
     assert_eq!(got.len(), 2);
     assert_eq!(got[1].1.counts, Some(vec![1, 1025, 2049]));
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]
 fn a_header_column_twice_is_refused() {
-    let d = tmp("dupcol");
+    let d = Scratch::new("enc-csv-dupcol");
     let csv = "time_s,j1_counts,j2_counts,j3_counts,j2_counts\n0.0,0,1024,2048,0\n";
     let o = ingest(&d, csv, COLUMNS);
     let err = String::from_utf8_lossy(&o.stderr);
@@ -113,12 +100,11 @@ fn a_header_column_twice_is_refused() {
         "{err}"
     );
     assert!(!d.join("joints.mcap").exists());
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]
 fn two_joints_on_one_column_are_refused() {
-    let d = tmp("dupjoint");
+    let d = Scratch::new("enc-csv-dupjoint");
     let o = ingest(&d, GOOD, ["j1_counts", "j1_counts", "j3_counts"]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
@@ -127,12 +113,11 @@ fn two_joints_on_one_column_are_refused() {
         "{err}"
     );
     assert!(!d.join("joints.mcap").exists());
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]
 fn a_joint_on_the_time_column_is_refused() {
-    let d = tmp("timecol");
+    let d = Scratch::new("enc-csv-timecol");
     let o = ingest(&d, GOOD, ["j1_counts", "time_s", "j3_counts"]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
@@ -140,5 +125,4 @@ fn a_joint_on_the_time_column_is_refused() {
         err.contains("session.json: field encoders.joints[1].column: joint \"j2\" reads column \"time_s\", the time column"),
         "{err}"
     );
-    let _ = std::fs::remove_dir_all(&d);
 }

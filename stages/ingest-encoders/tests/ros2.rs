@@ -9,15 +9,11 @@ use std::path::{Path, PathBuf};
 
 use dhcal_core::formats::ros2::{encode_cdr, msg};
 use dhcal_core::mcap_io::{JointMsg, Stream, StreamReader};
-
-const ROBOT: &str = r#"{"schema":"dhcal.robot/1","name":"paper","convention":"dh","links":[
- {"name":"j1","joint":"revolute","d_m":0.076,"theta_deg":0,"a_m":0,"alpha_deg":90},
- {"name":"j2","joint":"revolute","d_m":0,"theta_deg":90,"a_m":0.4,"alpha_deg":0},
- {"name":"j3","joint":"revolute","d_m":-0.012,"theta_deg":0,"a_m":0,"alpha_deg":90},
- {"name":"tool","joint":"fixed","d_m":0.3543,"theta_deg":0,"a_m":0,"alpha_deg":90}]}"#;
+use dhcal_testkit::{paper_arm_path, Arm, Scratch};
 
 fn session(dir: &Path) -> PathBuf {
-    std::fs::write(dir.join("robot.json"), ROBOT).unwrap();
+    // The paper's arm (the demo's nominal model).
+    std::fs::copy(paper_arm_path(Arm::Nominal), dir.join("robot.json")).unwrap();
     let joints: Vec<_> = ["j1", "j2", "j3"]
         .iter()
         .map(|j| serde_json::json!({"joint": j, "column": format!("arm_{j}"), "counts_per_rev": 4096, "gear_ratio": 1, "zero_counts": 0, "sign": 1}))
@@ -72,16 +68,9 @@ fn bag(path: &Path, samples: &[(i32, Vec<&str>, Vec<f64>)]) {
     std::fs::write(path, out.into_inner()).unwrap();
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("dhcal-enc-ros2-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
 #[test]
 fn joint_states_map_by_name() {
-    let d = tmp("ok");
+    let d = Scratch::new("enc-ros2-ok");
     let s = session(&d);
     bag(
         &d.join("bag.mcap"),
@@ -101,12 +90,11 @@ fn joint_states_map_by_name() {
     assert_eq!(got[0].1.joints_rad, vec![0.1, 0.2, 0.3]);
     assert_eq!(got[1].1.joints_rad, vec![0.4, 0.5, 0.6]);
     assert!((got[1].1.time_s - 1.0).abs() < 1e-12);
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]
 fn missing_joint_names_the_record() {
-    let d = tmp("missing");
+    let d = Scratch::new("enc-ros2-missing");
     let s = session(&d);
     bag(
         &d.join("bag.mcap"),
@@ -126,19 +114,17 @@ fn missing_joint_names_the_record() {
         "{text}"
     );
     assert!(!d.join("joints.mcap").exists());
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 /// Ingest `samples` from a fresh bag; the error text, and that nothing was written.
 fn refused(name: &str, samples: &[(i32, Vec<&str>, Vec<f64>)]) -> String {
-    let d = tmp(name);
+    let d = Scratch::new(&format!("enc-ros2-{name}"));
     let s = session(&d);
     bag(&d.join("bag.mcap"), samples);
     let e =
         dhcal_ingest_encoders::run_ros2(&d.join("bag.mcap"), &s, &d.join("joints.mcap"), &[]).unwrap_err();
     assert_eq!(e.exit_code(), 2, "{e}");
     assert!(!d.join("joints.mcap").exists(), "nothing written");
-    let _ = std::fs::remove_dir_all(&d);
     e.to_string()
 }
 
