@@ -4,29 +4,19 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use dhcal_testkit::{assert_exit, paper_arm_path, repo, Arm, Scratch};
 use serde_json::{json, Value};
 
 fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_dhcal-design")
 }
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
 fn nominal() -> PathBuf {
-    root().join("pipelines/demo/nominal.robot.json")
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("dhcal-design-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    paper_arm_path(Arm::Nominal)
 }
 
 fn validator(kind: &str) -> jsonschema::Validator {
-    let dir = root().join("schemas");
+    let dir = repo("schemas");
     let load = |f: &str| -> Value { serde_json::from_slice(&std::fs::read(dir.join(f)).unwrap()).unwrap() };
     jsonschema::options()
         .with_resource(
@@ -58,7 +48,7 @@ fn candidates(dir: &Path, n: usize, seed: u64) -> PathBuf {
         "--output",
         p(&out),
     ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
     out
 }
 
@@ -97,7 +87,7 @@ fn refused(cands: &Path, count: &str, extra: &[&str]) -> String {
 
 #[test]
 fn outputs_match_schemas_and_are_deterministic() {
-    let dir = tmp("det");
+    let dir = Scratch::new("design-cli-det");
     let c = candidates(&dir, 300, 3);
     let cv: Value = serde_json::from_slice(&std::fs::read(&c).unwrap()).unwrap();
     assert!(validator("candidates").is_valid(&cv));
@@ -133,7 +123,7 @@ fn outputs_match_schemas_and_are_deterministic() {
                 "--output",
                 p(out),
             ]);
-            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            assert_exit(&o, 0);
         }
         assert_eq!(
             std::fs::read(&a).unwrap(),
@@ -159,7 +149,7 @@ fn outputs_match_schemas_and_are_deterministic() {
 
 #[test]
 fn free_fix_and_bound_flags_are_dhcal_fits() {
-    let dir = tmp("flags");
+    let dir = Scratch::new("design-cli-flags");
     let c = candidates(&dir, 200, 4);
     let out = dir.join("d.json");
     let o = run(&[
@@ -180,7 +170,7 @@ fn free_fix_and_bound_flags_are_dhcal_fits() {
         "--output",
         p(&out),
     ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
     let d: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
     assert_eq!(
         d["free"],
@@ -191,7 +181,7 @@ fn free_fix_and_bound_flags_are_dhcal_fits() {
 
 #[test]
 fn further_point_fields_are_carried_into_the_design() {
-    let dir = tmp("group");
+    let dir = Scratch::new("design-cli-group");
     let points: Vec<Value> = (0..40)
         .map(|i| {
             let t = i as f64 * 0.37;
@@ -215,7 +205,7 @@ fn further_point_fields_are_carried_into_the_design() {
         "--output",
         p(&out),
     ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
     let d: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
     assert!(validator("design").is_valid(&d));
     let pts = d["points"].as_array().unwrap();
@@ -229,7 +219,7 @@ fn further_point_fields_are_carried_into_the_design() {
 
 #[test]
 fn bad_inputs_are_refused_naming_file_and_field() {
-    let dir = tmp("bad");
+    let dir = Scratch::new("design-cli-bad");
     let c = candidates(&dir, 50, 5);
     // K larger than the candidates.
     let e = refused(&c, "51", &[]);

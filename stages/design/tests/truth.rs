@@ -11,13 +11,10 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use dhcal_core::{Kinematics, Robot};
+use dhcal_testkit::{paper_arm_path, Scratch};
 use serde_json::{json, Value};
 
 const SIGMA: f64 = 0.00028;
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
 
 fn design_bin() -> &'static str {
     env!("CARGO_BIN_EXE_dhcal-design")
@@ -34,13 +31,6 @@ fn fit_bin() -> PathBuf {
         fit.display()
     );
     fit
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("dhcal-design-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 fn read(path: &Path) -> Value {
@@ -80,8 +70,8 @@ struct Arm {
 /// The paper's arm in a working range of its joints: 20 of 1000.
 fn paper() -> Arm {
     Arm {
-        nominal: root().join("pipelines/demo/nominal.robot.json"),
-        truth: root().join("pipelines/demo/truth.robot.json"),
+        nominal: paper_arm_path(dhcal_testkit::Arm::Nominal),
+        truth: paper_arm_path(dhcal_testkit::Arm::Truth),
         range_deg: vec![[-70.0, 10.0], [-80.0, -10.0], [15.0, 90.0]],
         candidates: 1000,
         count: 20,
@@ -144,13 +134,13 @@ fn ok(o: std::process::Output, what: &str) {
 /// The set up: candidates, design, and the candidates' joints by id.
 struct Setup {
     arm: Arm,
-    dir: PathBuf,
+    dir: Scratch,
     candidates: Vec<(String, Vec<f64>)>,
     design: Value,
 }
 
 fn setup(name: &str, arm: Arm) -> Setup {
-    let dir = tmp(name);
+    let dir = Scratch::new(&format!("design-{name}"));
     let limited = limited_nominal(&arm, &dir);
     let (n, k) = (arm.candidates.to_string(), arm.count.to_string());
     let cands = dir.join("candidates.json");
@@ -260,7 +250,9 @@ fn fit(s: &Setup, ids: &[String], seed: u64, tag: &str, fix: &[String]) -> (Robo
         ),
         "dhcal-fit",
     );
-    (robot(&out), read(&report))
+    let report = read(&report);
+    assert_eq!(report["status"], "converged", "{tag}: {}", report["message"]);
+    (robot(&out), report)
 }
 
 /// Mean position error (m) of `model` against the truth on 200 poses of the working range
