@@ -277,6 +277,35 @@ pub fn validate_artefacts(dir: &Path) -> Vec<String> {
     kinds
 }
 
+/// The solver status of every fit of an artefact folder (`fit-<name>/fit.json`), by name;
+/// panics when there is none.
+pub fn fit_statuses(art: &Path) -> Vec<(String, String)> {
+    let mut out: Vec<(String, String)> = std::fs::read_dir(art)
+        .unwrap_or_else(|e| panic!("{}: {e}", art.display()))
+        .map(|e| e.expect("entry").path())
+        .filter(|d| d.is_dir())
+        .filter_map(|d| {
+            let name = d.file_name()?.to_str()?.strip_prefix("fit-")?.to_string();
+            let f = d.join("fit.json");
+            let bytes = std::fs::read(&f).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+            let doc: Value =
+                serde_json::from_slice(&bytes).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+            Some((name, doc["status"].as_str().expect("status").to_string()))
+        })
+        .collect();
+    assert!(!out.is_empty(), "no fit-*/fit.json in {}", art.display());
+    out.sort();
+    out
+}
+
+/// Every fit of `art` ended at a KKT point (`"converged"`).
+#[track_caller]
+pub fn assert_fits_converged(art: &Path) {
+    for (name, status) in fit_statuses(art) {
+        assert_eq!(status, "converged", "fit {name} in {}", art.display());
+    }
+}
+
 /// The `summary` of a verification.json as (model, average mm, improvement %).
 pub fn summary(verification: &Path) -> Vec<(String, f64, f64)> {
     let v: Value = serde_json::from_slice(&std::fs::read(verification).expect("verification")).expect("json");

@@ -20,6 +20,7 @@ fn geometric_only_reaches_the_noise_floor() {
         String::from_utf8_lossy(&o.stderr)
     );
     let art = out.join("session");
+    assert_fits_converged(&art);
     let kinds = validate_artefacts(&art);
     for k in ["cavities", "joints", "mocap", "observations", "verification"] {
         assert!(kinds.contains(&k.to_string()), "no {k} artefact among {kinds:?}");
@@ -101,6 +102,7 @@ fn demo_with_backlash_shows_the_papers_pattern() {
         String::from_utf8_lossy(&o.stderr)
     );
     validate_artefacts(&out.join("demo"));
+    assert_fits_converged(&out.join("demo"));
     let demo = summary(&out.join("demo/verification.json"));
 
     // Closed loop with backlash: commanding with the calibrated model beats commanding with the

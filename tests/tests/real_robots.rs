@@ -214,8 +214,8 @@ fn talos_beats_registration_and_matches_a_least_squares_reference() {
         fit <= 1.05 * reference,
         "dhcal {fit:.3} mm vs the least-squares reference {reference:.3} mm"
     );
+    assert_fits_converged(&art);
     let f = json(&art.join("fit-default/fit.json"));
-    assert_eq!(f["status"], "converged");
     assert_eq!(f["frame"], "measurement");
     let report = std::fs::read_to_string(art.join("report.md")).expect("report");
     assert!(
@@ -246,6 +246,7 @@ fn talos_beats_registration_and_matches_a_least_squares_reference() {
 #[test]
 fn tiago_names_its_bad_row_and_without_it_beats_registration() {
     let art = calibrate("tiago");
+    assert_fits_converged(&art);
     let f = json(&art.join("fit-default/fit.json"));
     let outliers: Vec<&str> = f["outliers"]
         .as_array()
@@ -264,6 +265,7 @@ fn tiago_names_its_bad_row_and_without_it_beats_registration() {
         .iter()
         .any(|v| v == "row10"));
     let clean = calibrate("tiago-clean");
+    assert_fits_converged(&clean);
     let cv = json(&clean.join("crossval.json"));
     let (reg, fit) = (pooled_rms(&cv, "registration"), pooled_rms(&cv, "default"));
     let reference = reference_rms(&clean, &robot(&clean.join("robot.json")));
@@ -444,6 +446,6 @@ fn the_positioner_from_its_yaml_beats_registration() {
     );
     // A real sensor at a few tenths of a millimetre: the held-out error is at that floor.
     assert!(fit < 1.0, "held-out RMS {fit:.3} mm");
-    assert_eq!(json(&art.join("fit-default/fit.json"))["status"], "converged");
+    assert_fits_converged(&art);
     calibrated_urdf_has_the_fitted_kinematics(&art, "positioner_mount", "link_2");
 }
