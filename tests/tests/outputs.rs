@@ -80,6 +80,8 @@ fn fit_writes_neither_output_when_one_cannot_be_written_and_clears_stale_tempora
     let o = fit(&dir.join("cal.json"));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_ne!(std::fs::read(&report).unwrap(), b"old report\n");
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    assert_eq!(doc["status"], "converged", "{}", doc["message"]);
     assert_eq!(temporaries(&dir), [live]);
 }
 
