@@ -5,54 +5,42 @@
 //! another chain exit 2 with the element named and write nothing; `urdf` without `--onto` still
 //! exports a fresh URDF.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Output};
 
 use dhcal_core::{artefact, Kinematics};
+use dhcal_testkit::{assert_exit, workspace_root, Scratch};
 use serde_json::Value;
 
 fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_dhcal-model")
 }
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
 const TALOS: &str = "pipelines/examples/talos/talos_full_v2.urdf";
 const TIAGO: &str = "pipelines/examples/tiago/tiago_48_schunk.urdf";
 
-/// A scratch directory of this test, removed when dropped.
-struct Dir(PathBuf);
+/// A scratch directory of this test (the test kit's, removed when dropped).
+struct Dir(Scratch);
 
 impl Dir {
     fn new(name: &str) -> Self {
-        let d = std::env::temp_dir().join(format!("dhcal-model-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        Dir(d)
+        Dir(Scratch::new(&format!("model-{name}")))
     }
     fn path(&self, f: &str) -> PathBuf {
         self.0.join(f)
     }
 }
 
-impl Drop for Dir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
 fn run(args: &[&str]) -> Output {
     Command::new(bin())
-        .current_dir(root())
+        .current_dir(workspace_root())
         .args(args)
         .output()
         .unwrap()
 }
 
 fn validator() -> jsonschema::Validator {
-    let dir = root().join("schemas");
+    let dir = workspace_root().join("schemas");
     let load = |f: &str| -> Value { serde_json::from_slice(&std::fs::read(dir.join(f)).unwrap()).unwrap() };
     jsonschema::options()
         .with_resource(
@@ -91,13 +79,13 @@ fn import_validates_records_its_input_and_is_deterministic() {
         "0.01,-0.02,0.05",
         "a.json",
     );
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_exit(&out, 0);
     let bytes = std::fs::read(dir.path("a.json")).unwrap();
     let doc: Value = serde_json::from_slice(&bytes).unwrap();
     let v = validator();
     let errors: Vec<String> = v.iter_errors(&doc).map(|e| e.to_string()).collect();
     assert!(errors.is_empty(), "{errors:?}");
-    let sha = artefact::sha256_hex(&std::fs::read(root().join(TALOS)).unwrap());
+    let sha = artefact::sha256_hex(&std::fs::read(workspace_root().join(TALOS)).unwrap());
     assert_eq!(doc["provenance"]["inputs"]["urdf"]["sha256"], Value::from(sha));
     assert_eq!(doc["provenance"]["inputs"]["urdf"]["file"], Value::from(TALOS));
     assert_eq!(doc["links"].as_array().unwrap().len(), 9);
@@ -130,7 +118,7 @@ fn import_validates_records_its_input_and_is_deterministic() {
         "--joints-deg",
         "0,0,0,10,0,-30,0,0,0",
     ]);
-    assert!(fk.status.success(), "{}", String::from_utf8_lossy(&fk.stderr));
+    assert_exit(&fk, 0);
 }
 
 #[test]
@@ -166,7 +154,7 @@ fn calibrated_model_written_onto_the_urdf_imports_to_the_same_kinematics() {
         "--output",
         out_urdf.to_str().unwrap(),
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_exit(&out, 0);
     let text = std::fs::read_to_string(&out_urdf).unwrap();
     assert!(text.contains("<link name=\"wrist_ft_tool_link_measured_point\"/>"));
     assert!(!text.contains("dhcal_measurement_frame"), "the base did not move");
@@ -179,7 +167,7 @@ fn calibrated_model_written_onto_the_urdf_imports_to_the_same_kinematics() {
         "0,0,0",
         "re.json",
     );
-    assert!(re.status.success(), "{}", String::from_utf8_lossy(&re.stderr));
+    assert_exit(&re, 0);
     let cal = artefact::read_robot(&dir.path("cal.json")).unwrap();
     let again = artefact::read_robot(&dir.path("re.json")).unwrap();
     let (k1, k2) = (Kinematics::new(&cal), Kinematics::new(&again));
@@ -211,7 +199,7 @@ fn calibrated_model_written_onto_the_urdf_imports_to_the_same_kinematics() {
         "--output",
         refused.to_str().unwrap(),
     ]);
-    assert_eq!(out.status.code(), Some(2));
+    assert_exit(&out, 2);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("cal.json: field links:") && err.contains("torso_lift_joint"),
@@ -220,7 +208,7 @@ fn calibrated_model_written_onto_the_urdf_imports_to_the_same_kinematics() {
     assert!(!refused.exists());
     // --onto needs --base and --tip.
     let out = run(&["urdf", "--robot", "x.json", "--onto", TALOS, "--output", "-"]);
-    assert_eq!(out.status.code(), Some(2));
+    assert_exit(&out, 2);
 }
 
 #[test]
@@ -257,10 +245,10 @@ fn bad_urdf_exits_2_names_the_element_and_writes_nothing() {
         "1,2",
         "never.json",
     );
-    assert_eq!(out.status.code(), Some(2));
+    assert_exit(&out, 2);
     assert!(String::from_utf8_lossy(&out.stderr).contains("--point"));
     let out = import(&dir, TALOS, "base_link", "no_such_link", "0,0,0", "never.json");
-    assert_eq!(out.status.code(), Some(2));
+    assert_exit(&out, 2);
     assert!(String::from_utf8_lossy(&out.stderr).contains("link \"no_such_link\""));
     // The input is never the output.
     let out = run(&[
@@ -274,7 +262,7 @@ fn bad_urdf_exits_2_names_the_element_and_writes_nothing() {
         "--output",
         TALOS,
     ]);
-    assert_eq!(out.status.code(), Some(2));
+    assert_exit(&out, 2);
 }
 
 #[test]
