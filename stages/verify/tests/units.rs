@@ -5,12 +5,10 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn repo(p: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(p)
-}
+use dhcal_testkit::{assert_exit, paper_arm, paper_arm_path, Arm, Scratch};
 
 fn observations(dir: &Path, scale: f64) -> PathBuf {
-    let robot = dhcal_core::artefact::read_robot(&repo("pipelines/demo/truth.robot.json")).expect("model");
+    let robot = paper_arm(Arm::Truth);
     let k = dhcal_core::Kinematics::new(&robot);
     let pts: Vec<String> = (0..8)
         .map(|i| {
@@ -41,14 +39,12 @@ fn observations(dir: &Path, scale: f64) -> PathBuf {
 
 #[test]
 fn millimetre_positions_are_refused_and_metres_judged() {
-    let dir = std::env::temp_dir().join(format!("dhcal-verify-units-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = Scratch::new("verify-units");
     let out = dir.join("verification.json");
     let run = |obs: &Path| {
         Command::new(env!("CARGO_BIN_EXE_dhcal-verify"))
             .arg("--nominal")
-            .arg(repo("pipelines/demo/nominal.robot.json"))
+            .arg(paper_arm_path(Arm::Nominal))
             .arg("--observations")
             .arg(obs)
             .arg("--output")
@@ -57,7 +53,7 @@ fn millimetre_positions_are_refused_and_metres_judged() {
             .expect("dhcal-verify")
     };
     let o = run(&observations(&dir, 1000.0));
-    assert_eq!(o.status.code(), Some(2));
+    assert_exit(&o, 2);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         err.contains("v1000.json") && err.contains("position_m") && err.contains("millimetres"),
@@ -65,6 +61,6 @@ fn millimetre_positions_are_refused_and_metres_judged() {
     );
     assert!(!out.exists(), "written although refused");
     let o = run(&observations(&dir, 1.0));
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
     assert!(out.exists());
 }
