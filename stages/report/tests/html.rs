@@ -8,6 +8,7 @@
 use std::path::{Path, PathBuf};
 
 use dhcal_report::{fit_dir, run, Inputs};
+use dhcal_testkit::{assert_exit, Scratch};
 use serde_json::{json, Value};
 
 fn write(path: &Path, v: &Value) {
@@ -124,11 +125,9 @@ fn verification(models: &[&str]) -> Value {
     })
 }
 
-/// Hand-made inputs in a fresh folder; returns the folder and the fit folders.
-fn inputs(name: &str) -> (PathBuf, Vec<PathBuf>) {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("report-html-{name}"));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+/// Hand-made inputs in a fresh scratch folder; returns the folder and the fit folders.
+fn inputs(name: &str) -> (Scratch, Vec<PathBuf>) {
+    let dir = Scratch::new(&format!("report-html-{name}"));
     write(&dir.join("session.json"), &session());
     write(
         &dir.join("robot.json"),
@@ -369,21 +368,21 @@ fn a_failure_on_either_page_writes_neither() {
     // An r.md from before is left as it was.
     std::fs::write(&md, "an older report\n").unwrap();
     let o = report_bin(&dir, &fits, &md, &nowhere.join("r.html"));
-    assert_eq!(o.status.code(), Some(1));
+    assert_exit(&o, 1);
     assert_eq!(std::fs::read_to_string(&md).unwrap(), "an older report\n");
     // The other way round: --output into a missing folder leaves no r.html (nor an old one
     // changed).
     let o = report_bin(&dir, &fits, &nowhere.join("r.md"), &html);
-    assert_eq!(o.status.code(), Some(1));
+    assert_exit(&o, 1);
     assert!(!html.exists(), "r.html must not be written when r.md fails");
     std::fs::write(&html, "<p>older</p>\n").unwrap();
     let o = report_bin(&dir, &fits, &nowhere.join("r.md"), &html);
-    assert_eq!(o.status.code(), Some(1));
+    assert_exit(&o, 1);
     assert_eq!(std::fs::read_to_string(&html).unwrap(), "<p>older</p>\n");
     assert!(temporaries(&dir).is_empty(), "{:?}", temporaries(&dir));
     // Both folders there: both pages replace the old ones, the same bytes as the library's.
     let o = report_bin(&dir, &fits, &md, &html);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exit(&o, 0);
     let (lib_md, lib_html) = render(&dir, &fits);
     assert_eq!(std::fs::read_to_string(&md).unwrap(), lib_md);
     assert_eq!(std::fs::read_to_string(&html).unwrap(), lib_html);
