@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 use dhcal_core::formats::c3d::Processor;
 use dhcal_core::formats::{markers_from_reader, open_markers, C3dReader, MarkerFrame, NexusReader};
 use dhcal_core::Error;
+use dhcal_testkit::Scratch;
 use formats_support::{small_spec, write_c3d};
 
 fn fixture(name: &str) -> PathBuf {
@@ -540,8 +541,7 @@ fn written_model_output_lists_are_left_out() {
         assert_eq!(kres[i], [fres[i][0], fres[i][2]]);
     }
     // Through open_markers: left out by default, kept on request.
-    let dir = std::env::temp_dir().join(format!("dhcal-c3d-lists-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = Scratch::new("c3d-lists");
     let path = dir.join("lists.c3d");
     std::fs::write(&path, &bytes).unwrap();
     let m = open_markers(&path).unwrap();
@@ -555,5 +555,4 @@ fn written_model_output_lists_are_left_out() {
     assert!(m.left_out().is_empty());
     let m = markers_from_reader("lists.c3d", Cursor::new(bytes)).unwrap();
     assert_eq!(m.header().markers, ["LASI", "Robot:EE"]);
-    let _ = std::fs::remove_dir_all(&dir);
 }

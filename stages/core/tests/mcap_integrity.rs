@@ -8,6 +8,7 @@ use std::path::Path;
 
 use dhcal_core::artefact::Provenance;
 use dhcal_core::mcap_io::{self, JointMsg, Stream, StreamReader};
+use dhcal_testkit::Scratch;
 
 /// The byte ranges (start, end) of the compressed records of every chunk record in `bytes`.
 fn chunk_records(bytes: &[u8]) -> Vec<(usize, usize)> {
@@ -59,8 +60,7 @@ fn read_all(path: &Path) -> dhcal_core::Result<usize> {
 
 #[test]
 fn a_flipped_byte_in_a_chunk_is_refused_naming_the_file_and_the_chunk() {
-    let dir = std::env::temp_dir().join(format!("dhcal-mcap-crc-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = Scratch::new("mcap-crc");
     let good = dir.join("joints.mcap");
     write_joints(&good);
     assert_eq!(read_all(&good).unwrap(), 20_000);
@@ -88,5 +88,4 @@ fn a_flipped_byte_in_a_chunk_is_refused_naming_the_file_and_the_chunk() {
         flips > 10 && crc_caught > 0,
         "{crc_caught} of {flips} caught by the CRC"
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }

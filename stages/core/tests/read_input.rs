@@ -5,12 +5,11 @@
 //! however much of it was hashed during the read, finishes to their sha256.
 
 use dhcal_core::artefact::{read_input_large, read_input_large_hashing, sha256_hex, InputBytes};
+use dhcal_testkit::Scratch;
 
 #[test]
 fn small_and_large_inputs_read_to_the_same_bytes() {
-    let dir = std::env::temp_dir().join(format!("dhcal-read-input-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = Scratch::new("read-input");
     // 5 MiB + 3 bytes of a pattern that is not periodic in pages.
     let large: Vec<u8> = (0..(5usize << 20) + 3)
         .map(|i| (i.wrapping_mul(2654435761) >> 13) as u8)
@@ -42,5 +41,4 @@ fn small_and_large_inputs_read_to_the_same_bytes() {
         Ok(_) => panic!("a missing file reads"),
     };
     assert!(err.contains("missing.json"), "{err}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -3,6 +3,7 @@
 //! negative `pair_tolerance_m` or `max_residual_m` used to pass `dhcal-plan`.
 
 use dhcal_core::session::Session;
+use dhcal_testkit::Scratch;
 use serde_json::{json, Value};
 
 fn minimal() -> Value {
@@ -21,13 +22,10 @@ fn minimal() -> Value {
 }
 
 fn read(doc: &Value) -> dhcal_core::Result<Session> {
-    let dir = std::env::temp_dir().join(format!("dhcal-session-thresholds-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = Scratch::new("session-thresholds");
     let p = dir.join("session.json");
     std::fs::write(&p, serde_json::to_vec(doc).unwrap()).unwrap();
-    let r = Session::read(&p);
-    std::fs::remove_dir_all(&dir).unwrap();
-    r
+    Session::read(&p)
 }
 
 #[test]
