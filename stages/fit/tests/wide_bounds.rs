@@ -8,6 +8,8 @@
 use std::path::PathBuf;
 use std::process::Command;
 
+use dhcal_testkit::Scratch;
+
 fn fixture(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("tests/fixtures/talos")
@@ -16,8 +18,7 @@ fn fixture(name: &str) -> PathBuf {
 
 /// Fit fold `k` with the wide bounds; the report as JSON.
 fn fit_wide(k: usize, objective: &str) -> serde_json::Value {
-    let dir = std::env::temp_dir().join(format!("dhcal-fit-wide-{}-{k}-{objective}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = Scratch::new(&format!("fit-wide-{k}-{objective}"));
     let report = dir.join("fit.json");
     let out = Command::new(env!("CARGO_BIN_EXE_dhcal-fit"))
         .arg("--robot")
