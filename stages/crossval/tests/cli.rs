@@ -3,16 +3,16 @@
 //! fold's model on its own held-out points (a model that is exactly the truth scores zero).
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
-use dhcal_testkit::{assert_exit, Scratch};
+use dhcal_testkit::{assert_exit, run_stage, Scratch};
 
 fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_dhcal-crossval")
 }
 
 fn run(args: &[&str]) -> Output {
-    Command::new(bin()).args(args).output().expect("run")
+    run_stage(bin(), args)
 }
 
 const ROBOT: &str = r#"{"schema": "dhcal.robot/1", "name": "two", "convention": "dh", "links": [
