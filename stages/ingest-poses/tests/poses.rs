@@ -5,9 +5,9 @@
 //! temporary file behind.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
-use dhcal_testkit::{assert_exit, Scratch};
+use dhcal_testkit::{assert_exit, run_stage, Scratch};
 use serde_json::Value;
 
 const BIN: &str = env!("CARGO_BIN_EXE_dhcal-ingest-poses");
@@ -32,7 +32,7 @@ fn example(rel: &str) -> PathBuf {
 }
 
 fn run(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).output().expect("the binary runs")
+    run_stage(BIN, args)
 }
 
 fn ok(args: &[&str]) -> Value {
