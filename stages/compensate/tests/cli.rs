@@ -5,14 +5,14 @@
 //! output leaves neither; and the library on many random reachable targets.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 use dhcal_compensate::Compensator;
 use dhcal_core::artefact::Provenance;
 use dhcal_core::ik::IkSettings;
 use dhcal_core::setpoints::{PointTarget, SetpointsDoc, TargetsDoc};
 use dhcal_core::Kinematics;
-use dhcal_testkit::{assert_exit, paper_arm_path, Arm, Rng, Scratch};
+use dhcal_testkit::{assert_exit, paper_arm_path, run_stage, Arm, Rng, Scratch};
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -21,10 +21,7 @@ fn fixture(name: &str) -> PathBuf {
 }
 
 fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dhcal-compensate"))
-        .args(args)
-        .output()
-        .unwrap()
+    run_stage(env!("CARGO_BIN_EXE_dhcal-compensate"), args)
 }
 
 fn s(p: &Path) -> &str {
