@@ -276,3 +276,118 @@ pub fn unidentifiable(robot: &Robot, p: ParamId, joints: &[f64], approach: Optio
         _ => None,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::robot::{Convention, Link};
+    use nalgebra::Vector3;
+
+    fn arm(compliance: f64) -> Robot {
+        let l = |name: &str, d: f64, a: f64, al: f64, m: f64| Link {
+            name: name.into(),
+            joint: JointKind::Revolute,
+            d,
+            theta: 0.1,
+            a,
+            alpha: al.to_radians(),
+            limits: None,
+            mass: Some(m),
+            com: Some(Vector3::new(-a / 2.0, 0.01, 0.02)),
+            backlash: Some(0.006),
+            compliance: Some(compliance),
+            extra: Default::default(),
+        };
+        Robot {
+            name: "t".into(),
+            convention: Convention::Dh,
+            links: vec![
+                l("j1", 0.3, 0.05, 90.0, 2.0),
+                l("j2", 0.0, 0.4, 0.0, 3.0),
+                l("j3", 0.02, 0.3, 0.0, 1.0),
+            ],
+            base_xyz: Vector3::zeros(),
+            base_rpy: Vector3::new(0.1, -0.2, 0.3),
+            tool: Vector3::new(0.0, 0.0, 0.05),
+            has_base: true,
+            has_tool: true,
+            extra: Default::default(),
+        }
+    }
+
+    /// The analytic columns of play and compliance against central differences of the measured
+    /// point: exact for the play without compliance and for the compliance; within the torque's
+    /// own slope (a fraction of a percent) for the play with it.
+    #[test]
+    fn joint_parameter_columns_match_central_differences() {
+        for (compliance, tol) in [(0.0, 1e-7), (3e-4, 1e-2)] {
+            let robot = arm(compliance);
+            let params: Vec<ParamId> = ParamId::all(&robot)
+                .into_iter()
+                .filter(|p| !p.is_geometric())
+                .collect();
+            let plan = ColumnPlan::new(&robot, &params);
+            let q = [0.3, -0.7, 0.9];
+            let s: [i8; 3] = [1, -1, 1];
+            let kin = Kinematics::new(&robot);
+            let t = LinkTables::new(&kin, &q, Some(&s));
+            let mut buf = crate::PointJacobian::new(robot.links.len());
+            kin.jacobian_into_trig(&t.joints, Some(&t.trig), &mut buf);
+            let mut cols: Vec<Vector3<f64>> = plan.cols.iter().map(|&c| buf.columns[c]).collect();
+            plan.apply(&mut cols, Some(&s), &t.tau, 3, 0);
+            for (p, col) in params.iter().zip(&cols) {
+                let h = 1e-6;
+                let at = |d: f64| {
+                    let mut r = robot.clone();
+                    p.set(&mut r, p.get(&robot) + d);
+                    Kinematics::new(&r).position_measured(&q, Some(&s))
+                };
+                let fd = (at(h) - at(-h)) / (2.0 * h);
+                let scale = fd.norm().max(col.norm()).max(1e-12);
+                let tol = if matches!(p, ParamId::Compliance(_)) {
+                    1e-6
+                } else {
+                    tol
+                };
+                assert!(
+                    (fd - col).norm() <= tol * scale + 1e-9,
+                    "{}: analytic {col:?}, differences {fd:?}",
+                    p.name(&robot)
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn gravity_torques_are_the_virtual_work_of_the_masses() {
+        // tau_k = -dV/dq_k with V = sum m g z_com: central differences of the potential.
+        let robot = arm(0.0);
+        let kin = Kinematics::new(&robot);
+        let q = [0.4, -0.3, 1.1];
+        let potential = |q: &[f64]| -> f64 {
+            let frames = kin.frames(q);
+            robot
+                .links
+                .iter()
+                .zip(&frames)
+                .map(|(l, (r, o))| {
+                    let p = robot.base_rotation().transpose() * (o + r * l.com.unwrap() - robot.base_xyz);
+                    l.mass.unwrap() * crate::kinematics::GRAVITY * p.z
+                })
+                .sum()
+        };
+        let tau = kin.gravity_torques(&q);
+        for k in 0..3 {
+            let h = 1e-6;
+            let (mut a, mut b) = (q, q);
+            a[k] += h;
+            b[k] -= h;
+            let fd = -(potential(&a) - potential(&b)) / (2.0 * h);
+            assert!(
+                (fd - tau[k]).abs() <= 1e-6 * fd.abs().max(1.0),
+                "joint {k}: {} vs {fd}",
+                tau[k]
+            );
+        }
+    }
+}

@@ -419,3 +419,47 @@ pub fn degrees_of(rad: f64) -> f64 {
         .find(|c| c.to_radians() == rad)
         .unwrap_or(d)
 }
+
+#[cfg(test)]
+mod joint_field_tests {
+    use super::*;
+
+    fn read(link2: &str) -> Result<Robot> {
+        let text = format!(
+            r#"{{"schema": "dhcal.robot/1", "name": "t", "convention": "dh", "links": [
+                {{"name": "j1", "joint": "revolute", "d_m": 0.1, "theta_deg": 0, "a_m": 0, "alpha_deg": 90}},
+                {{"name": "j2", "joint": "revolute", "d_m": 0, "theta_deg": 0, "a_m": 0.4, "alpha_deg": 0{link2}}}]}}"#
+        );
+        Robot::from_doc(serde_json::from_str(&text).expect("json"), "m.json")
+    }
+
+    #[test]
+    fn play_and_compliance_read_in_radians_and_write_back_as_given() {
+        let r = read(
+            r#", "backlash_deg": 0.5, "compliance_deg_per_nm": 0.02, "mass_kg": 2, "com_m": [-0.2, 0, 0]"#,
+        )
+        .expect("a model");
+        assert_eq!(r.links[1].backlash, Some(0.5f64.to_radians()));
+        assert_eq!(r.links[1].compliance, Some(0.02f64.to_radians()));
+        let doc = r.to_doc();
+        assert_eq!(
+            (doc.links[1].backlash_deg, doc.links[1].compliance_deg_per_nm),
+            (Some(0.5), Some(0.02))
+        );
+        assert_eq!(doc.links[0].backlash_deg, None);
+    }
+
+    #[test]
+    fn bad_joint_fields_name_the_link_and_what_is_expected() {
+        for (fields, wanted) in [
+            (r#", "backlash_deg": -0.1"#, "links[1].backlash_deg (\"j2\")"),
+            (r#", "compliance_deg_per_nm": 0.01"#, "needs masses outboard"),
+            (r#", "mass_kg": 2"#, "needs com_m"),
+            (r#", "com_m": [0, 0, 0]"#, "needs mass_kg"),
+        ] {
+            let e = read(fields).expect_err(fields).to_string();
+            assert!(e.contains("m.json") && e.contains(wanted), "{fields}: {e}");
+            assert_eq!(read(fields).unwrap_err().exit_code(), 2);
+        }
+    }
+}

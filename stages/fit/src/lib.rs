@@ -418,6 +418,27 @@ pub fn fit<'a>(nominal: &Robot, points: &'a PointTable, opts: &FitOptions) -> Re
         ));
     }
     let mut notes = Vec::new();
+    // Joint parameters these points cannot see (a play approached from one side only, a
+    // compliance under a constant torque) are held at nominal and named.
+    let (free, bounds, unseen) = screen_joint_params(nominal, free, bounds, points);
+    if free.is_empty() {
+        return Err(Error::usage(format!(
+            "no parameter left to fit: {}",
+            unseen
+                .iter()
+                .map(|h| h.reason.as_str())
+                .collect::<Vec<_>>()
+                .join("; ")
+        )));
+    }
+    for h in &unseen {
+        notes.push(format!("held at nominal: {}", h.reason));
+    }
+    // A play or compliance cannot go below 0: its box `[max(0, v - b), v + b]` is solved about
+    // its centre (the solver's boxes are symmetric), from a model with it there.
+    let (centre, half) = joint_boxes(nominal, &free, &bounds);
+    let (nominal_in, bounds_in) = (nominal, &bounds);
+    let (nominal, bounds) = (&centre, half);
 
     // 1. Which free parameters can the data see? Decide at the start point (nominal), then
     // again at each solution, until the set is stable:
@@ -451,7 +472,19 @@ pub fn fit<'a>(nominal: &Robot, points: &'a PointTable, opts: &FitOptions) -> Re
     for h in &held {
         notes.push(format!("held at nominal: {} ({})", h.name, h.reason));
     }
-    let calibrated = at;
+    // A joint parameter the rounds held goes back to its own nominal value, not its box's centre.
+    let mut calibrated = at;
+    for h in &held {
+        if let Some(p) = free
+            .iter()
+            .find(|p| !p.is_geometric() && p.name(nominal) == h.name)
+        {
+            p.set(&mut calibrated, p.get(nominal_in));
+        }
+    }
+    let mut held = held;
+    held.extend(unseen);
+    let nominal = nominal_in;
     outcome.iterations = history;
     // (`objective_initial`, at nominal, is the report's: it has the distances there anyway.)
     // 3. Analyse at the solution.
@@ -470,6 +503,19 @@ pub fn fit<'a>(nominal: &Robot, points: &'a PointTable, opts: &FitOptions) -> Re
         opts,
         &mut notes,
     );
+    // A joint parameter's box is [max(0, v - b), v + b]: its bound as given, and on it only at
+    // the top (at 0 a play or compliance is simply absent).
+    for r in report.parameters.iter_mut() {
+        if let Some(i) = free
+            .iter()
+            .position(|p| !p.is_geometric() && p.name(nominal) == r.name)
+        {
+            let p = free[i];
+            let [_, hi] = p.range(p.get(nominal), bounds_in[i]);
+            r.bound = p.display(bounds_in[i]);
+            r.at_bound = r.status == "fitted" && p.get(&calibrated) >= hi * (1.0 - 1e-6);
+        }
+    }
     // A point too far off for floating point (a position of 1e308 m) makes the objective
     // overflow; nothing about such a fit means anything.
     if let Some(i) = report.residuals.before_m.iter().position(|d| !d.is_finite()) {
@@ -533,6 +579,49 @@ pub fn fit<'a>(nominal: &Robot, points: &'a PointTable, opts: &FitOptions) -> Re
         notes,
         failure,
     })
+}
+
+/// The free parameters without the joint parameters these points cannot identify (see
+/// [`dhcal_core::joint_errors::unidentifiable`]), their bounds, and those held, with why.
+fn screen_joint_params(
+    nominal: &Robot,
+    free: Vec<ParamId>,
+    bounds: Vec<f64>,
+    points: &PointTable,
+) -> (Vec<ParamId>, Vec<f64>, Vec<report::HeldParam>) {
+    let mut kept = (Vec::new(), Vec::new());
+    let mut held = Vec::new();
+    let approach = points.approach().map(|a| a.as_slice());
+    for (p, b) in free.into_iter().zip(bounds) {
+        match dhcal_core::joint_errors::unidentifiable(nominal, p, points.joints(), approach) {
+            Some(reason) => held.push(report::HeldParam {
+                name: p.name(nominal),
+                reason,
+                mimicked_by: Default::default(),
+            }),
+            None => {
+                kept.0.push(p);
+                kept.1.push(b);
+            }
+        }
+    }
+    (kept.0, kept.1, held)
+}
+
+/// The model with every free joint parameter whose box is cut at 0 at that box's centre, and
+/// the half-widths the solver sees (the bounds as given for every other parameter).
+fn joint_boxes(nominal: &Robot, free: &[ParamId], bounds: &[f64]) -> (Robot, Vec<f64>) {
+    let mut centre = nominal.clone();
+    let mut half = bounds.to_vec();
+    for (k, p) in free.iter().enumerate() {
+        let v = p.get(nominal);
+        let [lo, hi] = p.range(v, bounds[k]);
+        if !p.is_geometric() && lo > v - bounds[k] {
+            p.set(&mut centre, 0.5 * (lo + hi));
+            half[k] = 0.5 * (hi - lo);
+        }
+    }
+    (centre, half)
 }
 
 /// A base-frame fit whose base pose ends on a bound: the data put the robot farther from its
