@@ -490,6 +490,15 @@ pub fn page(r: &Report) -> String {
         closed_loop(&mut out, runs);
     }
     table5(&mut out, r);
+    let joints = crate::joint_rows(r);
+    if !joints.is_empty() {
+        let _ = writeln!(
+            out,
+            "<h2>Joint play and compliance</h2>\n<p>{}</p>",
+            esc(crate::JOINT_TEXT)
+        );
+        table(&mut out, "joints", &crate::JOINT_HEAD, &joints);
+    }
     let _ = writeln!(out, "<h2>Identifiability</h2>");
     for (name, doc) in &r.fits {
         fit_words(&mut out, name, &FitFacts::of(doc));

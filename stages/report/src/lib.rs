@@ -141,6 +141,72 @@ pub fn extras_cells(r: &Robot) -> [String; 3] {
     ]
 }
 
+/// Heading of the joint-model table.
+pub const JOINT_HEAD: [&str; 4] = ["Joint", "Model", "play (°)", "compliance (°/(N m))"];
+
+/// The joint model of every model that has one (play or compliance on some link), one row per
+/// revolute link and model: the value, and for a fit the standard error its fit.json gives
+/// (`±`), so a fitted play can be read against the truth's. Empty when no model has any.
+pub fn joint_rows(r: &Report) -> Vec<Vec<String>> {
+    let with: Vec<&(String, Robot)> = r
+        .models
+        .iter()
+        .filter(|(_, m)| {
+            m.links
+                .iter()
+                .any(|l| l.backlash.is_some() || l.compliance.is_some())
+        })
+        .collect();
+    if with.is_empty() {
+        return Vec::new();
+    }
+    let se = |model: &str, name: &str| -> Option<f64> {
+        let (_, doc) = r.fits.iter().find(|(n, _)| n == model)?;
+        doc.get("parameters")?
+            .as_array()?
+            .iter()
+            .find(|p| p.get("name").and_then(Value::as_str) == Some(name))?
+            .get("standard_error")?
+            .as_f64()
+    };
+    let cell = |model: &str, name: &str, v: Option<f64>, digits: usize| match (v, se(model, name)) {
+        (None, _) => "—".to_string(),
+        (Some(v), Some(e)) => format!("{:.*} ± {:.*}", digits, v.to_degrees(), digits, e),
+        (Some(v), None) => format!("{:.*}", digits, v.to_degrees()),
+    };
+    let mut rows = Vec::new();
+    let n = r.models[0].1.links.len();
+    for i in 0..n {
+        for (model, m) in &with {
+            let Some(l) = m
+                .links
+                .get(i)
+                .filter(|l| l.joint == dhcal_core::JointKind::Revolute)
+            else {
+                continue;
+            };
+            rows.push(vec![
+                l.name.clone(),
+                model.clone(),
+                cell(model, &format!("{}.backlash_deg", l.name), l.backlash, 4),
+                cell(
+                    model,
+                    &format!("{}.compliance_deg_per_nm", l.name),
+                    l.compliance,
+                    5,
+                ),
+            ]);
+        }
+    }
+    rows
+}
+
+/// The words above the joint-model table.
+pub const JOINT_TEXT: &str = "Gear play and gravity compliance per joint (dhcal's joint model: the link \
+     lags its encoder by half the play against the direction of its last motion, and deflects by the \
+     compliance times the static gravity torque of the masses outboard). A fitted value carries its \
+     1-sigma standard error; `—` where a model has none.";
+
 /// What a fit's fit.json says, by field name; absent fields are `None` or empty.
 pub struct FitFacts {
     pub status: Option<String>,
@@ -511,6 +577,15 @@ pub fn markdown(r: &Report) -> String {
         closed_loop_md(&mut out, runs);
     }
     table5(&mut out, &r.models);
+    let joints = joint_rows(r);
+    if !joints.is_empty() {
+        let _ = writeln!(out, "## Joint play and compliance\n\n{JOINT_TEXT}\n");
+        let _ = writeln!(out, "| {} |\n|---|---|---:|---:|", JOINT_HEAD.join(" | "));
+        for row in &joints {
+            let _ = writeln!(out, "| {} |", row.join(" | "));
+        }
+        let _ = writeln!(out);
+    }
     let _ = writeln!(out, "## Identifiability\n");
     for (name, doc) in &r.fits {
         fit_summary(&mut out, name, &FitFacts::of(doc));

@@ -418,3 +418,35 @@ fn table5_states_the_models_own_convention() {
     assert!(page.contains("Modified DH (Craig) <code>Rx(alpha) Tx(a) Rz(theta) Tz(d)</code>"));
     assert!(!md.contains("Standard DH") && !page.contains("Standard DH"));
 }
+
+#[test]
+fn the_joint_model_is_tabled_with_standard_errors_against_the_truth() {
+    let (dir, fits) = inputs("joints");
+    let (md, page) = render(&dir, &fits);
+    // No model has play or compliance: no such section.
+    assert!(!md.contains("Joint play and compliance") && !page.contains("Joint play and compliance"));
+    let set = |p: &Path, play: f64| {
+        let mut v: Value = serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap();
+        v["links"][1]["backlash_deg"] = play.into();
+        v["links"][1]["mass_kg"] = 2.0.into();
+        v["links"][1]["com_m"] = json!([-0.2, 0, 0]);
+        v["links"][1]["compliance_deg_per_nm"] = 0.02.into();
+        write(p, &v);
+    };
+    set(&dir.join("truth.json"), 0.4584);
+    set(&fits[0].join("calibrated.robot.json"), 0.45);
+    let mut f: Value = serde_json::from_slice(&std::fs::read(fits[0].join("fit.json")).unwrap()).unwrap();
+    f["parameters"] = json!([
+        {"name": "j2.backlash_deg", "status": "fitted", "fitted": 0.45, "standard_error": 0.0123, "at_bound": false}
+    ]);
+    write(&fits[0].join("fit.json"), &f);
+    let (md, page) = render(&dir, &fits);
+    assert!(md.contains("## Joint play and compliance"), "{md}");
+    assert!(md.contains("| j2 | normal | 0.4500 ± 0.0123 | 0.02000 |"), "{md}");
+    assert!(md.contains("| j2 | truth | 0.4584 | 0.02000 |"), "{md}");
+    // Links without the fields show a dash, the other fit (no joint model) no row.
+    assert!(md.contains("| j1 | truth | — | — |"), "{md}");
+    assert!(!md.contains("| j2 | x<y&z |"), "{md}");
+    assert!(page.contains("<h2>Joint play and compliance</h2>") && page.contains("0.4500 ± 0.0123"));
+    assert_eq!(unbalanced(&page), None);
+}
