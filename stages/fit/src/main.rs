@@ -60,8 +60,9 @@ struct Args {
     /// Huber threshold in metres (with --objective huber).
     #[arg(long, value_name = "M", default_value_t = 0.001, value_parser = cli::finite_positive)]
     huber_delta_m: f64,
-    /// Also fit these parameters (names or globs: j2.d_m, j1.*, base.*, tool.*). Default free
-    /// set: d, a, alpha of every link and theta of every moving link.
+    /// Also fit these parameters (names or globs: j2.d_m, j1.*, base.*, tool.*, and the joint
+    /// model's '*.backlash_deg', '*.compliance_deg_per_nm'). Default free set: d, a, alpha of
+    /// every link and theta of every moving link.
     #[arg(long, value_name = "PATTERN", value_delimiter = ',')]
     free: Vec<String>,
     /// Hold these parameters at nominal (names or globs). Where both match, --free beats a glob
@@ -70,8 +71,9 @@ struct Args {
     #[arg(long, value_name = "PATTERN", value_delimiter = ',')]
     fix: Vec<String>,
     /// Box bound KEY=VALUE, in the key's unit: a field (d_m=0.005, theta_deg=2, a_m=0.005,
-    /// alpha_deg=2 are the defaults; x_m, y_m, z_m default 0.05; roll/pitch/yaw_deg 5) or a
-    /// parameter name or glob (j1.d_m=0.001). Repeatable.
+    /// alpha_deg=2 are the defaults; x_m, y_m, z_m default 0.05; roll/pitch/yaw_deg 5;
+    /// backlash_deg 1 and compliance_deg_per_nm 0.1, both from 0 up) or a parameter name or
+    /// glob (j1.d_m=0.001). Repeatable.
     #[arg(long, value_name = "KEY=VALUE")]
     bound: Vec<String>,
     /// Report whether the mean error after the fit is at most this (m): the paper's E <= k a.
