@@ -61,7 +61,7 @@ impl std::ops::Deref for InputBytes {
 /// Files from this size on are read into a huge-page mapping.
 const LARGE_INPUT: u64 = 4 << 20;
 
-/// [`read_input`] for inputs that may be large (a big observations file): from [`LARGE_INPUT`]
+/// [`read_input`] for inputs that may be large (a big observations file): from `LARGE_INPUT`
 /// bytes on, the file is read into an anonymous mapping advised for transparent huge pages,
 /// where the kernel can back it with 2 MiB pages: the read then faults a few times instead of
 /// once per 4 KiB, a third of its time on a 17 MB file. The advice is only a hint (ignored
@@ -71,7 +71,7 @@ pub fn read_input_large(path: &Path) -> Result<InputBytes> {
 }
 
 /// [`read_input_large`], with the input's sha256 begun on a second core while the file is read
-/// (the read copies on one core only): a large file is read in [`READ_PIECE`] pieces, each handed
+/// (the read copies on one core only): a large file is read in `READ_PIECE` pieces, each handed
 /// to a hashing thread as soon as it is in, which stops where the read ends. The caller finishes
 /// the digest when it likes with [`PartialDigest::finish`] on the same bytes; a small input, or
 /// one read again because it changed, has nothing hashed yet.

@@ -105,7 +105,7 @@ pub fn plausibility(
 }
 
 /// Nominal model points (base frame) and measured positions of an even subsample of at most
-/// [`PLAUSIBILITY_POINTS`] points.
+/// `PLAUSIBILITY_POINTS` points.
 pub fn sample_points(nominal: &Robot, points: &PointTable) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
     let stride = points.len().div_ceil(PLAUSIBILITY_POINTS).max(1);
     let kin = Kinematics::new(nominal);
@@ -230,7 +230,7 @@ const CHI3_MEDIAN: f64 = 1.538_172;
 /// honest point in fifty sets.
 const OUTLIER_SIGMAS: f64 = 5.0;
 
-/// The points whose residual distance (m) after the fit is beyond [`OUTLIER_SIGMAS`] times the
+/// The points whose residual distance (m) after the fit is beyond `OUTLIER_SIGMAS` times the
 /// robust scale of all residuals, with the rule. Indices ascending. The scale is the median
 /// distance over the chi-3 median (which a few gross errors do not move), corrected for the
 /// `rank` parameters the fit spent: residuals of a fit are smaller than the noise by
