@@ -1,7 +1,9 @@
 # Stage binaries. Each is rebuilt when its crate or dhcal-core changes, and is a prerequisite of
 # the artefacts it makes, so a changed stage re-runs exactly the artefacts downstream of it.
 
-CORE_SRC := $(wildcard stages/core/src/*.rs stages/core/src/*/*.rs) stages/core/Cargo.toml
+# (The MCAP channel schemas are compiled into dhcal-core: a changed schema is a changed core.)
+CORE_SRC := $(wildcard stages/core/src/*.rs stages/core/src/*/*.rs) stages/core/Cargo.toml \
+  schemas/mocap.v1.schema.json schemas/joints.v1.schema.json schemas/setpoint.v1.schema.json
 stage_src = $(wildcard stages/$(1)/src/*.rs stages/$(1)/src/*/*.rs) stages/$(1)/Cargo.toml
 
 ifdef PREBUILT

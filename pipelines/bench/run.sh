@@ -17,7 +17,10 @@ if [ ! -f "$PEERS/peer_fit.py" ]; then
   cargo bench --locked -p dhcal-core -p dhcal-fit
   exit 0
 fi
-python3 -c 'import numpy, scipy' 2>/dev/null || python3 -m pip install --quiet numpy scipy
+if ! python3 -c 'import numpy, scipy' 2>/dev/null; then
+  echo "bench: the scipy peer needs numpy and scipy; installing them with pip (python3 -m pip install numpy scipy)" >&2
+  python3 -m pip install --quiet numpy scipy
+fi
 if [ ! -f "$OUT/obs/cal_box_100000.observations.json" ]; then
   python3 "$PEERS/scipy_fit.py" --sizes 33,1000 --repeats 5 --dump-data "$OUT/data" \
     --json "$OUT/scipy_small.json" > "$OUT/scipy_small.log"
