@@ -295,7 +295,7 @@ pub fn read_json<T: DeserializeOwned>(path: &Path, expected: &str) -> Result<T> 
     decode_json(&path.display().to_string(), &bytes, expected)
 }
 
-/// JSON in dhcal's artefact layout ([`crate::layout`]: indented, one record per line) with a
+/// JSON in dhcal's artefact layout ([`crate::json_layout`]: indented, one record per line) with a
 /// trailing newline. Field order is the struct's; maps are `BTreeMap`s; floats are printed
 /// shortest-round-trip, so equal values give equal bytes on every machine.
 pub fn to_json_bytes<T: Serialize>(value: &T) -> Result<Vec<u8>> {
@@ -307,7 +307,7 @@ pub fn to_json_bytes<T: Serialize>(value: &T) -> Result<Vec<u8>> {
 /// `value` in the artefact layout and a trailing newline, into `w`: the one encoder behind
 /// [`to_json_bytes`] and [`write_json_atomic`].
 fn encode<W: Write, T: Serialize>(w: &mut W, value: &T) -> serde_json::Result<()> {
-    let mut ser = serde_json::Serializer::with_formatter(&mut *w, crate::layout::Layout::default());
+    let mut ser = serde_json::Serializer::with_formatter(&mut *w, crate::json_layout::Layout::default());
     value.serialize(&mut ser)?;
     w.write_all(b"\n").map_err(serde_json::Error::io)
 }

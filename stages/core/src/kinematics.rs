@@ -14,7 +14,7 @@ use crate::params::ParamId;
 use crate::robot::{Convention, JointKind, Robot};
 
 #[derive(Debug, Clone, Copy)]
-struct LinkK {
+struct LinkTerms {
     joint: JointKind,
     d: f64,
     theta: f64,
@@ -29,7 +29,7 @@ struct LinkK {
 #[derive(Debug, Clone)]
 pub struct Kinematics {
     convention: Convention,
-    links: Vec<LinkK>,
+    links: Vec<LinkTerms>,
     base_t: Vector3<f64>,
     base_r: Matrix3<f64>,
     /// World axes of the base roll, pitch and yaw rotations (fixed per model).
@@ -385,7 +385,7 @@ impl Kinematics {
             links: robot
                 .links
                 .iter()
-                .map(|l| LinkK {
+                .map(|l| LinkTerms {
                     joint: l.joint,
                     d: l.d,
                     theta: l.theta,

@@ -24,7 +24,7 @@ use dhcal_core::{Error, Kinematics, Result, Robot};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use serde::Serialize;
 
-use crate::report::ErrorStats;
+use crate::fit_report::ErrorStats;
 
 /// The registration as `fit.json` reports it.
 #[derive(Debug, Clone, Serialize)]
@@ -168,7 +168,7 @@ pub fn register(nominal: &Robot, points: &PointTable) -> Result<Registered> {
         base_rpy_deg: placed.base_rpy.map(dhcal_core::robot::degrees_of).into(),
         tool_xyz_m: reg.tool.into(),
         iterations: reg.iterations,
-        error: crate::report::stats(&d),
+        error: crate::fit_report::stats(&d),
     };
     Ok(Registered {
         robot,

@@ -5,9 +5,9 @@
 //! the calibrated model plus a `dhcal.fit/1` report: objective history, per-parameter deviation,
 //! bound, standard error, per-point residuals, and the identifiability analysis at the solution.
 
+pub mod fit_report;
 pub mod frame;
 pub mod problem;
-pub mod report;
 pub mod solver;
 
 use dhcal_core::identifiability::{
@@ -17,8 +17,8 @@ use dhcal_core::point_table::PointTable;
 use dhcal_core::{Error, ParamId, Result, Robot};
 use nalgebra::DMatrix;
 
+pub use fit_report::FitReport;
 pub use problem::{Objective, Problem};
-pub use report::FitReport;
 pub use solver::{Settings, Status, Subproblem};
 
 /// Everything that shapes a fit; the binary fills it from flags.
@@ -105,7 +105,7 @@ struct Rounds {
     problem: Problem,
     outcome: solver::Outcome,
     at: Robot,
-    held: Vec<report::HeldParam>,
+    held: Vec<fit_report::HeldParam>,
     history: Vec<solver::Iteration>,
     /// R factor of the scaled Jacobian of every free parameter at `at`, when the last round
     /// computed it there.
@@ -144,7 +144,7 @@ fn identify(
     let at_bound =
         |r: &Robot, i: usize| (free[i].get(r) - free[i].get(nominal)).abs() >= (1.0 - 1e-3) * bounds[i];
     let mut at = start.clone();
-    let mut held: Vec<report::HeldParam>;
+    let mut held: Vec<fit_report::HeldParam>;
     let mut pinned: Vec<usize> = Vec::new();
     let mut previous: Option<Decision> = None;
     let mut rounds = 0;
@@ -240,7 +240,7 @@ fn identify(
                         notes.push(pinned_note(&free[i].name(nominal)));
                     } else {
                         let kept_o: Vec<usize> = split.kept.clone();
-                        held.push(report::HeldParam::new(&at, &params_o, &bounds_o, &kept_o, h));
+                        held.push(fit_report::HeldParam::new(&at, &params_o, &bounds_o, &kept_o, h));
                     }
                 }
             } else {
@@ -248,7 +248,13 @@ fn identify(
                 held = Vec::new();
                 for h in &split.held {
                     if h.zero_effect {
-                        held.push(report::HeldParam::new(&at, &params_o, &bounds_o, &split.kept, h));
+                        held.push(fit_report::HeldParam::new(
+                            &at,
+                            &params_o,
+                            &bounds_o,
+                            &split.kept,
+                            h,
+                        ));
                     } else {
                         solve_idx.push(order[h.column]);
                     }
@@ -489,7 +495,7 @@ pub fn fit<'a>(nominal: &Robot, points: &'a PointTable, opts: &FitOptions) -> Re
     // (`objective_initial`, at nominal, is the report's: it has the distances there anyway.)
     // 3. Analyse at the solution.
     let distances_at_solution = outcome.distances.take();
-    let mut report = report::build(
+    let mut report = fit_report::build(
         nominal,
         &calibrated,
         points,
@@ -588,13 +594,13 @@ fn screen_joint_params(
     free: Vec<ParamId>,
     bounds: Vec<f64>,
     points: &PointTable,
-) -> (Vec<ParamId>, Vec<f64>, Vec<report::HeldParam>) {
+) -> (Vec<ParamId>, Vec<f64>, Vec<fit_report::HeldParam>) {
     let mut kept = (Vec::new(), Vec::new());
     let mut held = Vec::new();
     let approach = points.approach().map(|a| a.as_slice());
     for (p, b) in free.into_iter().zip(bounds) {
         match dhcal_core::joint_errors::unidentifiable(nominal, p, points.joints(), approach) {
-            Some(reason) => held.push(report::HeldParam {
+            Some(reason) => held.push(fit_report::HeldParam {
                 name: p.name(nominal),
                 reason,
                 mimicked_by: Default::default(),
@@ -651,7 +657,7 @@ fn bound_failure(report: &FitReport, frame: dhcal_core::observations::Frame) -> 
 /// angles of the model that look like radians written as degrees.
 fn warnings(nominal: &Robot, report: &FitReport) -> Vec<String> {
     let mut out = Vec::new();
-    let fitted: Vec<&report::ParamReport> = report
+    let fitted: Vec<&fit_report::ParamReport> = report
         .parameters
         .iter()
         .filter(|p| p.status == "fitted")

@@ -120,7 +120,7 @@ fn check_positive_m(flag: &str, v: f64, what: &str) -> Result<()> {
 }
 
 /// `v` (mm) to 4 significant digits in fixed notation: 165.9, 0.5000, 0.000001000.
-fn mm4(v: f64) -> String {
+fn mm_4_significant(v: f64) -> String {
     let digits = if v.is_finite() && v != 0.0 {
         (3 - v.abs().log10().floor() as i32).clamp(0, 15) as usize
     } else {
@@ -275,8 +275,8 @@ fn run(args: Args) -> Result<()> {
                 r.report.base_xyz_m.map(|v| (v * 1e6).round() / 1e6),
                 r.report.base_rpy_deg.map(|v| (v * 1e4).round() / 1e4),
                 r.report.tool_xyz_m.map(|v| (v * 1e6).round() / 1e6),
-                mm4(e.mean_mm),
-                mm4(e.rms_mm)
+                mm_4_significant(e.mean_mm),
+                mm_4_significant(e.rms_mm)
             );
         }
     }
@@ -287,7 +287,7 @@ fn run(args: Args) -> Result<()> {
         let bytes = obs_bytes.clone();
         std::thread::spawn(move || obs_digest.finish(&bytes))
     };
-    let provenance = Late::new(|| {
+    let provenance = LazyProvenance::new(|| {
         let mut prov = Provenance::new("dhcal-fit");
         prov.input_bytes("robot", &args.robot, &robot_bytes);
         let obs_sha = hasher.join().expect("the hashing thread does not panic");
@@ -315,9 +315,9 @@ fn run(args: Args) -> Result<()> {
             eprintln!(
                 "dhcal-fit: target mean error {}: {} mm {} {} mm (--target-mean-error-m)",
                 if met { "met" } else { "not met" },
-                mm4(report.error_after.mean_mm),
+                mm_4_significant(report.error_after.mean_mm),
                 if met { "<=" } else { ">" },
-                mm4(target * 1e3)
+                mm_4_significant(target * 1e3)
             );
         }
     }
@@ -330,7 +330,7 @@ fn run(args: Args) -> Result<()> {
         struct WithProvenance<'r, 'a, F: FnOnce() -> Provenance> {
             #[serde(flatten)]
             report: &'r dhcal_fit::FitReport<'a>,
-            provenance: &'r Late<F>,
+            provenance: &'r LazyProvenance<F>,
         }
         let out = WithProvenance {
             report: &report,
@@ -364,14 +364,14 @@ fn run(args: Args) -> Result<()> {
 
 /// A value made the first time it is needed, by a closure run once: the provenance, whose input
 /// hash may still be running when the report starts to be written. Serialised as the value.
-struct Late<F: FnOnce() -> Provenance> {
+struct LazyProvenance<F: FnOnce() -> Provenance> {
     make: std::sync::Mutex<Option<F>>,
     value: std::sync::OnceLock<Provenance>,
 }
 
-impl<F: FnOnce() -> Provenance> Late<F> {
+impl<F: FnOnce() -> Provenance> LazyProvenance<F> {
     fn new(make: F) -> Self {
-        Late {
+        LazyProvenance {
             make: std::sync::Mutex::new(Some(make)),
             value: std::sync::OnceLock::new(),
         }
@@ -390,7 +390,7 @@ impl<F: FnOnce() -> Provenance> Late<F> {
     }
 }
 
-impl<F: FnOnce() -> Provenance> serde::Serialize for Late<F> {
+impl<F: FnOnce() -> Provenance> serde::Serialize for LazyProvenance<F> {
     fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
         self.get().serialize(s)
     }

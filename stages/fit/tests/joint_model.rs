@@ -126,7 +126,7 @@ fn run(nominal: &Robot, points: &[Observation], free: &[&str]) -> Fit<'static> {
     f
 }
 
-fn param<'a>(f: &'a Fit, name: &str) -> &'a dhcal_fit::report::ParamReport {
+fn param<'a>(f: &'a Fit, name: &str) -> &'a dhcal_fit::fit_report::ParamReport {
     f.report
         .parameters
         .iter()

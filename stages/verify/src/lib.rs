@@ -12,7 +12,7 @@
 //! Closed-loop runs (`dhcal.run/1`, `--run`) are judged by what the arm did when commanded:
 //! ISO 9283 and the paper's Table 6, see [`closed_loop`].
 
-pub mod closed_loop;
+pub mod runs;
 
 use std::path::{Path, PathBuf};
 
@@ -206,12 +206,12 @@ pub fn run(
                 format!("run {:?} is given twice", doc.run),
             ));
         }
-        let mut r = closed_loop::judge(&doc, &file, path_points)?;
+        let mut r = runs::judge(&doc, &file, path_points)?;
         r.file = artefact::portable_name(path);
         prov.input_file(&format!("run:{}", doc.run), path)?;
         closed.push(r);
     }
-    closed_loop::improvements(&mut closed);
+    runs::improvements(&mut closed);
     prov.parameters = serde_json::json!({
         "confidence": 0.95,
         "frame_error": "|FK(q) - x_f|",
