@@ -186,7 +186,7 @@ impl TargetsDoc {
 }
 
 /// One joint command.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct Setpoint {
     /// The point target's id (static points only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -211,6 +211,22 @@ pub struct Setpoint {
     /// The command the nominal model would give (uncompensated), when a nominal model was given.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub nominal_joints_rad: Option<Vec<f64>>,
+    /// The link angles the calibrated model's inverse kinematics asks for, when the model has
+    /// play or compliance (then `joints_rad` are the encoder angles that give them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub link_joints_rad: Option<Vec<f64>>,
+    /// The side each joint must come from into this setpoint (+1 moving up, -1 moving down, 0
+    /// either), when the model has play: `joints_rad` hold only when approached so.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub approach: Option<Vec<i8>>,
+    /// The joint command to pass through just before this setpoint (an overshoot against
+    /// `approach`, larger than the play), so that the last motion of every joint into it is in
+    /// the direction of `approach`; rad (m for prismatic joints).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pre_target_joints_rad: Option<Vec<f64>>,
+    /// `pre_target_joints_rad` as encoder counts (rounded), when the encoder scales are known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pre_target_encoder_counts: Option<Vec<i64>>,
 }
 
 /// The setpoints of one trajectory.
@@ -223,7 +239,7 @@ pub struct TrajectorySetpoints {
 }
 
 /// Totals over every setpoint.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct SetpointsSummary {
     pub setpoints: usize,
     /// Largest `fk_error_m`, m.
@@ -232,6 +248,10 @@ pub struct SetpointsSummary {
     /// nominal model was given): how much compensation changes the commands.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_compensation_rad: Option<f64>,
+    /// Largest `|link_angles(joints_rad, approach) - link_joints_rad|` over all joints and
+    /// setpoints, rad: how exactly the joint model was inverted (when it has play or compliance).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_joint_model_residual_rad: Option<f64>,
 }
 
 /// The `dhcal.setpoints/1` document.

@@ -599,8 +599,7 @@ fn a_closed_loop_run_may_rest_at_both_ends() {
                 joints_rad: q.clone(),
                 fk_error_m: 0.0,
                 iterations: 1,
-                encoder_counts: None,
-                nominal_joints_rad: None,
+                ..Default::default()
             }
         })
         .collect();
@@ -611,7 +610,7 @@ fn a_closed_loop_run_may_rest_at_both_ends() {
         summary: SetpointsSummary {
             setpoints: points.len(),
             max_fk_error_m: 0.0,
-            max_compensation_rad: None,
+            ..Default::default()
         },
         points,
         trajectories: Vec::new(),
