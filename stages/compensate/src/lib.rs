@@ -8,6 +8,34 @@
 //! `encoder` fields), in encoder counts; trajectories can also go out as MCAP (`/setpoints`, one
 //! message per sample, with the same provenance in its `dhcal` metadata record).
 //!
+//! **Joint model.** When the calibrated model has play (`backlash_deg`) or compliance
+//! (`compliance_deg_per_nm`), inverse kinematics of its geometric chain gives the wanted *link*
+//! angles `q_link`, and the command is the encoder angle `q_enc` whose link angles
+//! (`Kinematics::link_angles(q_enc, s)`, the model's own joint model) are `q_link` for the
+//! approach side `s` the command is executed with: the compliance part `q_b + c tau(q_b) =
+//! q_link` is solved by fixed-point iteration `q_b <- q_link - c tau(q_b)` from `q_b = q_link`
+//! (a contraction with factor `c |dtau/dq|`, about 1e-2 for real arms; iterated until the
+//! residual is below [`INVERSION_TOLERANCE_RAD`], at most [`INVERSION_ITERATIONS`] times,
+//! typically 4-6), then `q_enc = q_b + s b / 2`. The residual `|link_angles(q_enc, s) - q_link|`
+//! is checked for every setpoint (above 1e-9 rad the run fails) and its largest value is in the
+//! summary (`max_joint_model_residual_rad`).
+//!
+//! **Approach (play only).** Every static target is approached from a fixed side per joint
+//! (`s = +1` for every joint unless `--approach` says otherwise, e.g. `+1,-1,+1`): its setpoint
+//! carries `approach` and a `pre_target_joints_rad`, the command overshot against the approach
+//! by [`pre_target_overshoot`] `= max(2 b, 2 mrad)` on every joint with play `b > 0` (`q_enc - s
+//! max(2b, 2 mrad)`; joints without play keep the target's value), which the arm passes through
+//! just before the target so that the last motion of each joint into it is in direction `s` and
+//! the play is taken up on that side. A trajectory's samples are compensated one by one: the
+//! compliance deflection at each sample's pose, and the play in the direction the joint is
+//! commanded to move into the sample (the sign of the link-angle change from the previous
+//! sample; a joint that moves less than [`STILL_RAD`] keeps its previous sign; the first sample
+//! takes the sign of the joint's first motion, or the static side for a joint that never
+//! moves), and the first sample carries a pre-target point so the trajectory starts with the
+//! play taken up in its direction of motion. At a reversal the command steps across the play
+//! between two samples. A model without play or compliance gives the same setpoints as ever
+//! (no new fields).
+//!
 //! A target the calibrated model cannot reach fails the run (exit 1) with every such target
 //! named; a trajectory that would need more than [`trajectory::MAX_SAMPLES`] samples is refused
 //! before any is made (exit 2). Nothing is written then, and neither output is left without the
@@ -28,7 +56,7 @@ use dhcal_core::setpoints::{
     TARGETS_SCHEMA,
 };
 use dhcal_core::trajectory;
-use dhcal_core::{Error, JointKind, Result, Robot};
+use dhcal_core::{Error, JointKind, Kinematics, Result, Robot};
 use nalgebra::Vector3;
 
 /// Stage name, as in messages and provenance.
@@ -56,6 +84,47 @@ pub struct Options {
     pub rate_hz: f64,
     /// Inverse kinematics settings.
     pub ik: IkSettings,
+    /// Side each joint approaches static targets from (+1 or -1 per movable joint); `None`:
+    /// +1 for every joint. Used only when the calibrated model has play.
+    pub approach: Option<Vec<i8>>,
+}
+
+/// Largest number of fixed-point iterations inverting the compliance.
+pub const INVERSION_ITERATIONS: usize = 20;
+
+/// The compliance inversion stops once `|q_b + c tau(q_b) - q_link|` is below this, rad.
+pub const INVERSION_TOLERANCE_RAD: f64 = 1e-13;
+
+/// A joint inverted with a larger residual than this fails the run, rad.
+const INVERSION_FAIL_RAD: f64 = 1e-9;
+
+/// Smallest pre-target overshoot, rad (2 mrad).
+pub const MIN_OVERSHOOT_RAD: f64 = 2e-3;
+
+/// A trajectory joint whose link angle changes less than this between samples keeps its
+/// previous motion direction, rad.
+pub const STILL_RAD: f64 = 1e-9;
+
+/// How far the pre-target point lies before a target against the approach, for a joint with
+/// total play `b` (rad): `max(2 b, 2 mrad)`, more than the play so that the last motion into the
+/// target takes it up on the approach side; 0 for a joint without play.
+pub fn pre_target_overshoot(b: f64) -> f64 {
+    if b > 0.0 {
+        (2.0 * b).max(MIN_OVERSHOOT_RAD)
+    } else {
+        0.0
+    }
+}
+
+/// Parse `--approach`: one `+1` or `-1` (or `1`) per movable joint, comma-separated.
+pub fn parse_approach(text: &str) -> std::result::Result<Vec<i8>, String> {
+    text.split(',')
+        .map(|v| match v.trim() {
+            "+1" | "1" => Ok(1),
+            "-1" => Ok(-1),
+            other => Err(format!("expected +1 or -1 per joint, got {other:?}")),
+        })
+        .collect()
 }
 
 /// Read a robot model, hashing its bytes into `prov` under `role`.
@@ -138,6 +207,10 @@ pub fn run(opts: &Options) -> Result<()> {
     targets.validate(&file, robot.dof())?;
     check_sample_budget(&targets, opts.rate_hz, &file)?;
 
+    let mut comp = Compensator::new(&robot, nominal.as_ref(), encoders, opts.ik.clone());
+    if let Some(a) = &opts.approach {
+        comp.set_approach(a)?;
+    }
     prov.parameters = serde_json::json!({
         "rate_hz": opts.rate_hz,
         "tolerance_m": opts.ik.tolerance_m,
@@ -145,7 +218,9 @@ pub fn run(opts: &Options) -> Result<()> {
         "initial_damping": opts.ik.initial_damping,
         "seeds": opts.ik.seeds,
     });
-    let comp = Compensator::new(&robot, nominal.as_ref(), encoders, opts.ik.clone());
+    if comp.has_play() {
+        prov.parameters["approach"] = serde_json::json!(comp.approach);
+    }
     let doc = comp.compensate(&targets, opts.rate_hz, prov)?;
 
     // Both outputs or neither: the MCAP is written whole to its temporary file first (a
@@ -251,6 +326,81 @@ pub struct Compensator {
     calibrated: IkSolver,
     nominal: Option<IkSolver>,
     encoders: Option<Vec<Encoder>>,
+    /// The calibrated model's joint model, when it has play or compliance.
+    joint_model: Option<JointModel>,
+    /// Side each joint approaches static targets from.
+    approach: Vec<i8>,
+}
+
+/// The calibrated model's play and compliance, for inverting its joint model.
+struct JointModel {
+    kin: Kinematics,
+    /// Total play per movable joint, rad (0 without).
+    backlash: Vec<f64>,
+    /// Compliance per movable joint, rad/(N m) (0 without).
+    compliance: Vec<f64>,
+}
+
+impl JointModel {
+    fn new(robot: &Robot) -> Option<Self> {
+        let kin = Kinematics::new(robot);
+        if !kin.has_joint_errors() {
+            return None;
+        }
+        let movable = robot.links.iter().filter(|l| l.joint != JointKind::Fixed);
+        Some(JointModel {
+            kin,
+            backlash: movable.clone().map(|l| l.backlash.unwrap_or(0.0)).collect(),
+            compliance: movable.map(|l| l.compliance.unwrap_or(0.0)).collect(),
+        })
+    }
+
+    fn has_play(&self) -> bool {
+        self.backlash.iter().any(|b| *b > 0.0)
+    }
+
+    /// The encoder angles whose link angles are `q_link` when approached with `s`, and the
+    /// residual `max |link_angles(q_enc, s) - q_link|` (see the module doc).
+    fn encoder_angles(&self, q_link: &[f64], s: &[i8]) -> (Vec<f64>, f64) {
+        let mut q_b = q_link.to_vec();
+        if self.compliance.iter().any(|c| *c != 0.0) {
+            for _ in 0..INVERSION_ITERATIONS {
+                let tau = self.kin.gravity_torques(&q_b);
+                let mut worst: f64 = 0.0;
+                for j in 0..q_b.len() {
+                    let c = self.compliance[j] * tau[j];
+                    worst = worst.max((q_b[j] + c - q_link[j]).abs());
+                    q_b[j] = q_link[j] - c;
+                }
+                if worst <= INVERSION_TOLERANCE_RAD {
+                    break;
+                }
+            }
+        }
+        let q_enc: Vec<f64> = q_b
+            .iter()
+            .zip(&self.backlash)
+            .zip(s)
+            .map(|((q, b), s)| q + f64::from(*s) * b * 0.5)
+            .collect();
+        let back = self.kin.link_angles(&q_enc, Some(s));
+        let residual = back
+            .iter()
+            .zip(q_link)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        (q_enc, residual)
+    }
+
+    /// The pre-target point of a command `q_enc` approached with `s`.
+    fn pre_target(&self, q_enc: &[f64], s: &[i8]) -> Vec<f64> {
+        q_enc
+            .iter()
+            .zip(&self.backlash)
+            .zip(s)
+            .map(|((q, b), s)| q - f64::from(*s) * pre_target_overshoot(*b))
+            .collect()
+    }
 }
 
 /// The previous sample's commands, which a trajectory's next sample starts from.
@@ -293,7 +443,64 @@ impl Compensator {
             calibrated: IkSolver::new(robot, settings.clone()),
             nominal: nominal.map(|n| IkSolver::new(n, settings)),
             encoders,
+            joint_model: JointModel::new(robot),
+            approach: vec![1; robot.dof()],
         }
+    }
+
+    /// Approach static targets from side `approach` (+1 or -1 per movable joint) instead of +1.
+    pub fn set_approach(&mut self, approach: &[i8]) -> Result<()> {
+        if approach.len() != self.joint_names.len() || approach.iter().any(|s| s.abs() != 1) {
+            return Err(Error::usage(format!(
+                "--approach: expected +1 or -1 for each of the {} joints {:?}, got {approach:?}",
+                self.joint_names.len(),
+                self.joint_names
+            )));
+        }
+        self.approach = approach.to_vec();
+        Ok(())
+    }
+
+    /// Whether the calibrated model has play (then setpoints carry approach and pre-targets).
+    pub fn has_play(&self) -> bool {
+        self.joint_model.as_ref().is_some_and(JointModel::has_play)
+    }
+
+    /// Whether the calibrated model has play or compliance (then commands are inverted).
+    pub fn has_joint_model(&self) -> bool {
+        self.joint_model.is_some()
+    }
+
+    fn counts(&self, q: &[f64]) -> Option<Vec<i64>> {
+        self.encoders.as_ref().map(|enc| {
+            enc.iter()
+                .zip(q)
+                .zip(&self.kinds)
+                .map(|((e, q), k)| e.counts(*q, *k).round() as i64)
+                .collect()
+        })
+    }
+
+    /// Turn `sp`'s link angles into the commands that give them when approached with `s`
+    /// (with a pre-target point when `pre`); returns the inversion residual, rad.
+    fn apply_joint_model(&self, sp: &mut Setpoint, s: &[i8], pre: bool) -> f64 {
+        let Some(jm) = &self.joint_model else {
+            return 0.0;
+        };
+        let play = jm.has_play();
+        let s: Vec<i8> = if play { s.to_vec() } else { vec![0; s.len()] };
+        let (q_enc, residual) = jm.encoder_angles(&sp.joints_rad, &s);
+        sp.link_joints_rad = Some(std::mem::replace(&mut sp.joints_rad, q_enc));
+        sp.encoder_counts = self.counts(&sp.joints_rad);
+        if play {
+            if pre {
+                let q_pre = jm.pre_target(&sp.joints_rad, &s);
+                sp.pre_target_encoder_counts = self.counts(&q_pre);
+                sp.pre_target_joints_rad = Some(q_pre);
+            }
+            sp.approach = Some(s);
+        }
+        residual
     }
 
     /// One setpoint: the nominal solution (if a nominal model was given), then the calibrated
@@ -332,14 +539,9 @@ impl Compensator {
             joints_rad: sol.joints.clone(),
             fk_error_m: sol.error_m,
             iterations: sol.iterations,
-            encoder_counts: self.encoders.as_ref().map(|enc| {
-                enc.iter()
-                    .zip(&sol.joints)
-                    .zip(&self.kinds)
-                    .map(|((e, q), k)| e.counts(*q, *k).round() as i64)
-                    .collect()
-            }),
+            encoder_counts: self.counts(&sol.joints),
             nominal_joints_rad: nominal.map(|n| n.joints.clone()),
+            ..Setpoint::default()
         }
     }
 
@@ -369,6 +571,7 @@ impl Compensator {
             }
         };
 
+        let mut residual: f64 = 0.0;
         let mut points = Vec::with_capacity(targets.points.len());
         for p in &targets.points {
             let x = Vector3::from(p.position_m);
@@ -377,6 +580,7 @@ impl Compensator {
             note(format!("point {:?}", p.id), &x, &sol);
             let mut sp = self.setpoint(x, &sol, nominal.as_ref());
             sp.id = Some(p.id.clone());
+            residual = residual.max(self.apply_joint_model(&mut sp, &self.approach, true));
             points.push(sp);
         }
 
@@ -410,11 +614,25 @@ impl Compensator {
                 });
                 samples.push(sp);
             }
+            if self.joint_model.is_some() {
+                for (k, s) in self.motion_signs(&samples).iter().enumerate() {
+                    residual = residual.max(self.apply_joint_model(&mut samples[k], s, k == 0));
+                }
+            }
             trajectories.push(TrajectorySetpoints {
                 id: t.id.clone(),
                 rate_hz,
                 samples,
             });
+        }
+
+        if residual > INVERSION_FAIL_RAD {
+            return Err(Error::Failed(format!(
+                "the joint model of {:?} could not be inverted: its link angles miss the wanted ones \
+                 by up to {residual:e} rad (above {INVERSION_FAIL_RAD:e} rad) after \
+                 {INVERSION_ITERATIONS} fixed-point iterations; is the compliance plausible?",
+                self.robot_name
+            )));
         }
 
         if !misses.is_empty() {
@@ -460,6 +678,7 @@ impl Compensator {
                     })
                     .fold(0.0, f64::max)
             }),
+            max_joint_model_residual_rad: self.joint_model.as_ref().map(|_| residual),
         };
         Ok(SetpointsDoc {
             schema: SETPOINTS_SCHEMA.to_string(),
@@ -470,6 +689,42 @@ impl Compensator {
             summary,
             provenance,
         })
+    }
+}
+
+impl Compensator {
+    /// The direction of each joint's motion into every sample of a trajectory (from the IK's
+    /// link angles in `samples[k].joints_rad`): the sign of the change from the previous
+    /// sample, kept while the joint moves less than [`STILL_RAD`]; the first sample takes the
+    /// sign of the joint's first motion (the static approach side for a joint that never
+    /// moves). All zeros for a model without play.
+    fn motion_signs(&self, samples: &[Setpoint]) -> Vec<Vec<i8>> {
+        let dof = self.joint_names.len();
+        if !self.has_play() {
+            return vec![vec![0; dof]; samples.len()];
+        }
+        let step = |k: usize, j: usize| samples[k].joints_rad[j] - samples[k - 1].joints_rad[j];
+        let sign = |d: f64| if d > 0.0 { 1 } else { -1 };
+        let mut current: Vec<i8> = (0..dof)
+            .map(|j| {
+                (1..samples.len())
+                    .map(|k| step(k, j))
+                    .find(|d| d.abs() > STILL_RAD)
+                    .map_or(self.approach[j], sign)
+            })
+            .collect();
+        let mut out = Vec::with_capacity(samples.len());
+        out.push(current.clone());
+        for k in 1..samples.len() {
+            for (j, c) in current.iter_mut().enumerate() {
+                let d = step(k, j);
+                if d.abs() > STILL_RAD {
+                    *c = sign(d);
+                }
+            }
+            out.push(current.clone());
+        }
+        out
     }
 }
 

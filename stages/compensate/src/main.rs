@@ -53,7 +53,15 @@ struct Args {
     /// Quasi-random IK starts tried besides the reference configuration (a count).
     #[arg(long, value_name = "N", default_value_t = IkSettings::default().seeds, value_parser = cli::at_least(0))]
     seeds: usize,
+    /// Side every joint approaches static targets from, when the calibrated model has play:
+    /// +1 or -1 per movable joint, comma-separated (default +1 for all). Each target is preceded
+    /// by a pre-target point max(2 x play, 2 mrad) short of it against this side.
+    #[arg(long, value_name = "SIGNS", value_parser = dhcal_compensate::parse_approach, allow_hyphen_values = true)]
+    approach: Option<Signs>,
 }
+
+/// One sign per joint (an alias, so that clap takes the flag as one value).
+type Signs = Vec<i8>;
 
 fn main() -> ExitCode {
     let a = Args::parse();
@@ -73,6 +81,7 @@ fn main() -> ExitCode {
                 seeds: a.seeds,
                 ..IkSettings::default()
             },
+            approach: a.approach,
         })
     })
 }

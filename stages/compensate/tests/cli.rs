@@ -260,15 +260,24 @@ fn artefacts_match_their_schemas() {
     ]);
     assert_exit(&o, 0);
     assert_valid("setpoints.v1.schema.json", &read(&out));
-    let data = std::fs::read(&mcap).unwrap();
-    for m in mcap::MessageStream::new(&data).unwrap() {
-        let m = m.unwrap();
-        let schema: serde_json::Value =
-            serde_json::from_slice(&m.channel.schema.as_ref().unwrap().data).unwrap();
-        let msg: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
-        let validator = jsonschema::validator_for(&schema).unwrap();
-        assert!(validator.is_valid(&msg), "{msg}");
-    }
+    valid_mcap_messages(&mcap);
+}
+
+/// The messages of the MCAP file at `path`, each checked against its channel's schema.
+fn valid_mcap_messages(path: &Path) -> Vec<serde_json::Value> {
+    let data = std::fs::read(path).unwrap();
+    mcap::MessageStream::new(&data)
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            let schema: serde_json::Value =
+                serde_json::from_slice(&m.channel.schema.as_ref().unwrap().data).unwrap();
+            let msg: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            let validator = jsonschema::validator_for(&schema).unwrap();
+            assert!(validator.is_valid(&msg), "{msg}");
+            msg
+        })
+        .collect()
 }
 
 /// A minimal valid `dhcal.session/1` whose encoder scales are `encoders` (entries of
@@ -580,4 +589,62 @@ fn a_failure_on_either_output_leaves_neither() {
     ]);
     assert_exit(&o, 1);
     assert!(!json.exists(), "the JSON must not be left without its MCAP");
+}
+
+/// A calibrated model with play: `--approach` reaches the setpoints (approach, pre-target,
+/// link angles, the provenance), JSON and MCAP match their schemas, a bad `--approach` exits 2.
+#[test]
+fn a_model_with_play_gets_approach_and_pre_targets_through_the_flag() {
+    let d = Scratch::new("compensate");
+    let mut robot: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(fixture("calibrated.robot.json")).unwrap()).unwrap();
+    for (l, b) in robot["links"]
+        .as_array_mut()
+        .unwrap()
+        .iter_mut()
+        .zip([0.2, 0.5, 0.5])
+    {
+        l["backlash_deg"] = serde_json::json!(b);
+    }
+    let model = d.join("play.robot.json");
+    std::fs::write(&model, serde_json::to_vec(&robot).unwrap()).unwrap();
+    let (out, mcap) = (d.join("play.json"), d.join("play.mcap"));
+    let args = |approach: &str| {
+        vec![
+            "--robot".to_string(),
+            s(&model).into(),
+            "--targets".into(),
+            s(&fixture("targets.json")).into(),
+            "--output".into(),
+            s(&out).into(),
+            "--output-mcap".into(),
+            s(&mcap).into(),
+            "--rate-hz".into(),
+            "5".into(),
+            "--approach".into(),
+            approach.into(),
+        ]
+    };
+    let o = run(&args("+1,-1,+1").iter().map(String::as_str).collect::<Vec<_>>());
+    assert_exit(&o, 0);
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    assert_valid("setpoints.v1.schema.json", &doc);
+    assert_eq!(
+        doc["provenance"]["parameters"]["approach"],
+        serde_json::json!([1, -1, 1])
+    );
+    for p in doc["points"].as_array().unwrap() {
+        assert_eq!(p["approach"], serde_json::json!([1, -1, 1]));
+        let (q, pre) = (&p["joints_rad"], &p["pre_target_joints_rad"]);
+        assert!(pre[0].as_f64() < q[0].as_f64() && pre[1].as_f64() > q[1].as_f64());
+        assert!(p["link_joints_rad"].is_array());
+    }
+    for msg in valid_mcap_messages(&mcap) {
+        assert!(msg["approach"].is_array(), "{msg}");
+    }
+    for bad in ["+1,0,+1", "+1,-1"] {
+        let o = run(&args(bad).iter().map(String::as_str).collect::<Vec<_>>());
+        assert_exit(&o, 2);
+        assert!(String::from_utf8_lossy(&o.stderr).contains("--approach"), "{bad}");
+    }
 }

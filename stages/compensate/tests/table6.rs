@@ -5,13 +5,14 @@
 //! each, whose centre offset and mean path error against the ideal circle show what
 //! compensation removes.
 
+mod common;
+
 use std::path::Path;
 
 use dhcal_compensate::Compensator;
 use dhcal_core::artefact::{read_robot, Provenance};
 use dhcal_core::ik::IkSettings;
 use dhcal_core::iso9283::{self, Circle};
-use dhcal_core::setpoints::{TargetsDoc, TrajectoryTarget, WaypointDoc};
 use dhcal_core::Kinematics;
 use dhcal_testkit::{paper_arm, Arm};
 use nalgebra::{Unit, Vector3};
@@ -25,31 +26,8 @@ fn compensation_puts_the_executed_circle_on_the_ideal_one() {
     };
     let real = read_robot(&fixture("calibrated.robot.json")).unwrap();
     let nominal = paper_arm(Arm::Nominal);
-    let (centre, radius, period) = (Vector3::new(0.3, 0.0, 0.2), 0.05, 12.0);
-    let omega = std::f64::consts::TAU / period;
-    let waypoints = (0..=12)
-        .map(|k| {
-            let a = k as f64 * std::f64::consts::TAU / 12.0;
-            let (s, c) = a.sin_cos();
-            WaypointDoc {
-                time_s: k as f64,
-                position_m: (centre + Vector3::new(c, s, 0.0) * radius).into(),
-                velocity_m_s: [-s * radius * omega, c * radius * omega, 0.0],
-            }
-        })
-        .collect();
-    let targets = TargetsDoc {
-        schema: "dhcal.targets/1".into(),
-        points: vec![],
-        trajectories: vec![TrajectoryTarget {
-            id: "circle".into(),
-            waypoints,
-            seed_joints_rad: None,
-            extra: Default::default(),
-        }],
-        reference_joints_rad: None,
-        extra: Default::default(),
-    };
+    let targets = common::circle_targets(None);
+    let (centre, radius) = (Vector3::new(0.3, 0.0, 0.2), 0.05);
     let comp = Compensator::new(&real, Some(&nominal), None, IkSettings::default());
     let doc = comp.compensate(&targets, 20.0, Provenance::new("test")).unwrap();
     let samples = &doc.trajectories[0].samples;
