@@ -6,7 +6,10 @@
 //! model, [`execute`] plays those setpoints on the truth arm — motors on the commands, links
 //! through the backlash and compliance of the scenario, the same Vicon and encoder models — and
 //! writes the run's raw `vicon.csv` and `encoders.csv` following the protocol of
-//! `dhcal_core::session::ClosedLoop`.
+//! `dhcal_core::session::ClosedLoop`. A setpoint with a `pre_target_joints_rad` (a model with
+//! play, see `dhcal-compensate`) is reached through that point: a move to it, then a short move
+//! (`motion.min_move_s`, no dwell) into the setpoint, so the gear play is taken up on the
+//! setpoint's approach side.
 
 use std::path::{Path, PathBuf};
 
@@ -14,7 +17,8 @@ use dhcal_core::artefact::{self, Provenance};
 use dhcal_core::closed_loop::is_closed;
 use dhcal_core::session::{ClosedLoop, ClosedLoopRun, NamedPoint, Session};
 use dhcal_core::setpoints::{
-    PointTarget, SetpointsDoc, TargetsDoc, TrajectoryTarget, WaypointDoc, SETPOINTS_SCHEMA, TARGETS_SCHEMA,
+    PointTarget, Setpoint, SetpointsDoc, TargetsDoc, TrajectoryTarget, WaypointDoc, SETPOINTS_SCHEMA,
+    TARGETS_SCHEMA,
 };
 use dhcal_core::{Error, Kinematics, Result};
 use nalgebra::Vector3;
@@ -276,6 +280,17 @@ impl Commands {
                 .push(q0.iter().zip(q1).map(|(a, b)| a + (b - a) * w).collect());
         }
     }
+    /// Move to setpoint `p` in `dt`: through its pre-target point when it has one (the move to
+    /// that takes `dt`, the one on into the setpoint `short`, without stopping between).
+    fn visit(&mut self, p: &Setpoint, dt: f64, short: f64) {
+        match &p.pre_target_joints_rad {
+            Some(pre) => {
+                self.move_to(pre, dt);
+                self.move_to(&p.joints_rad, short);
+            }
+            None => self.move_to(&p.joints_rad, dt),
+        }
+    }
     /// Play timed setpoints, linearly interpolated between samples (the controller's servo
     /// interpolation), from the current tick on.
     fn play(&mut self, times: &[f64], qs: &[&[f64]]) {
@@ -340,6 +355,13 @@ pub fn execute(x: &Execute) -> Result<Vec<PathBuf>> {
                 format!("expected {dof} joint values"),
             ));
         }
+        if s.pre_target_joints_rad.as_ref().is_some_and(|q| q.len() != dof) {
+            return Err(Error::input(
+                &spfile,
+                format!("setpoint {k} field pre_target_joints_rad"),
+                format!("expected {dof} joint values"),
+            ));
+        }
     }
     if sp.points.is_empty() && sp.trajectories.is_empty() {
         return Err(Error::input(
@@ -365,7 +387,7 @@ pub fn execute(x: &Execute) -> Result<Vec<PathBuf>> {
     cmd.hold(m.settle_s);
     for _ in 0..cl.pose_cycles {
         for p in &sp.points {
-            cmd.move_to(&p.joints_rad, move_time(&at, &p.target_m));
+            cmd.visit(p, move_time(&at, &p.target_m), m.min_move_s);
             at = p.target_m;
             cmd.hold(m.dwell_s);
         }
@@ -384,13 +406,13 @@ pub fn execute(x: &Execute) -> Result<Vec<PathBuf>> {
         }
         let qs: Vec<&[f64]> = t.samples.iter().map(|s| s.joints_rad.as_slice()).collect();
         let closed = is_closed(&s0.target_m, &s1.target_m);
-        cmd.move_to(&s0.joints_rad, move_time(&at, &s0.target_m));
+        cmd.visit(s0, move_time(&at, &s0.target_m), m.min_move_s);
         cmd.hold(m.dwell_s);
         for c in 0..cl.path_cycles {
             cmd.play(&times, &qs);
             cmd.hold(m.dwell_s);
             if !closed && c + 1 < cl.path_cycles {
-                cmd.move_to(&s0.joints_rad, move_time(&s1.target_m, &s0.target_m));
+                cmd.visit(s0, move_time(&s1.target_m, &s0.target_m), m.min_move_s);
                 cmd.hold(m.dwell_s);
             }
         }
@@ -410,7 +432,7 @@ pub fn execute(x: &Execute) -> Result<Vec<PathBuf>> {
     };
     let mut warm_at = first.target_m;
     for p in &sp.points {
-        warm.move_to(&p.joints_rad, move_time(&warm_at, &p.target_m));
+        warm.visit(p, move_time(&warm_at, &p.target_m), m.min_move_s);
         warm_at = p.target_m;
     }
     for q in &warm.q {
@@ -435,4 +457,54 @@ pub fn execute(x: &Execute) -> Result<Vec<PathBuf>> {
     let mut rng = Rng::new(run_seed(sc.seed, x.run));
     let (files, _) = write_raw(&sc, &truth, &board_markers, &motion, x.output_dir, &mut rng)?;
     Ok(files)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Effects;
+
+    /// A setpoint with a pre-target point lands the links where its approach side says from
+    /// either side, through the same play physics as `execute`; without one it misses by the
+    /// play when approached from the other side.
+    #[test]
+    fn a_pre_target_point_takes_up_the_play_on_the_approach_side() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../pipelines/demo");
+        let truth = artefact::read_robot(&root.join("truth.robot.json")).unwrap();
+        let kin = Kinematics::new(&truth);
+        let b = [0.003, 0.008, 0.008];
+        let effects = Effects {
+            backlash_rad: b.to_vec(),
+            ..Effects::default()
+        };
+        // Links wanted at q; approached from below (+1), the motors must stand b/2 above.
+        let q = [-0.6, -0.8, -0.3];
+        let cmd: Vec<f64> = (0..3).map(|j| q[j] + b[j] / 2.0).collect();
+        let pre: Vec<f64> = (0..3).map(|j| cmd[j] - (2.0 * b[j]).max(0.002)).collect();
+        let with = Setpoint {
+            joints_rad: cmd.clone(),
+            pre_target_joints_rad: Some(pre),
+            approach: Some(vec![1; 3]),
+            ..Setpoint::default()
+        };
+        let without = Setpoint {
+            pre_target_joints_rad: None,
+            ..with.clone()
+        };
+        let land = |p: &Setpoint, from: f64| {
+            let mut c = Commands {
+                q: vec![q.iter().map(|v| v + from).collect()],
+            };
+            c.visit(p, 1.0, 0.35);
+            let mut drive = Drive::new(&kin, &effects);
+            let tip = c.q.iter().map(|m| drive.tip(m)).last().unwrap();
+            (tip - kin.position(&q)).norm()
+        };
+        for from in [-0.05, 0.05] {
+            assert!(land(&with, from) < 1e-12, "from {from}: {}", land(&with, from));
+        }
+        assert!(land(&without, -0.05) < 1e-12);
+        // From above without the pre-target the links stop b/2 above q instead of b/2 below.
+        assert!(land(&without, 0.05) > 1e-3, "{}", land(&without, 0.05));
+    }
 }
