@@ -10,6 +10,8 @@ use dhcal_core::ik::IkSettings;
 /// Joint setpoints that put the calibrated model's tool point on given targets: inverse
 /// kinematics (damped least squares, within joint limits) started from the nominal model's
 /// solution. Trajectories (waypoints with velocities) follow the paper's Eq. 3 Cartesian cubic.
+/// A model with play or compliance gets encoder commands that invert its joint model, and every
+/// static target a pre-target point so that it is approached from one side (--approach).
 /// Exit 0 on success, 2 on bad usage or input, 1 when a target is out of reach.
 #[derive(Debug, Parser)]
 #[command(name = "dhcal-compensate", version, about, long_about = None)]

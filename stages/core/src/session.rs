@@ -246,7 +246,9 @@ pub struct Session {
 /// start at the last point target; `pose_cycles` times visit every point target in order, each
 /// ending in a dwell; then for each trajectory in order: move to its first sample and dwell, then
 /// `path_cycles` times run the trajectory's setpoints and dwell at its end (moving back to the
-/// first sample and dwelling again between cycles when the trajectory is not closed).
+/// first sample and dwelling again between cycles when the trajectory is not closed). A setpoint
+/// with a `pre_target_joints_rad` (a model with play) is reached through that point, without a
+/// dwell there.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ClosedLoop {
