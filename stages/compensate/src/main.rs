@@ -10,6 +10,8 @@ use dhcal_core::ik::IkSettings;
 /// Joint setpoints that put the calibrated model's tool point on given targets: inverse
 /// kinematics (damped least squares, within joint limits) started from the nominal model's
 /// solution. Trajectories (waypoints with velocities) follow the paper's Eq. 3 Cartesian cubic.
+/// A model with play or compliance gets encoder commands that invert its joint model, and every
+/// static target a pre-target point so that it is approached from one side (--approach).
 /// Exit 0 on success, 2 on bad usage or input, 1 when a target is out of reach.
 #[derive(Debug, Parser)]
 #[command(name = "dhcal-compensate", version, about, long_about = None)]
@@ -53,7 +55,15 @@ struct Args {
     /// Quasi-random IK starts tried besides the reference configuration (a count).
     #[arg(long, value_name = "N", default_value_t = IkSettings::default().seeds, value_parser = cli::at_least(0))]
     seeds: usize,
+    /// Side every joint approaches static targets from, when the calibrated model has play:
+    /// +1 or -1 per movable joint, comma-separated (default +1 for all). Each target is preceded
+    /// by a pre-target point max(2 x play, 2 mrad) short of it against this side.
+    #[arg(long, value_name = "SIGNS", value_parser = dhcal_compensate::parse_approach, allow_hyphen_values = true)]
+    approach: Option<Signs>,
 }
+
+/// One sign per joint (an alias, so that clap takes the flag as one value).
+type Signs = Vec<i8>;
 
 fn main() -> ExitCode {
     let a = Args::parse();
@@ -73,6 +83,7 @@ fn main() -> ExitCode {
                 seeds: a.seeds,
                 ..IkSettings::default()
             },
+            approach: a.approach,
         })
     })
 }
