@@ -101,6 +101,12 @@ def main():
         rss_txt = f"{rss:.0f}" if rss else "n/a"
         e_rel = rep["e_after_m"] / r["final"]["E_sum_norms_m"] - 1
         lines.append(f"| {s} | {n} | {r['time_median_s']:.3f} | {wt:.3f} | {r['time_median_s'] / wt:.2f} | {rss_txt} | {e_rel:.1e} |")
+    lines += ["", "Beyond the peer's sets (dhcal only, criterion median of `dhcal_fit::fit`, sum-norm, seeded",
+              "synthetic data: see stages/fit/benches/fit.rs).", "",
+              "| case | N | dhcal in-process [ms] |", "|---|---:|---:|"]
+    for name, n in (("puma560-mdh", 1000), ("puma560-mdh", 10000), ("7dof-dh", 1000), ("paper-joint-model", 1000)):
+        ct = criterion_s("fit_more", name, n)
+        lines.append(f"| {name} | {n} | {ct * 1e3:.2f} |" if ct else f"| {name} | {n} | n/a |")
     text = "\n".join(lines) + "\n"
     with open(os.path.join(a.out, "report.md"), "w") as f:
         f.write(text)
