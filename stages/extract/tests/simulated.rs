@@ -6,15 +6,15 @@
 //! of each joint's true backlash. Where that play is taken up (the encoder at a flank: at its
 //! farthest in that direction since it last moved the play's width the other way), the flank
 //! is the sign of the last significant motion and must be the point's approach; where it is
-//! not the reference says nothing. In a verification recording the motors drive the links
-//! through that play, so this is the simulator's own truth: `q_link = q_encoder - s *
-//! backlash / 2`.
+//! not the reference says nothing. The simulator's recordings are all motor-driven (the links
+//! follow the motors through that play), so this is the simulator's own truth: `q_link =
+//! q_encoder - s * backlash / 2`.
 //!
-//! In the calibration recording the simulator guides the tool (the links) and the motors
-//! trail through the play, so there `q_link = q_encoder + s * backlash / 2`, and a link moving
-//! within the play is not seen by the encoders at all. With the true link angles (the truth
-//! model's inverse kinematics of the cavity the tool sits in), nine in ten of the joints whose
-//! encoder sits half the play from the link must have the approach of that side.
+//! In the calibration recording the tool (the links) is on the cavity path and each motor leads
+//! its link by half the play in the direction of the link's last motion, the same contract
+//! convention. With the true link angles (the truth model's inverse kinematics of the cavity the
+//! tool sits in), nine in ten of the joints whose encoder sits half the play from the link must
+//! have the approach of that side.
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -183,9 +183,8 @@ fn approach_is_the_side_of_the_gear_play_on_a_simulated_session() {
             continue;
         }
         // The true link angles: the truth model's IK of the cavity the tool sits in. The
-        // encoder trails the guided link by half the backlash, q_link = q_encoder + s *
-        // backlash / 2, where the link pushed the motor last; not where the link came back
-        // within the play, or pushed the motor less than the approach's threshold.
+        // encoder leads the link by half the backlash in the direction of the link's last
+        // motion, q_link = q_encoder - s * backlash / 2.
         let pose = &sc["recordings"][0]["board_pose"];
         let rpy: [f64; 3] = serde_json::from_value(pose["rpy_deg"].clone()).unwrap();
         let xyz: [f64; 3] = serde_json::from_value(pose["xyz_m"].clone()).unwrap();
@@ -203,7 +202,7 @@ fn approach_is_the_side_of_the_gear_play_on_a_simulated_session() {
                 let off = q[j] - sol.joints[j];
                 if off.abs() > 0.9 * 0.5 * BACKLASH_RAD[j] {
                     taken_up += 1;
-                    agree += usize::from(s == -off.signum());
+                    agree += usize::from(s == off.signum());
                 }
             }
         }

@@ -7,12 +7,16 @@
 //! Vicon rate, noise and dropouts; encoder rate, resolution and clock offset; and optional
 //! non-geometric effects (approach-dependent joint backlash, gravity-dependent compliance).
 //!
-//! Physics, sampled on a 1 kHz master clock: in a calibration recording the tool is guided into
-//! each cavity, so the *link* angles follow the truth model's inverse kinematics of the
-//! Cartesian path, and the encoders (on the motor side) read them through the backlash play and
-//! the compliance; in a verification recording the controller commands the *motor* angles from
-//! the nominal model's inverse kinematics, and the tool lands where the truth model puts the
-//! resulting link angles. Moves follow the paper's Cartesian cubic (Eq. 3) with zero end
+//! Physics, sampled on a 1 kHz master clock. Both kinds of recording are motor-driven, the
+//! contract's convention (`q_link = q_encoder - s * backlash / 2 + compliance * tau`, the link
+//! lagging its motor): in a calibration recording the tool is placed exactly on the Cartesian
+//! path into each cavity, so the *link* angles are the truth model's inverse kinematics of it;
+//! each link's unloaded angle is that minus its gravity deflection, and its motor (what the
+//! encoder reads) leads it by half the play in the direction of the link's last motion (a joint
+//! that never moved has no lead; at a reversal the motor jumps across the play within one
+//! 1 ms tick while the link stands still). In a verification recording the controller commands
+//! the *motor* angles from the nominal model's inverse kinematics, the links follow through the
+//! play and sag under gravity, and the tool lands where the truth model puts them. Moves follow the paper's Cartesian cubic (Eq. 3) with zero end
 //! velocities, lifting out of one cavity and into the next.
 
 pub mod closed_loop;
@@ -318,6 +322,11 @@ fn gravity_torque(kin: &Kinematics, q: &[f64], kg: f64) -> Vec<f64> {
     (jac.transpose() * f).iter().copied().collect()
 }
 
+/// A calibration recording's link motion smaller than this (rad, since the last one counted)
+/// does not set the joint's direction of motion: a micrometre at the tool, far below the
+/// encoder resolution, and above the inverse kinematics' own jitter.
+const LINK_MOTION_EPS_RAD: f64 = 1e-6;
+
 fn effect(v: &[f64], k: usize) -> f64 {
     v.get(k).copied().unwrap_or(0.0)
 }
@@ -422,7 +431,10 @@ fn simulate_motion(
     let mut hint = 0;
     let mut motor = Vec::with_capacity(n);
     let mut tip = Vec::with_capacity(n);
-    let mut prev_driven: Option<Vec<f64>> = None;
+    // Calibration: per joint, the sign of the link's last motion and where the link was when
+    // it was last set.
+    let mut side = vec![0.0_f64; dof];
+    let mut last_link: Option<Vec<f64>> = None;
     let mut drive = Drive::new(&kin_truth, e);
     for k in 0..n {
         let t = k as f64 / f64::from(MASTER_RATE_HZ);
@@ -446,19 +458,27 @@ fn simulate_motion(
         q = sol.joints;
         match use_ {
             Use::Calibration => {
-                // Links are placed; the motors follow through compliance and play.
+                // The links are on the cavity path and the motors drive them (the contract's
+                // motor-driven arm): each motor leads its unloaded link by half the play in the
+                // direction of the link's last motion, so at a reversal the motor crosses the
+                // play within one tick while the link stands still.
                 let tau = gravity_torque(&kin_truth, &q, e.payload_kg);
                 let unloaded: Vec<f64> = (0..dof)
                     .map(|j| q[j] - effect(&e.compliance_rad_per_nm, j) * tau[j])
                     .collect();
-                let mo: Vec<f64> = match &prev_driven {
-                    None => unloaded.clone(),
-                    Some(prev) => (0..dof)
-                        .map(|j| play(prev[j], unloaded[j], effect(&e.backlash_rad, j)))
+                let last = last_link.get_or_insert_with(|| unloaded.clone());
+                for j in 0..dof {
+                    let d = unloaded[j] - last[j];
+                    if d.abs() > LINK_MOTION_EPS_RAD {
+                        side[j] = d.signum();
+                        last[j] = unloaded[j];
+                    }
+                }
+                motor.push(
+                    (0..dof)
+                        .map(|j| unloaded[j] + side[j] * 0.5 * effect(&e.backlash_rad, j))
                         .collect(),
-                };
-                prev_driven = Some(mo.clone());
-                motor.push(mo);
+                );
                 tip.push(kin_truth.position(&q));
             }
             Use::Verification => {
