@@ -312,14 +312,19 @@ fn play(prev: f64, x: f64, b: f64) -> f64 {
     prev.clamp(x - 0.5 * b, x + 0.5 * b)
 }
 
-/// Gravity torque on each joint from a payload at the tool point, N m (`J^T F`).
+/// Gravity torque on each joint, N m: the truth model's link masses
+/// ([`Kinematics::gravity_torques`], the contract's physics) plus a payload of `kg` at the tool
+/// point (`J^T F`).
 fn gravity_torque(kin: &Kinematics, q: &[f64], kg: f64) -> Vec<f64> {
-    if kg == 0.0 {
-        return vec![0.0; q.len()];
+    let mut tau = kin.gravity_torques(q);
+    if kg != 0.0 {
+        let (_, jac) = kin.joint_jacobian(q);
+        let f = Vector3::new(0.0, 0.0, -9.81 * kg);
+        for (t, p) in tau.iter_mut().zip((jac.transpose() * f).iter()) {
+            *t += p;
+        }
     }
-    let (_, jac) = kin.joint_jacobian(q);
-    let f = Vector3::new(0.0, 0.0, -9.81 * kg);
-    (jac.transpose() * f).iter().copied().collect()
+    tau
 }
 
 /// A calibration recording's link motion smaller than this (rad, since the last one counted)
@@ -588,7 +593,7 @@ pub fn run(truth_path: &Path, scenario_path: &Path, out_dir: &Path) -> Result<Su
         ("session.json", artefact::to_json_bytes(&session)?),
         ("board.json", artefact::to_json_bytes(&board)?),
         ("robot.json", nominal_bytes.clone()),
-        ("truth.robot.json", artefact::read_input(truth_path)?),
+        ("truth.robot.json", truth_doc(&truth, &sc.effects, truth_path)?),
     ]
     .into_iter()
     .chain(closed_loop_files)
@@ -640,6 +645,31 @@ pub fn run(truth_path: &Path, scenario_path: &Path, out_dir: &Path) -> Result<Su
         frames += n;
     }
     Ok(Summary { files, frames })
+}
+
+/// The truth model as written for the report: the truth file as given, or, when the scenario
+/// has backlash or compliance, the model with them as `backlash_deg` / `compliance_deg_per_nm`
+/// of each movable link (the scenario's effects win over any in the file), so fitted play and
+/// compliance can be compared against it.
+fn truth_doc(truth: &Robot, e: &Effects, path: &Path) -> Result<Vec<u8>> {
+    if e.backlash_rad
+        .iter()
+        .chain(&e.compliance_rad_per_nm)
+        .all(|v| *v == 0.0)
+    {
+        return artefact::read_input(path);
+    }
+    let mut doc = truth.to_doc();
+    let movable = doc
+        .links
+        .iter_mut()
+        .filter(|l| l.joint != dhcal_core::JointKind::Fixed);
+    for (j, l) in movable.enumerate() {
+        let (b, c) = (effect(&e.backlash_rad, j), effect(&e.compliance_rad_per_nm, j));
+        l.backlash_deg = (b > 0.0).then(|| b.to_degrees());
+        l.compliance_deg_per_nm = (c > 0.0).then(|| c.to_degrees());
+    }
+    artefact::to_json_bytes(&doc)
 }
 
 /// Write one recording's raw files into `rec_dir`: `vicon.csv` (the board markers, given in the
@@ -831,7 +861,13 @@ mod tests {
         let (_, truth) = demo();
         let kin = Kinematics::new(&truth);
         let q = [-0.6, -0.8, -0.3];
-        let tau = gravity_torque(&kin, &q, 1.0);
+        // The payload's share (the links' own masses are Kinematics::gravity_torques').
+        let links = kin.gravity_torques(&q);
+        let tau: Vec<f64> = gravity_torque(&kin, &q, 1.0)
+            .iter()
+            .zip(&links)
+            .map(|(t, l)| t - l)
+            .collect();
         // Joint 1 turns about the vertical: gravity does no work on it.
         assert!(tau[0].abs() < 1e-9);
         // A small joint motion dq changes the potential energy by -tau . dq.
