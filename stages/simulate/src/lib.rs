@@ -140,6 +140,26 @@ pub struct MotionSpec {
     /// 1-sigma per-axis offset of the tool from a cavity's centre (the cavity's clearance), m.
     #[serde(default)]
     pub placement_sigma_m: f64,
+    /// The both-sided protocol: the pre-approach points of a calibration recording's visits,
+    /// cycled (visit k uses entry k mod the count). Empty: every visit comes straight down the
+    /// board normal from `lift_m`, which drives the shoulder and elbow into every cavity the
+    /// same way round, so their play cannot be told from their offsets.
+    #[serde(default)]
+    pub entries: Vec<Entry>,
+}
+
+/// Where the tool starts its straight entry into a cavity, relative to the cavity in the
+/// cavity's own directions: `out_m` away from the robot (the cavity's horizontal direction from
+/// the base's z axis, laid into the board plane), `up_m` along the board normal, `side_m` along
+/// normal x out (counter-clockwise seen from above). Leaving is straight up by `lift_m`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Entry {
+    #[serde(default)]
+    pub out_m: f64,
+    pub up_m: f64,
+    #[serde(default)]
+    pub side_m: f64,
 }
 
 /// Non-geometric effects of the real arm.
@@ -388,21 +408,25 @@ fn input_err(file: &str, what: String) -> Error {
     Error::input(file, "scenario", what)
 }
 
+/// A cavity or target and the offset of its pre-approach point, base frame, m.
+type Waypoint = (Vector3<f64>, Vector3<f64>);
+
 fn simulate_motion(
     sc: &Scenario,
     truth: &Robot,
     nominal: &Robot,
-    waypoints: &[Vector3<f64>],
+    waypoints: &[Waypoint],
     lift: Vector3<f64>,
     use_: Use,
     file: &str,
 ) -> Result<Motion> {
     let m = &sc.motion;
-    let mut path = Path3::new(waypoints[0] + lift);
+    let mut path = Path3::new(waypoints[0].0 + waypoints[0].1);
     path.hold(m.settle_s);
-    for (i, w) in waypoints.iter().enumerate() {
+    // Each waypoint with the offset of its pre-approach point; every exit is `lift`.
+    for (i, (w, pre)) in waypoints.iter().enumerate() {
         if i > 0 {
-            path.move_to(w + lift, m);
+            path.move_to(w + pre, m);
         }
         path.move_to(*w, m);
         path.hold(m.dwell_s);
@@ -493,6 +517,19 @@ fn simulate_motion(
         }
     }
     Ok(Motion { motor, tip })
+}
+
+/// The pre-approach offset of `entry` into the cavity at `p` (base frame) of a board with
+/// normal `n`.
+fn entry_offset(p: &Vector3<f64>, n: &Vector3<f64>, entry: &Entry) -> Vector3<f64> {
+    let out = Vector3::new(p[0], p[1], 0.0);
+    let out = out - n * n.dot(&out);
+    let out = if out.norm() > 1e-9 {
+        out.normalize()
+    } else {
+        Vector3::x()
+    };
+    out * entry.out_m + n * entry.up_m + n.cross(&out) * entry.side_m
 }
 
 /// Run the whole simulation; `scenario_path` resolves `nominal`. Writes into `out_dir`.
@@ -605,27 +642,41 @@ pub fn run(truth_path: &Path, scenario_path: &Path, out_dir: &Path) -> Result<Su
     for rec in &sc.recordings {
         let (r_bb, t_bb) = rec.board_pose.rt();
         let to_base = |p: &[f64; 3]| r_bb * Vector3::from(*p) + t_bb;
-        let (waypoints, lift): (Vec<Vector3<f64>>, Vector3<f64>) = match rec.use_ {
+        let (waypoints, lift): (Vec<Waypoint>, Vector3<f64>) = match rec.use_ {
             Use::Calibration => {
                 let ids: Vec<String> = rec
                     .visits
                     .clone()
                     .unwrap_or_else(|| board.cavities.iter().map(|c| c.id.clone()).collect());
+                let n = r_bb.column(2).into_owned();
+                let lift = n * sc.motion.lift_m;
                 let mut w = Vec::new();
-                for id in &ids {
+                for (k, id) in ids.iter().enumerate() {
                     let c = board.cavities.iter().find(|c| &c.id == id).ok_or_else(|| {
                         input_err(&sc_file, format!("recording {}: unknown cavity {id:?}", rec.name))
                     })?;
                     let jitter =
                         Vector3::new(rng.normal(), rng.normal(), rng.normal()) * sc.motion.placement_sigma_m;
-                    w.push(to_base(&c.position_m) + jitter);
+                    let p = to_base(&c.position_m) + jitter;
+                    let entries = &sc.motion.entries;
+                    let pre = match entries.is_empty() {
+                        true => lift,
+                        false => entry_offset(&p, &n, &entries[k % entries.len()]),
+                    };
+                    w.push((p, pre));
                 }
-                (w, r_bb.column(2) * sc.motion.lift_m)
+                (w, lift)
             }
-            Use::Verification => (
-                rec.targets.iter().map(|t| Vector3::from(t.position_m)).collect(),
-                Vector3::z() * sc.motion.lift_m,
-            ),
+            Use::Verification => {
+                let lift = Vector3::z() * sc.motion.lift_m;
+                (
+                    rec.targets
+                        .iter()
+                        .map(|t| (Vector3::from(t.position_m), lift))
+                        .collect(),
+                    lift,
+                )
+            }
         };
         let motion = simulate_motion(&sc, &truth, &nominal, &waypoints, lift, rec.use_, &sc_file)?;
         let board_markers: Vec<(String, Vector3<f64>)> = board
