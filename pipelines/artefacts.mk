@@ -5,9 +5,9 @@
 # leaves its recipe to the pattern rules of calibrate.mk and session.mk.
 #
 # Flags that shape an artefact are prerequisites of it through a stamp file holding their value
-# (`fit-<fit>/fit.flags` for FIT_FLAGS, `report.png.flags` for the render variables), rewritten
+# (`fit-<fit>/fit.flags` for the fit's own flags and FIT_FLAGS, `report.png.flags` for the render variables), rewritten
 # while make reads its makefiles and only when the value changes: a changed FIT_FLAGS re-makes
-# every fit and what depends on it, the same flags again make nothing.
+# every fit and what depends on it, a changed fit entry of session.json that fit, the same flags again make nothing.
 
 ifeq ($(SESSION_KIND),poses)
 SESSION_FILES := $(SESSION_JSON) $(URDF) $(POSES)
@@ -50,6 +50,7 @@ $$(file >$(1),$$($(2)))
 endif
 endef
 RENDER_FLAGS = $(CHROMIUM) $(RENDER_WIDTH)
-$(foreach f,$(FITS),$(eval $(call flags_stamp,$(O)/fit-$(f)/fit.flags,FIT_FLAGS)))
+# A fit's stamp holds its own flags (the session's free / fix lists, FITFLAGS_<fit>) and FIT_FLAGS.
+$(foreach f,$(FITS),$(eval FIT_STAMP_$(f) = $$(strip $$(FITFLAGS_$(f)) $$(FIT_FLAGS)))$(eval $(call flags_stamp,$(O)/fit-$(f)/fit.flags,FIT_STAMP_$(f))))
 $(foreach d,$(FOLD_FITS),$(eval $(call flags_stamp,$(d)/fit.flags,FIT_FLAGS)))
 $(if $(filter render $(O)/report.png,$(MAKECMDGOALS)),$(eval $(call flags_stamp,$(O)/report.png.flags,RENDER_FLAGS)))

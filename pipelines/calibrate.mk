@@ -1,5 +1,5 @@
 # The calibration pipeline, one pattern rule per artefact. Variables of the session (RECORDINGS,
-# CALIBRATION, VERIFICATION, FITS, FIT_<fit>, VICON_<rec>, ENCODERS_<rec>, ROBOT, BOARD; closed
+# CALIBRATION, VERIFICATION, FITS, FIT_<fit>, FITFLAGS_<fit>, VICON_<rec>, ENCODERS_<rec>, ROBOT, BOARD; closed
 # loop: RUNS, CL_TARGETS, CL_RATE_HZ, RUN_ROBOT_<run>, and VICON_/ENCODERS_ of each run) come
 # from $(O)/plan.mk, which dhcal-plan writes from session.json.
 #
@@ -38,7 +38,7 @@ $(O)/fit-%/calibration.observations.json: $$(foreach r,$$(FIT_$$*),$(O)/$$(r)/ob
 $(O)/fit-%/calibrated.robot.json $(O)/fit-%/fit.json: $(O)/fit-%/calibration.observations.json $$(ROBOT) $(BIN)/dhcal-fit \
     $(O)/fit-%/fit.flags $$(call unless_all,$(O)/fit-$$*/calibrated.robot.json $(O)/fit-$$*/fit.json)
 	$(BIN)/dhcal-fit --robot $(ROBOT) --observations $< --output $(O)/fit-$*/calibrated.robot.json \
-	  --report $(O)/fit-$*/fit.json --quiet $(FIT_FLAGS)
+	  --report $(O)/fit-$*/fit.json --quiet $(FITFLAGS_$*) $(FIT_FLAGS)
 
 $(O)/verification.observations.json: $$(foreach r,$$(VERIFICATION),$(O)/$$(r)/observations.json) $(BIN)/dhcal-extract
 	$(BIN)/dhcal-extract --merge $(filter %.json,$^) --output $@

@@ -182,7 +182,7 @@ fn valid_name(s: &str) -> bool {
 
 /// A word make and a shell carry unquoted-safe inside single quotes: no quote, no `$`, no
 /// newline, no whitespace.
-fn make_safe(s: &str) -> bool {
+pub(crate) fn make_safe(s: &str) -> bool {
     !s.is_empty()
         && !s
             .chars()

@@ -133,13 +133,46 @@ pub struct Recording {
     pub targets: Vec<NamedPoint>,
 }
 
-/// One identification run: which calibration recordings it pools.
+/// One identification run: which calibration recordings it pools, and which parameters it
+/// frees or fixes beyond dhcal-fit's default set.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FitSpec {
     /// Name, also the output folder (`out/<session>/fit-<name>/`).
     pub name: String,
     pub recordings: Vec<String>,
+    /// As dhcal-fit's `--free` (names or globs, e.g. `*.backlash_deg`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub free: Vec<String>,
+    /// As dhcal-fit's `--fix`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub fix: Vec<String>,
+}
+
+impl FitSpec {
+    /// The dhcal-fit flags of this fit, each a shell word quoted for a make recipe.
+    pub fn flags(&self) -> Vec<String> {
+        let free = self.free.iter().map(|v| format!("--free '{v}'"));
+        free.chain(self.fix.iter().map(|v| format!("--fix '{v}'")))
+            .collect()
+    }
+
+    /// Every `free` / `fix` pattern must match a parameter of `robot` (the session's nominal
+    /// model), so a typo never silently frees or fixes nothing; `i` is the fit's index.
+    pub fn check_patterns(&self, i: usize, robot: &crate::Robot, file: &str) -> Result<()> {
+        for (field, values) in [("free", &self.free), ("fix", &self.fix)] {
+            for (k, v) in values.iter().enumerate() {
+                if let Err(e) = crate::params::select(v, robot) {
+                    return Err(Error::input(
+                        file,
+                        format!("field fits[{i}].{field}[{k}]"),
+                        e.to_string(),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Dwell detection and pairing settings of `dhcal-extract`.
@@ -348,6 +381,18 @@ impl Session {
                     format!("field fits[{i}].name"),
                     "expected a unique name of letters, digits, '_' or '-'",
                 ));
+            }
+            for (field, values) in [("free", &f.free), ("fix", &f.fix)] {
+                if let Some(k) = values.iter().position(|v| !crate::pose_session::make_safe(v)) {
+                    return Err(Error::input(
+                        file,
+                        format!("field fits[{i}].{field}[{k}]"),
+                        format!(
+                            "{:?}: expected a parameter name or glob without spaces, quotes, $ # % : or \\",
+                            values[k]
+                        ),
+                    ));
+                }
             }
             for (k, r) in f.recordings.iter().enumerate() {
                 match self.recording(r) {

@@ -160,8 +160,20 @@ pub fn plan_recorded(session_path: &Path, bytes: &[u8]) -> Result<String> {
         let _ = writeln!(out, "VICON_{} := $(RAW)/{v}", r.name);
         let _ = writeln!(out, "ENCODERS_{} := $(RAW)/{e}", r.name);
     }
+    // A fit's free / fix patterns must name parameters of the nominal model when it is at
+    // hand (a session whose model is not there yet is refused by the stages that read it).
+    if s.fits.iter().any(|f| !f.free.is_empty() || !f.fix.is_empty()) {
+        let robot_path = Session::resolve(session_path, &s.robot);
+        if robot_path.exists() {
+            let robot = artefact::read_robot(&robot_path)?;
+            for (i, f) in s.fits.iter().enumerate() {
+                f.check_patterns(i, &robot, &file)?;
+            }
+        }
+    }
     for f in &s.fits {
         let _ = writeln!(out, "FIT_{} := {}", f.name, f.recordings.join(" "));
+        let _ = writeln!(out, "FITFLAGS_{} := {}", f.name, f.flags().join(" "));
     }
     // Closed-loop runs: each run's commanding model (the nominal one, a fit's calibrated model,
     // or a file of the session) and its raw files, like a recording's.
