@@ -157,8 +157,8 @@ fn demo_with_backlash_shows_the_papers_pattern() {
             d.2
         );
         // The both-sided protocol centres each joint's play in the fitted offset, so the gap is
-        // smaller than with one-sided approaches (normal 84.5 against 89.2 %, the others about
-        // 86 against 96 %).
+        // smaller than with one-sided approaches (normal 84.8 against 89.2 %, the others about
+        // 86-88 against 96 %).
         assert!(
             d.2 < g.2 - 3.0,
             "fit {fit}: with backlash the improvement ({:.1} %) should be clearly below the geometric-only one ({:.1} %)",

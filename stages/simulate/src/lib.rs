@@ -667,12 +667,24 @@ pub fn run(truth_path: &Path, scenario_path: &Path, out_dir: &Path) -> Result<Su
                 }
                 (w, lift)
             }
+            // Verification targets are entered the same way (straight down, a joint may reverse by
+            // less than its play and leave its link inside the play, which no approach sign says).
             Use::Verification => {
-                let lift = Vector3::z() * sc.motion.lift_m;
+                let n = Vector3::z();
+                let lift = n * sc.motion.lift_m;
+                let entries = &sc.motion.entries;
                 (
                     rec.targets
                         .iter()
-                        .map(|t| (Vector3::from(t.position_m), lift))
+                        .enumerate()
+                        .map(|(k, t)| {
+                            let p = Vector3::from(t.position_m);
+                            let pre = match entries.is_empty() {
+                                true => lift,
+                                false => entry_offset(&p, &n, &entries[k % entries.len()]),
+                            };
+                            (p, pre)
+                        })
                         .collect(),
                     lift,
                 )
