@@ -7,12 +7,16 @@
 //! Vicon rate, noise and dropouts; encoder rate, resolution and clock offset; and optional
 //! non-geometric effects (approach-dependent joint backlash, gravity-dependent compliance).
 //!
-//! Physics, sampled on a 1 kHz master clock: in a calibration recording the tool is guided into
-//! each cavity, so the *link* angles follow the truth model's inverse kinematics of the
-//! Cartesian path, and the encoders (on the motor side) read them through the backlash play and
-//! the compliance; in a verification recording the controller commands the *motor* angles from
-//! the nominal model's inverse kinematics, and the tool lands where the truth model puts the
-//! resulting link angles. Moves follow the paper's Cartesian cubic (Eq. 3) with zero end
+//! Physics, sampled on a 1 kHz master clock. Both kinds of recording are motor-driven, the
+//! contract's convention (`q_link = q_encoder - s * backlash / 2 + compliance * tau`, the link
+//! lagging its motor): in a calibration recording the tool is placed exactly on the Cartesian
+//! path into each cavity, so the *link* angles are the truth model's inverse kinematics of it;
+//! each link's unloaded angle is that minus its gravity deflection, and its motor (what the
+//! encoder reads) leads it by half the play in the direction of the link's last motion (a joint
+//! that never moved has no lead; at a reversal the motor jumps across the play within one
+//! 1 ms tick while the link stands still). In a verification recording the controller commands
+//! the *motor* angles from the nominal model's inverse kinematics, the links follow through the
+//! play and sag under gravity, and the tool lands where the truth model puts them. Moves follow the paper's Cartesian cubic (Eq. 3) with zero end
 //! velocities, lifting out of one cavity and into the next.
 
 pub mod closed_loop;
@@ -136,6 +140,26 @@ pub struct MotionSpec {
     /// 1-sigma per-axis offset of the tool from a cavity's centre (the cavity's clearance), m.
     #[serde(default)]
     pub placement_sigma_m: f64,
+    /// The both-sided protocol: the pre-approach points of a calibration recording's visits,
+    /// cycled (visit k uses entry k mod the count). Empty: every visit comes straight down the
+    /// board normal from `lift_m`, which drives the shoulder and elbow into every cavity the
+    /// same way round, so their play cannot be told from their offsets.
+    #[serde(default)]
+    pub entries: Vec<Entry>,
+}
+
+/// Where the tool starts its straight entry into a cavity, relative to the cavity in the
+/// cavity's own directions: `out_m` away from the robot (the cavity's horizontal direction from
+/// the base's z axis, laid into the board plane), `up_m` along the board normal, `side_m` along
+/// normal x out (counter-clockwise seen from above). Leaving is straight up by `lift_m`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Entry {
+    #[serde(default)]
+    pub out_m: f64,
+    pub up_m: f64,
+    #[serde(default)]
+    pub side_m: f64,
 }
 
 /// Non-geometric effects of the real arm.
@@ -308,15 +332,25 @@ fn play(prev: f64, x: f64, b: f64) -> f64 {
     prev.clamp(x - 0.5 * b, x + 0.5 * b)
 }
 
-/// Gravity torque on each joint from a payload at the tool point, N m (`J^T F`).
+/// Gravity torque on each joint, N m: the truth model's link masses
+/// ([`Kinematics::gravity_torques`], the contract's physics) plus a payload of `kg` at the tool
+/// point (`J^T F`).
 fn gravity_torque(kin: &Kinematics, q: &[f64], kg: f64) -> Vec<f64> {
-    if kg == 0.0 {
-        return vec![0.0; q.len()];
+    let mut tau = kin.gravity_torques(q);
+    if kg != 0.0 {
+        let (_, jac) = kin.joint_jacobian(q);
+        let f = Vector3::new(0.0, 0.0, -9.81 * kg);
+        for (t, p) in tau.iter_mut().zip((jac.transpose() * f).iter()) {
+            *t += p;
+        }
     }
-    let (_, jac) = kin.joint_jacobian(q);
-    let f = Vector3::new(0.0, 0.0, -9.81 * kg);
-    (jac.transpose() * f).iter().copied().collect()
+    tau
 }
+
+/// A calibration recording's link motion smaller than this (rad, since the last one counted)
+/// does not set the joint's direction of motion: a micrometre at the tool, far below the
+/// encoder resolution, and above the inverse kinematics' own jitter.
+const LINK_MOTION_EPS_RAD: f64 = 1e-6;
 
 fn effect(v: &[f64], k: usize) -> f64 {
     v.get(k).copied().unwrap_or(0.0)
@@ -374,21 +408,25 @@ fn input_err(file: &str, what: String) -> Error {
     Error::input(file, "scenario", what)
 }
 
+/// A cavity or target and the offset of its pre-approach point, base frame, m.
+type Waypoint = (Vector3<f64>, Vector3<f64>);
+
 fn simulate_motion(
     sc: &Scenario,
     truth: &Robot,
     nominal: &Robot,
-    waypoints: &[Vector3<f64>],
+    waypoints: &[Waypoint],
     lift: Vector3<f64>,
     use_: Use,
     file: &str,
 ) -> Result<Motion> {
     let m = &sc.motion;
-    let mut path = Path3::new(waypoints[0] + lift);
+    let mut path = Path3::new(waypoints[0].0 + waypoints[0].1);
     path.hold(m.settle_s);
-    for (i, w) in waypoints.iter().enumerate() {
+    // Each waypoint with the offset of its pre-approach point; every exit is `lift`.
+    for (i, (w, pre)) in waypoints.iter().enumerate() {
         if i > 0 {
-            path.move_to(w + lift, m);
+            path.move_to(w + pre, m);
         }
         path.move_to(*w, m);
         path.hold(m.dwell_s);
@@ -422,7 +460,10 @@ fn simulate_motion(
     let mut hint = 0;
     let mut motor = Vec::with_capacity(n);
     let mut tip = Vec::with_capacity(n);
-    let mut prev_driven: Option<Vec<f64>> = None;
+    // Calibration: per joint, the sign of the link's last motion and where the link was when
+    // it was last set.
+    let mut side = vec![0.0_f64; dof];
+    let mut last_link: Option<Vec<f64>> = None;
     let mut drive = Drive::new(&kin_truth, e);
     for k in 0..n {
         let t = k as f64 / f64::from(MASTER_RATE_HZ);
@@ -446,19 +487,27 @@ fn simulate_motion(
         q = sol.joints;
         match use_ {
             Use::Calibration => {
-                // Links are placed; the motors follow through compliance and play.
+                // The links are on the cavity path and the motors drive them (the contract's
+                // motor-driven arm): each motor leads its unloaded link by half the play in the
+                // direction of the link's last motion, so at a reversal the motor crosses the
+                // play within one tick while the link stands still.
                 let tau = gravity_torque(&kin_truth, &q, e.payload_kg);
                 let unloaded: Vec<f64> = (0..dof)
                     .map(|j| q[j] - effect(&e.compliance_rad_per_nm, j) * tau[j])
                     .collect();
-                let mo: Vec<f64> = match &prev_driven {
-                    None => unloaded.clone(),
-                    Some(prev) => (0..dof)
-                        .map(|j| play(prev[j], unloaded[j], effect(&e.backlash_rad, j)))
+                let last = last_link.get_or_insert_with(|| unloaded.clone());
+                for j in 0..dof {
+                    let d = unloaded[j] - last[j];
+                    if d.abs() > LINK_MOTION_EPS_RAD {
+                        side[j] = d.signum();
+                        last[j] = unloaded[j];
+                    }
+                }
+                motor.push(
+                    (0..dof)
+                        .map(|j| unloaded[j] + side[j] * 0.5 * effect(&e.backlash_rad, j))
                         .collect(),
-                };
-                prev_driven = Some(mo.clone());
-                motor.push(mo);
+                );
                 tip.push(kin_truth.position(&q));
             }
             Use::Verification => {
@@ -468,6 +517,19 @@ fn simulate_motion(
         }
     }
     Ok(Motion { motor, tip })
+}
+
+/// The pre-approach offset of `entry` into the cavity at `p` (base frame) of a board with
+/// normal `n`.
+fn entry_offset(p: &Vector3<f64>, n: &Vector3<f64>, entry: &Entry) -> Vector3<f64> {
+    let out = Vector3::new(p[0], p[1], 0.0);
+    let out = out - n * n.dot(&out);
+    let out = if out.norm() > 1e-9 {
+        out.normalize()
+    } else {
+        Vector3::x()
+    };
+    out * entry.out_m + n * entry.up_m + n.cross(&out) * entry.side_m
 }
 
 /// Run the whole simulation; `scenario_path` resolves `nominal`. Writes into `out_dir`.
@@ -568,7 +630,7 @@ pub fn run(truth_path: &Path, scenario_path: &Path, out_dir: &Path) -> Result<Su
         ("session.json", artefact::to_json_bytes(&session)?),
         ("board.json", artefact::to_json_bytes(&board)?),
         ("robot.json", nominal_bytes.clone()),
-        ("truth.robot.json", artefact::read_input(truth_path)?),
+        ("truth.robot.json", truth_doc(&truth, &sc.effects, truth_path)?),
     ]
     .into_iter()
     .chain(closed_loop_files)
@@ -580,27 +642,53 @@ pub fn run(truth_path: &Path, scenario_path: &Path, out_dir: &Path) -> Result<Su
     for rec in &sc.recordings {
         let (r_bb, t_bb) = rec.board_pose.rt();
         let to_base = |p: &[f64; 3]| r_bb * Vector3::from(*p) + t_bb;
-        let (waypoints, lift): (Vec<Vector3<f64>>, Vector3<f64>) = match rec.use_ {
+        let (waypoints, lift): (Vec<Waypoint>, Vector3<f64>) = match rec.use_ {
             Use::Calibration => {
                 let ids: Vec<String> = rec
                     .visits
                     .clone()
                     .unwrap_or_else(|| board.cavities.iter().map(|c| c.id.clone()).collect());
+                let n = r_bb.column(2).into_owned();
+                let lift = n * sc.motion.lift_m;
                 let mut w = Vec::new();
-                for id in &ids {
+                for (k, id) in ids.iter().enumerate() {
                     let c = board.cavities.iter().find(|c| &c.id == id).ok_or_else(|| {
                         input_err(&sc_file, format!("recording {}: unknown cavity {id:?}", rec.name))
                     })?;
                     let jitter =
                         Vector3::new(rng.normal(), rng.normal(), rng.normal()) * sc.motion.placement_sigma_m;
-                    w.push(to_base(&c.position_m) + jitter);
+                    let p = to_base(&c.position_m) + jitter;
+                    let entries = &sc.motion.entries;
+                    let pre = match entries.is_empty() {
+                        true => lift,
+                        false => entry_offset(&p, &n, &entries[k % entries.len()]),
+                    };
+                    w.push((p, pre));
                 }
-                (w, r_bb.column(2) * sc.motion.lift_m)
+                (w, lift)
             }
-            Use::Verification => (
-                rec.targets.iter().map(|t| Vector3::from(t.position_m)).collect(),
-                Vector3::z() * sc.motion.lift_m,
-            ),
+            // Verification targets are entered the same way (straight down, a joint may reverse by
+            // less than its play and leave its link inside the play, which no approach sign says).
+            Use::Verification => {
+                let n = Vector3::z();
+                let lift = n * sc.motion.lift_m;
+                let entries = &sc.motion.entries;
+                (
+                    rec.targets
+                        .iter()
+                        .enumerate()
+                        .map(|(k, t)| {
+                            let p = Vector3::from(t.position_m);
+                            let pre = match entries.is_empty() {
+                                true => lift,
+                                false => entry_offset(&p, &n, &entries[k % entries.len()]),
+                            };
+                            (p, pre)
+                        })
+                        .collect(),
+                    lift,
+                )
+            }
         };
         let motion = simulate_motion(&sc, &truth, &nominal, &waypoints, lift, rec.use_, &sc_file)?;
         let board_markers: Vec<(String, Vector3<f64>)> = board
@@ -620,6 +708,31 @@ pub fn run(truth_path: &Path, scenario_path: &Path, out_dir: &Path) -> Result<Su
         frames += n;
     }
     Ok(Summary { files, frames })
+}
+
+/// The truth model as written for the report: the truth file as given, or, when the scenario
+/// has backlash or compliance, the model with them as `backlash_deg` / `compliance_deg_per_nm`
+/// of each movable link (the scenario's effects win over any in the file), so fitted play and
+/// compliance can be compared against it.
+fn truth_doc(truth: &Robot, e: &Effects, path: &Path) -> Result<Vec<u8>> {
+    if e.backlash_rad
+        .iter()
+        .chain(&e.compliance_rad_per_nm)
+        .all(|v| *v == 0.0)
+    {
+        return artefact::read_input(path);
+    }
+    let mut doc = truth.to_doc();
+    let movable = doc
+        .links
+        .iter_mut()
+        .filter(|l| l.joint != dhcal_core::JointKind::Fixed);
+    for (j, l) in movable.enumerate() {
+        let (b, c) = (effect(&e.backlash_rad, j), effect(&e.compliance_rad_per_nm, j));
+        l.backlash_deg = (b > 0.0).then(|| b.to_degrees());
+        l.compliance_deg_per_nm = (c > 0.0).then(|| c.to_degrees());
+    }
+    artefact::to_json_bytes(&doc)
 }
 
 /// Write one recording's raw files into `rec_dir`: `vicon.csv` (the board markers, given in the
@@ -811,7 +924,13 @@ mod tests {
         let (_, truth) = demo();
         let kin = Kinematics::new(&truth);
         let q = [-0.6, -0.8, -0.3];
-        let tau = gravity_torque(&kin, &q, 1.0);
+        // The payload's share (the links' own masses are Kinematics::gravity_torques').
+        let links = kin.gravity_torques(&q);
+        let tau: Vec<f64> = gravity_torque(&kin, &q, 1.0)
+            .iter()
+            .zip(&links)
+            .map(|(t, l)| t - l)
+            .collect();
         // Joint 1 turns about the vertical: gravity does no work on it.
         assert!(tau[0].abs() < 1e-9);
         // A small joint motion dq changes the potential energy by -tau . dq.
