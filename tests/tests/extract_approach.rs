@@ -1,4 +1,5 @@
-//! dhcal-extract's `approach` on the simulator's own output: a small session of the demo arm
+//! dhcal-extract's `approach` on the simulator's own output (an end-to-end test: it runs the
+//! simulate, ingest and table stages as libraries, so it lives here and not in a stage): a small session of the demo arm
 //! (its scenario with backlash of 5, 8 and 8 mrad, no placement scatter, no closed loop, the
 //! `normal` calibration and the `verify` recordings) is simulated, ingested and registered by
 //! the real stages (as libraries) and extracted by the binary. Every point's `approach` is
@@ -28,7 +29,7 @@ use serde_json::{json, Value};
 const BACKLASH_RAD: [f64; 3] = [0.005, 0.008, 0.008];
 
 fn demo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../pipelines/demo")
+    dhcal_e2e::repo_root().join("pipelines/demo")
 }
 
 /// Simulate the session into `dir/raw` and extract `rec` into `dir/<rec>/observations.json`.
@@ -67,7 +68,7 @@ fn extract(dir: &Path, rec: &str) -> Value {
     dhcal_ingest_encoders::run(&raw.join(rec).join("encoders.csv"), &session, &joints, true).unwrap();
     dhcal_table::run(Some(&raw.join("board.json")), &mocap, &session, &cavities).unwrap();
     let output = out.join("observations.json");
-    let o = Command::new(env!("CARGO_BIN_EXE_dhcal-extract"))
+    let o = Command::new(dhcal_e2e::bin_dir().join("dhcal-extract"))
         .args(["--session".as_ref(), session.as_os_str()])
         .args(["--recording", rec])
         .args(["--robot".as_ref(), raw.join("robot.json").as_os_str()])
