@@ -129,9 +129,29 @@ fn demo_with_backlash_shows_the_papers_pattern() {
             nominal.2
         );
     }
-    // dhcal-compensate commands geometry only (the truth's play and gravity sag are not yet
-    // compensated), so the truth's run is no floor: the geometric fits absorb the mean sag.
-    assert!(truth.0 > 0.5, "backlash leaves no pose error: {truth:?}");
+    // dhcal-compensate takes the play and the gravity sag out of the commands of a model that
+    // has them (every target approached from one side, the sag added): the truth's run is the
+    // floor, and the run commanded with the fit that frees play and compliance comes within
+    // the figures (mean AP <= 0.5 mm, a Table 6 circle error below the 0.91 mm the
+    // truth's run had when commanded with geometry alone), far below every geometric fit's.
+    assert!(
+        truth.0 < 0.1 && truth.1 < 0.5,
+        "the truth's compensated run {truth:?}"
+    );
+    let nongeom = closed_figures(&closed_run(&v, "all-nongeom"));
+    assert!(
+        nongeom.0 <= 0.5 && nongeom.1 < 0.91,
+        "all-nongeom closed loop: AP {:.2} mm, circle error {:.2} mm",
+        nongeom.0,
+        nongeom.1
+    );
+    for fit in ["normal", "roll", "pitch", "all"] {
+        let c = closed_figures(&closed_run(&v, fit));
+        assert!(
+            c.0 > 2.0 * nongeom.0 && c.1 > 2.0 * nongeom.1,
+            "fit {fit}: {c:?} vs all-nongeom {nongeom:?}"
+        );
+    }
     let html = std::fs::read_to_string(out.join("demo/report.html")).expect("html");
     assert!(html.contains("Table 6") && html.contains("<!-- yz -->") && html.contains("<!-- xz -->"));
     // Before and after, three planes each, plus the path error.
