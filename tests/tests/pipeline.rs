@@ -8,6 +8,7 @@
 //! schema; a second run does nothing; outputs are byte-identical between runs.
 
 use dhcal_e2e::*;
+use std::path::{Path, PathBuf};
 
 #[test]
 fn geometric_only_reaches_the_noise_floor() {
@@ -104,6 +105,7 @@ fn demo_with_backlash_shows_the_papers_pattern() {
     );
     validate_artefacts(&out.join("demo"));
     assert_fits_converged(&out.join("demo"));
+    golden_summary(&out.join("demo"));
     let demo = summary(&out.join("demo/verification.json"));
 
     // Closed loop with backlash: commanding with the calibrated model beats commanding with the
@@ -230,4 +232,147 @@ fn calibration_recordings_need_no_end_effector_marker() {
     assert!(obs["points"][0].get("marker_m").is_none());
     let s = summary(&out.join("session/verification.json"));
     assert!(model(&s, "all").1 < model(&s, "truth").1 + 0.05);
+}
+
+/// The demo's figures that a change of behaviour would move, as one small document: Table 4
+/// (each model's average held-out error), Table 5 (every fitted model's parameters, play and
+/// compliance included) and the closed-loop AP and circle error per run.
+fn demo_figures(demo: &Path) -> serde_json::Value {
+    let read = |p: &Path| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))).unwrap()
+    };
+    let v = read(&demo.join("verification.json"));
+    let table4: serde_json::Map<String, serde_json::Value> = v["summary"]
+        .as_array()
+        .expect("summary")
+        .iter()
+        .map(|s| (s["model"].as_str().unwrap().to_string(), s["average_mm"].clone()))
+        .collect();
+    let mut table5 = serde_json::Map::new();
+    let mut fits: Vec<PathBuf> = std::fs::read_dir(demo)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("fit-"))
+        .collect();
+    fits.sort();
+    for f in fits {
+        let r = read(&f.join("calibrated.robot.json"));
+        let mut fields = serde_json::Map::new();
+        for l in r["links"].as_array().unwrap() {
+            for k in [
+                "d_m",
+                "theta_deg",
+                "a_m",
+                "alpha_deg",
+                "backlash_deg",
+                "compliance_deg_per_nm",
+            ] {
+                if let Some(x) = l.get(k) {
+                    fields.insert(format!("{}.{k}", l["name"].as_str().unwrap()), x.clone());
+                }
+            }
+        }
+        table5.insert(
+            f.file_name().unwrap().to_string_lossy().to_string(),
+            fields.into(),
+        );
+    }
+    let closed: serde_json::Map<String, serde_json::Value> = v["closed_loop"]
+        .as_array()
+        .map(|runs| {
+            runs.iter()
+                .map(|r| {
+                    let (ap, path, centre) = closed_figures(r);
+                    (
+                        r["model"].as_str().unwrap_or("?").to_string(),
+                        serde_json::json!({"mean_ap_mm": ap, "circle_error_mm": path, "centre_offset_mm": centre}),
+                    )
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    serde_json::json!({"table4_average_mm": table4, "table5": table5, "closed_loop": closed})
+}
+
+/// Every number of `got` within `tol` of `want`'s (same keys), naming the first that is not.
+fn compare_figures(
+    want: &serde_json::Value,
+    got: &serde_json::Value,
+    at: &str,
+    tol: f64,
+    out: &mut Vec<String>,
+) {
+    match (want, got) {
+        (serde_json::Value::Object(a), serde_json::Value::Object(b)) => {
+            let (ka, kb): (Vec<&String>, Vec<&String>) = (a.keys().collect(), b.keys().collect());
+            if ka != kb {
+                out.push(format!("{at}: keys {ka:?} became {kb:?}"));
+                return;
+            }
+            for (k, v) in a {
+                compare_figures(v, &b[k], &format!("{at}.{k}"), tol, out);
+            }
+        }
+        (serde_json::Value::Number(x), serde_json::Value::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            if (x - y).abs() > tol * x.abs().max(1.0) {
+                out.push(format!("{at}: {x} became {y}"));
+            }
+        }
+        (a, b) if a != b => out.push(format!("{at}: {a} became {b}")),
+        _ => {}
+    }
+}
+
+/// The demo's figures against the committed golden summary (`tests/golden/demo.json`), to 1e-6
+/// relative (the demo is bit-reproducible; the tolerance only forgives a platform's last digit).
+/// `DHCAL_REGENERATE_GOLDEN=1` writes the file from this run instead: a deliberate change of the
+/// demo's numbers is then one reviewed diff.
+fn golden_summary(demo: &Path) {
+    let path = dhcal_e2e::repo_root().join("tests/golden/demo.json");
+    let got = demo_figures(demo);
+    if std::env::var_os("DHCAL_REGENERATE_GOLDEN").is_some() {
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        std::fs::write(&path, serde_json::to_string_pretty(&got).unwrap() + "\n").unwrap();
+        eprintln!("wrote {}", path.display());
+        return;
+    }
+    let want: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(&path)
+            .unwrap_or_else(|e| panic!("{}: {e} (DHCAL_REGENERATE_GOLDEN=1 writes it)", path.display())),
+    )
+    .expect("golden json");
+    let mut diffs = Vec::new();
+    compare_figures(&want, &got, "demo", 1e-6, &mut diffs);
+    assert!(
+        diffs.is_empty(),
+        "the demo's figures moved (if deliberately, rerun with DHCAL_REGENERATE_GOLDEN=1 and review the diff of {}):\n{}",
+        path.display(),
+        diffs.join("\n")
+    );
+}
+
+#[test]
+fn the_golden_comparison_sees_a_moved_figure() {
+    let want = serde_json::json!({"t": {"a": 1.0, "b": 2.0}});
+    let mut out = Vec::new();
+    compare_figures(
+        &want,
+        &serde_json::json!({"t": {"a": 1.0, "b": 2.0000001}}),
+        "x",
+        1e-6,
+        &mut out,
+    );
+    assert!(out.is_empty(), "{out:?}");
+    compare_figures(
+        &want,
+        &serde_json::json!({"t": {"a": 1.0, "b": 2.1}}),
+        "x",
+        1e-6,
+        &mut out,
+    );
+    assert_eq!(out, ["x.t.b: 2 became 2.1"]);
+    out.clear();
+    compare_figures(&want, &serde_json::json!({"t": {"a": 1.0}}), "x", 1e-6, &mut out);
+    assert_eq!(out.len(), 1);
 }
