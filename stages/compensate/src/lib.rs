@@ -23,7 +23,8 @@
 //! **Approach (play only).** Every static target is approached from a fixed side per joint
 //! (`s = +1` for every joint unless `--approach` says otherwise, e.g. `+1,-1,+1`): its setpoint
 //! carries `approach` and a `pre_target_joints_rad`, the command overshot against the approach
-//! by [`pre_target_overshoot`] `= max(2 b, 2 mrad)` on every joint with play `b > 0` (`q_enc - s
+//! by [`pre_target_overshoot`] `= max(2 b, 2 mrad)` on every joint with play `b > 0` (a joint
+//! whose pre-target would fall outside its limits is approached from the other side) (`q_enc - s
 //! max(2b, 2 mrad)`; joints without play keep the target's value), which the arm passes through
 //! just before the target so that the last motion of each joint into it is in direction `s` and
 //! the play is taken up on that side. A trajectory's samples are compensated one by one: the
@@ -339,6 +340,8 @@ struct JointModel {
     backlash: Vec<f64>,
     /// Compliance per movable joint, rad/(N m) (0 without).
     compliance: Vec<f64>,
+    /// Joint limits per movable joint, if known (the pre-target must respect them too).
+    limits: Vec<Option<[f64; 2]>>,
 }
 
 impl JointModel {
@@ -351,8 +354,24 @@ impl JointModel {
         Some(JointModel {
             kin,
             backlash: movable.clone().map(|l| l.backlash.unwrap_or(0.0)).collect(),
-            compliance: movable.map(|l| l.compliance.unwrap_or(0.0)).collect(),
+            compliance: movable.clone().map(|l| l.compliance.unwrap_or(0.0)).collect(),
+            limits: movable.map(|l| l.limits).collect(),
         })
+    }
+
+    /// The approach sides for a static target with link angles `q_link`: `s`, except that a
+    /// joint whose pre-target would fall outside its limits (a target within the overshoot of a
+    /// limit) is approached from the other side, where the pre-target lies inside.
+    fn sides_within_limits(&self, q_link: &[f64], s: &[i8]) -> Vec<i8> {
+        let (q_enc, _) = self.encoder_angles(q_link, s);
+        let pre = self.pre_target(&q_enc, s);
+        s.iter()
+            .enumerate()
+            .map(|(k, &side)| match self.limits[k] {
+                Some([lo, hi]) if self.backlash[k] > 0.0 && !(lo..=hi).contains(&pre[k]) => -side,
+                _ => side,
+            })
+            .collect()
     }
 
     fn has_play(&self) -> bool {
@@ -488,7 +507,11 @@ impl Compensator {
             return 0.0;
         };
         let play = jm.has_play();
-        let s: Vec<i8> = if play { s.to_vec() } else { vec![0; s.len()] };
+        let s: Vec<i8> = match (play, pre) {
+            (false, _) => vec![0; s.len()],
+            (true, true) => jm.sides_within_limits(&sp.joints_rad, s),
+            (true, false) => s.to_vec(),
+        };
         let (q_enc, residual) = jm.encoder_angles(&sp.joints_rad, &s);
         sp.link_joints_rad = Some(std::mem::replace(&mut sp.joints_rad, q_enc));
         sp.encoder_counts = self.counts(&sp.joints_rad);

@@ -297,3 +297,33 @@ fn a_model_without_play_or_compliance_gives_the_setpoints_it_always_gave() {
         }
     }
 }
+
+#[test]
+fn a_target_at_a_joint_limit_is_approached_from_inside_the_limits() {
+    let mut truth = truth(false);
+    // Joint 2's lower limit just below the first target's link angle: an approach from +1 would
+    // put the pre-target beyond it.
+    let first = setpoints(&truth, &point_targets()).points[0]
+        .link_joints_rad
+        .clone()
+        .unwrap();
+    truth.links[1].limits = Some([first[1] - 0.001, 3.0]);
+    let doc = setpoints(&truth, &point_targets());
+    let p = &doc.points[0];
+    assert_eq!(
+        p.approach.as_deref(),
+        Some(&[1, -1, 1][..]),
+        "joint 2 from the other side"
+    );
+    let pre = p.pre_target_joints_rad.as_ref().unwrap();
+    assert!(
+        pre[1] >= first[1] - 0.001,
+        "pre-target {} inside the limit",
+        pre[1]
+    );
+    // The others keep the run's side, and the tool still lands on every target.
+    assert!(doc.points[1..]
+        .iter()
+        .all(|q| q.approach.as_deref() == Some(&[1, 1, 1][..])));
+    assert!(point_error(&truth, &doc, 3) < 1e-8);
+}
