@@ -10,7 +10,7 @@
 //! in percent. A truth model (known in simulation) gives the noise floor.
 //!
 //! Closed-loop runs (`dhcal.run/1`, `--run`) are judged by what the arm did when commanded:
-//! ISO 9283 and the paper's Table 6, see [`closed_loop`].
+//! ISO 9283 and the paper's Table 6, see [`runs`].
 
 pub mod runs;
 
