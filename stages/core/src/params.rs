@@ -299,12 +299,20 @@ pub fn glob_match(pattern: &str, text: &str) -> bool {
     go(pattern.as_bytes(), text.as_bytes())
 }
 
-/// Every parameter of `robot` whose name matches `pattern` (a name or a glob). An empty match is
-/// a usage error naming the pattern, so a typo never silently frees or fixes nothing.
+/// Every parameter of `robot` whose name matches `pattern` (a name or a glob). A joint
+/// parameter (play, compliance) is matched only by a pattern that names its kind
+/// (`'*.backlash_deg'`, `j2.compliance*`): `*` and `j1.*` mean the geometric parameters, as they
+/// always did. An empty match is a usage error naming the pattern, so a typo never silently
+/// frees or fixes nothing.
 pub fn select(pattern: &str, robot: &Robot) -> Result<Vec<ParamId>> {
+    let names_kind = |p: &ParamId| match p {
+        ParamId::Backlash(_) => pattern.contains("backlash"),
+        ParamId::Compliance(_) => pattern.contains("compliance"),
+        _ => true,
+    };
     let hits: Vec<ParamId> = ParamId::all(robot)
         .into_iter()
-        .filter(|p| glob_match(pattern, &p.name(robot)))
+        .filter(|p| names_kind(p) && glob_match(pattern, &p.name(robot)))
         .collect();
     if hits.is_empty() {
         let names: Vec<String> = ParamId::all(robot).iter().map(|p| p.name(robot)).collect();
@@ -483,6 +491,27 @@ mod tests {
         // The same exact name both ways is a contradiction.
         let both = resolve_free(&r, &["j1.d_m".into()], &["j1.d_m".into()]).unwrap_err();
         assert!(both.to_string().contains("j1.d_m is named both"), "{both}");
+    }
+
+    #[test]
+    fn joint_parameters_are_named_by_their_kind_only() {
+        let r = arm();
+        assert_eq!(
+            names(&r, &["j1.*"], &["*"]),
+            ["j1.d_m", "j1.theta_deg", "j1.a_m", "j1.alpha_deg"]
+        );
+        assert_eq!(
+            names(&r, &["*.backlash_deg"], &["*"]),
+            ["j1.backlash_deg", "j2.backlash_deg"]
+        );
+        assert_eq!(
+            names(&r, &["j2.compliance*"], &["*"]),
+            ["j2.compliance_deg_per_nm"]
+        );
+        assert_eq!(
+            names(&r, &["j2.backlash_deg"], &[]).last().map(String::as_str),
+            Some("j2.backlash_deg")
+        );
     }
 
     #[test]
