@@ -30,14 +30,45 @@ fn mkfifo(p: &Path) {
     assert!(st.success());
 }
 
-/// Read everything written to the FIFO `p` on a thread.
-fn drain(p: &Path) -> std::thread::JoinHandle<Vec<u8>> {
-    let p = p.to_path_buf();
-    std::thread::spawn(move || {
+/// The FIFO `p` opened for reading without waiting for a writer (`O_NONBLOCK`, Linux's
+/// 0o4000), before the write: the writer's own open then finds its reader at once, and what it
+/// wrote (far less than the pipe's buffer) is read once it has closed. No reader thread: one
+/// that opened after a writer had come and gone (or while a forked child of another test held
+/// a copy of an end) could wait for a partner forever, and the test hung.
+fn drain(p: &Path) -> Fifo {
+    use std::os::unix::fs::OpenOptionsExt;
+    Fifo(
+        std::fs::OpenOptions::new()
+            .read(true)
+            .custom_flags(0o4000)
+            .open(p)
+            .unwrap(),
+    )
+}
+
+/// The read end of a FIFO held open across a write.
+struct Fifo(std::fs::File);
+
+impl Fifo {
+    /// Everything written to it, up to the end of file (every writer closed). A child that
+    /// another test forks in this process holds a copy of the write end until it execs, so
+    /// "nothing yet" (`WouldBlock`) is waited out, for up to 10 s.
+    fn join(mut self) -> std::thread::Result<Vec<u8>> {
         let mut v = Vec::new();
-        std::fs::File::open(p).unwrap().read_to_end(&mut v).unwrap();
-        v
-    })
+        let mut buf = [0u8; 4096];
+        let start = std::time::Instant::now();
+        loop {
+            match self.0.read(&mut buf) {
+                Ok(0) => return Ok(v),
+                Ok(n) => v.extend_from_slice(&buf[..n]),
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    assert!(start.elapsed().as_secs() < 10, "the FIFO's writer never closed");
+                    std::thread::sleep(std::time::Duration::from_millis(1));
+                }
+                Err(e) => panic!("reading the FIFO: {e}"),
+            }
+        }
+    }
 }
 
 fn is_fifo(p: &Path) -> bool {
