@@ -53,13 +53,13 @@ impl Fifo {
     /// Everything written to it, up to the end of file (every writer closed). A child that
     /// another test forks in this process holds a copy of the write end until it execs, so
     /// "nothing yet" (`WouldBlock`) is waited out, for up to 10 s.
-    fn join(mut self) -> std::thread::Result<Vec<u8>> {
+    fn read_all(mut self) -> Vec<u8> {
         let mut v = Vec::new();
         let mut buf = [0u8; 4096];
         let start = std::time::Instant::now();
         loop {
             match self.0.read(&mut buf) {
-                Ok(0) => return Ok(v),
+                Ok(0) => return v,
                 Ok(n) => v.extend_from_slice(&buf[..n]),
                 Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
                     assert!(start.elapsed().as_secs() < 10, "the FIFO's writer never closed");
@@ -82,9 +82,9 @@ fn a_fifo_and_a_link_to_one_are_written_in_place_and_stay_fifos() {
     mkfifo(&fifo);
     let reader = drain(&fifo);
     write_atomic(&fifo, b"{\"schema\": \"x\"}\n").unwrap();
-    // (Checked before joining the reader, which a replaced FIFO would leave waiting.)
+    // (Checked before reading it, which a replaced FIFO would leave waiting.)
     assert!(is_fifo(&fifo), "the FIFO was replaced");
-    assert_eq!(reader.join().unwrap(), b"{\"schema\": \"x\"}\n");
+    assert_eq!(reader.read_all(), b"{\"schema\": \"x\"}\n");
 
     // The streamed JSON writer, through a link.
     let link = dir.join("link.json");
@@ -93,7 +93,7 @@ fn a_fifo_and_a_link_to_one_are_written_in_place_and_stay_fifos() {
     write_json_atomic(&link, &serde_json::json!({"schema": "dhcal.test/1"})).unwrap();
     assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
     assert!(is_fifo(&fifo));
-    assert!(reader.join().unwrap().starts_with(b"{"));
+    assert!(reader.read_all().starts_with(b"{"));
     assert_eq!(listing(&dir), ["link.json", "out.json"]);
 }
 
